@@ -1,0 +1,111 @@
+"""Steps per second of UavGrid-v0, single and batched, beside Gymnasium's CartPole on the same core.
+
+    python benchmarks/env_throughput.py [--steps 200000] [--sizes 1 16 256 4096] [--out results/env_throughput.json]
+
+Targets (issue 2): the single env's step within 1.5x of CartPole's, and the batched env >= 1M steps/s at
+N = 256. Each figure is the best of ``--repeats`` timed runs of a pre-drawn random action sequence, so the
+action sampling is not timed; the batched env is stepped through SB3's ``VecEnv.step``, once as SB3's
+algorithms use it and once reading every info dict (the infos are built lazily, on first read). Results go
+to ``--out`` as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import envs
+
+parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+parser.add_argument("--steps", type=int, default=200_000, help="steps per timed run of the single envs")
+parser.add_argument("--batched-steps", type=int, default=2_000_000, help="env steps per timed batched run")
+parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 256, 4096], help="batch sizes N")
+parser.add_argument("--repeats", type=int, default=3, help="timed runs per figure; the best is kept")
+parser.add_argument("--seed", type=int, default=0)
+parser.add_argument("--cpu", type=int, default=0, help="pin the process to this core (-1: do not pin)")
+parser.add_argument("--out", type=Path, default=Path("results/env_throughput.json"))
+
+
+def time_single(env: gym.Env, actions: np.ndarray, repeats: int) -> float:
+    """Steps/s of ``env.unwrapped.step``, resetting on episode end."""
+    raw = env.unwrapped
+    best = 0.0
+    for _ in range(repeats):
+        raw.reset(seed=0)
+        step, reset = raw.step, raw.reset
+        start = time.perf_counter()
+        for action in actions:
+            _, _, terminated, truncated, _ = step(action)
+            if terminated or truncated:
+                reset()
+        best = max(best, len(actions) / (time.perf_counter() - start))
+    return best
+
+
+def time_batched(n: int, total_steps: int, repeats: int, seed: int, read_infos: bool = False) -> float:
+    """Env steps/s of ``UavGridVecEnv.step``; with ``read_infos`` every info dict is also built and read."""
+    vec = envs.UavGridVecEnv(n, speed_control=True)
+    vec.seed(seed)
+    vec.reset()
+    calls = max(total_steps // n, 10)
+    actions = np.random.default_rng(seed).integers(0, vec.action_space.n, size=(calls, n))
+    best = 0.0
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for batch in actions:
+            infos = vec.step(batch)[3]
+            if read_infos:
+                for info in infos:
+                    info["collision"]
+        best = max(best, calls * n / (time.perf_counter() - start))
+    return best
+
+
+def main() -> None:
+    args = parser.parse_args()
+    if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {args.cpu})
+    rng = np.random.default_rng(args.seed)
+    uav = gym.make("UavGrid-v0", speed_control=True)
+    cartpole = gym.make("CartPole-v1")
+    uav_actions = [int(a) for a in rng.integers(0, 5, size=args.steps)]
+    cart_actions = [int(a) for a in rng.integers(0, 2, size=args.steps)]
+    results = {
+        "machine": {"python": platform.python_version(), "numpy": np.__version__, "cpus": os.cpu_count()},
+        "single_steps_per_s": {
+            "UavGrid-v0": time_single(uav, uav_actions, args.repeats),
+            "CartPole-v1": time_single(cartpole, cart_actions, args.repeats),
+        },
+        "pinned_cpu": args.cpu,
+        "batched_steps_per_s": {},
+        "batched_steps_per_s_reading_infos": {},
+    }
+    single = results["single_steps_per_s"]
+    ratio = single["CartPole-v1"] / single["UavGrid-v0"]
+    results["uav_step_time_over_cartpole"] = ratio
+    print(f"single env, env.unwrapped.step, best of {args.repeats} x {args.steps} steps:")
+    for name, rate in single.items():
+        print(f"  {name:12s} {rate:12,.0f} steps/s  ({1e6 / rate:.2f} us/step)")
+    print(f"  UavGrid step time / CartPole step time = {ratio:.2f}  (target <= 1.5)")
+    print(f"batched UavGridVecEnv.step, best of {args.repeats} x ~{args.batched_steps:,} env steps:")
+    for n in args.sizes:
+        rate = time_batched(n, args.batched_steps, args.repeats, args.seed)
+        with_infos = time_batched(n, args.batched_steps, args.repeats, args.seed, read_infos=True)
+        results["batched_steps_per_s"][str(n)] = rate
+        results["batched_steps_per_s_reading_infos"][str(n)] = with_infos
+        target = "  (target >= 1,000,000)" if n == 256 else ""
+        print(f"  N = {n:5d} {rate:14,.0f} env steps/s{target};  reading every info: {with_infos:12,.0f}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=2))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

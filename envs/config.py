@@ -1,0 +1,153 @@
+"""The settings of a UAV grid, validated once and shared by the single and the batched environment."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from envs.maps import Cell, GridLike, check_start, default_start, parse_grid, random_grid
+
+FORWARD, LEFT, RIGHT, FASTER, SLOWER = range(5)
+ACTION_NAMES = ("forward", "left", "right", "faster", "slower")
+OBSERVATIONS = ("window", "reading")
+RESET_OPTIONS = ("grid", "start", "heading", "speed")
+
+
+@dataclass
+class UavGridConfig:
+    """All constructor arguments of :class:`envs.UavGridEnv`; see its docstring for their meaning."""
+
+    grid: GridLike | None = None
+    height: int = 25
+    width: int = 25
+    n_obstacles: int = 15
+    obstacle_size: tuple[int, int] = (1, 4)
+    map_seed: int | None = None
+    randomize_map: bool = False
+    start: Cell | None = None
+    start_heading: int = 0
+    start_speed: int = 1
+    max_speed: int = 3
+    max_range: int = 20
+    window: int = 3
+    observation: str = "window"
+    speed_control: bool = False
+    forward_reward: float = 1.0
+    collision_penalty: float = 10.0
+    max_episode_steps: int | None = 1000
+    fixed_grid: np.ndarray | None = field(init=False, default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.max_range < 1:
+            raise ValueError(f"max_range must be >= 1, got {self.max_range}")
+        if self.max_speed < 1:
+            raise ValueError(f"max_speed must be >= 1, got {self.max_speed}")
+        if self.window < 1:
+            raise ValueError(f"window must be >= 1, got {self.window}")
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(f"observation must be one of {OBSERVATIONS}, got {self.observation!r}")
+        self.start_speed = self.check_speed(self.start_speed, "start_speed")
+        self.start_heading = self.check_heading(self.start_heading, "start_heading")
+        if self.max_episode_steps is not None and self.max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be >= 1 or None, got {self.max_episode_steps}")
+        if self.map_seed is not None and self.randomize_map:
+            raise ValueError(
+                "map_seed fixes one map and randomize_map draws a new one at every reset: pass only one of them"
+            )
+        if self.grid is not None:
+            if self.randomize_map:
+                raise ValueError("randomize_map cannot be used with a fixed grid: pass only one of them")
+            self.fixed_grid, self.start = self.parse(self.grid, self.start)
+        elif self.start is not None:
+            if not (0 <= int(self.start[0]) < self.height and 0 <= int(self.start[1]) < self.width):
+                raise ValueError(f"start must be inside the {self.height} x {self.width} grid, got {self.start}")
+        if self.map_seed is not None:
+            self.fixed_grid, self.start = self.draw_map(np.random.default_rng(self.map_seed))
+
+    @property
+    def n_actions(self) -> int:
+        return 5 if self.speed_control else 3
+
+    @property
+    def observation_space(self) -> spaces.Box:
+        """``window`` readings then the speed, or (reading, speed) for ``observation="reading"``."""
+        n_readings = self.window if self.observation == "window" else 1
+        low = np.ones(n_readings + 1, dtype=np.float32)
+        high = np.array([self.max_range] * n_readings + [self.max_speed], dtype=np.float32)
+        return spaces.Box(low=low, high=high, dtype=np.float32)
+
+    @property
+    def action_space(self) -> spaces.Discrete:
+        return spaces.Discrete(self.n_actions)
+
+    def parse(self, grid: GridLike, start: Any = None) -> tuple[np.ndarray, Cell]:
+        """A validated custom map and its start: ``start``, else the map's ``S``, else the free cell nearest the centre."""
+        array, marked = parse_grid(grid)
+        if start is None:
+            start = marked if marked is not None else default_start(array)
+        return array, check_start(array, start)
+
+    def draw_map(self, rng: np.random.Generator) -> tuple[np.ndarray, Cell]:
+        return random_grid(rng, self.height, self.width, self.n_obstacles, self.obstacle_size, self.start)
+
+    def check_speed(self, speed: Any, name: str = "speed") -> int:
+        if isinstance(speed, bool) or not isinstance(speed, (int, np.integer)) or not 1 <= speed <= self.max_speed:
+            raise ValueError(f"{name} must be an integer in 1..{self.max_speed} (max_speed), got {speed!r}")
+        return int(speed)
+
+    def check_heading(self, heading: Any, name: str = "heading") -> int:
+        if isinstance(heading, bool) or not isinstance(heading, (int, np.integer)) or not 0 <= heading < 8:
+            raise ValueError(f"{name} must be an integer in 0..7 (0 = north, clockwise), got {heading!r}")
+        return int(heading)
+
+    def check_options(self, options: dict | None) -> dict:
+        """Validate ``reset(options=...)``; unknown keys are an error rather than silently ignored."""
+        if not options:
+            return {}
+        if not isinstance(options, dict):
+            raise ValueError(f"options must be a dict with keys from {RESET_OPTIONS}, got {type(options).__name__}")
+        unknown = set(options) - set(RESET_OPTIONS)
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed keys are {RESET_OPTIONS}")
+        checked = dict(options)
+        if "speed" in checked:
+            checked["speed"] = self.check_speed(checked["speed"])
+        if "heading" in checked:
+            checked["heading"] = self.check_heading(checked["heading"])
+        return checked
+
+    def begin_episode(
+        self, options: dict, grid: np.ndarray | None, start: Cell | None, rng: np.random.Generator
+    ) -> tuple[np.ndarray | None, Cell, Cell, int, int]:
+        """What a reset does, shared by both envs so that they start every episode identically.
+
+        :param options: checked ``reset`` options.
+        :param grid: the current map and ``start`` its start cell (``None`` before the first map).
+        :param rng: the env's RNG, used only when a random map is drawn.
+        :return: ``(new_grid, start, position, heading, speed)``, where ``new_grid`` is ``None`` when the map
+            is kept.
+        """
+        new_grid = None
+        if "grid" in options:
+            new_grid, start = self.parse(options["grid"], options.get("start"))
+        elif grid is None or self.randomize_map:
+            new_grid, start = self.draw_map(rng)
+        position = start
+        if "start" in options:
+            position = check_start(grid if new_grid is None else new_grid, options["start"])
+        heading = options.get("heading", self.start_heading)
+        speed = options.get("speed", self.start_speed)
+        return new_grid, start, position, heading, speed
+
+    def check_action(self, action: Any) -> int:
+        try:
+            value = int(action)
+        except (TypeError, ValueError):
+            value = -1
+        if value != action or not 0 <= value < self.n_actions:
+            names = ", ".join(f"{i} {ACTION_NAMES[i]}" for i in range(self.n_actions))
+            raise ValueError(f"action must be one of {names}; got {action!r}")
+        return value

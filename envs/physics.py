@@ -1,0 +1,60 @@
+"""The physics of the UAV grid: headings, the forward range sensor and the collision rule.
+
+This is the only module that knows them. The environment, the batched environment and the event cube all
+call these functions, so the rule the UAV flies by is the rule the classifier is scored against.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Unit moves (d_row, d_col) for the 8 headings, clockwise from north in 45 degree steps (0 = north = row - 1).
+HEADINGS = np.array(
+    [(-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1)],
+    dtype=np.int64,
+)
+N_HEADINGS = len(HEADINGS)
+#: Text arrows of the headings, for ASCII rendering.
+ARROWS = ("↑", "↗", "→", "↘", "↓", "↙", "←", "↖")
+
+
+def collides(distance, speed):
+    """Whether a forward move at ``speed`` cells hits something ``distance`` cells ahead.
+
+    The sensor returns the distance to the first blocked cell, so a move of ``speed`` cells reaches it exactly
+    when ``distance <= speed``. Works element-wise on NumPy arrays.
+    """
+    return distance <= speed
+
+
+def distance_table(grid: np.ndarray, max_range: int) -> np.ndarray:
+    """The sensor reading for every cell and heading of a map.
+
+    :param grid: 2D bool array, True where a cell is blocked. Everything outside the grid is a wall.
+    :param max_range: the sensor's range in cells; a reading is the smallest ``k`` in ``1..max_range`` with the
+        cell ``k`` steps ahead blocked, or ``max_range`` when none is.
+    :return: array of shape ``(8, height, width)`` (dtype int16) indexed ``[heading, row, col]``.
+    """
+    height, width = grid.shape
+    padded = np.ones((height + 2 * max_range, width + 2 * max_range), dtype=bool)
+    padded[max_range : max_range + height, max_range : max_range + width] = grid
+    table = np.full((N_HEADINGS, height, width), max_range, dtype=np.int16)
+    # Walk from the far end inwards so the nearest blocked cell is written last.
+    for heading, (d_row, d_col) in enumerate(HEADINGS):
+        for k in range(max_range, 0, -1):
+            row0 = max_range + k * d_row
+            col0 = max_range + k * d_col
+            blocked = padded[row0 : row0 + height, col0 : col0 + width]
+            table[heading][blocked] = k
+    return table
+
+
+def sense(grid: np.ndarray, row: int, col: int, heading: int, max_range: int) -> int:
+    """The reading of the forward sensor at one cell and heading, by walking the ray (used to check tables)."""
+    height, width = grid.shape
+    d_row, d_col = HEADINGS[heading]
+    for k in range(1, max_range + 1):
+        r, c = row + k * d_row, col + k * d_col
+        if not (0 <= r < height and 0 <= c < width) or grid[r, c]:
+            return k
+    return max_range

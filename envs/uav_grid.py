@@ -1,0 +1,212 @@
+"""``UavGrid-v0``: the 2D grid world of the thesis, with one forward range sensor."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from envs import rendering
+from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, UavGridConfig
+from envs.physics import HEADINGS, collides, distance_table
+
+
+class UavGridEnv(gym.Env):
+    """
+    ## Description
+
+    The flight environment of "Learning Through Experience: A Self-Learning Collision Avoidance System"
+    (Han, GIST, 2018), sections 4.1, 5.2 and 5.3. A UAV flies on an ``height x width`` grid (25 x 25) of free
+    and obstacle cells; everything outside the grid is a wall. It faces one of 8 headings (45 degree steps)
+    and moves ``speed`` cells per forward move. Its only sensor measures the distance to the first blocked
+    cell straight ahead, up to ``max_range`` cells.
+
+    The map is either given (``grid=``: a 2D bool/int array or an ASCII string with ``#`` obstacle, ``.`` free,
+    ``S`` start) or random: ``n_obstacles`` rectangles of ``obstacle_size`` cells a side, drawn from the env's
+    seeded RNG at the first reset (or from ``map_seed`` at construction) and kept across resets, as in the
+    thesis; ``randomize_map=True`` draws a new one at every reset. The 3 x 3 block around a random map's start
+    is always free.
+
+    ## Action Space
+
+    ``Discrete(3)``, or ``Discrete(5)`` with ``speed_control=True``:
+
+    | Num | Action                                     |
+    |-----|--------------------------------------------|
+    | 0   | forward ``speed`` cells along the heading  |
+    | 1   | rotate left 45 degrees                     |
+    | 2   | rotate right 45 degrees                    |
+    | 3   | faster: speed + 1 (clamped at max_speed)   |
+    | 4   | slower: speed - 1 (clamped at 1)           |
+
+    Rotations and speed changes never collide. Any other action raises ``ValueError``.
+
+    ## Observation Space
+
+    ``observation="window"`` (default): ``Box(window + 1,)`` float32 in raw cells, the thesis's event
+    ``X = (x1, x2, x3, xs)``:
+
+    | Index        | Observation                        | Min | Max         |
+    |--------------|------------------------------------|-----|-------------|
+    | 0..window-1  | sensor readings, oldest first      | 1   | max_range   |
+    | window       | speed (cells per forward move)     | 1   | max_speed   |
+
+    ``observation="reading"``: ``Box(2,)`` = (current reading, speed), for recurrent policies that keep their
+    own history. A reading ``d`` is the smallest ``k`` in ``1..max_range`` with the cell ``k`` steps ahead
+    blocked, ``max_range`` when none is. At reset the window is filled with the current reading.
+
+    ## Rewards
+
+    | Event                              | Reward               |
+    |------------------------------------|----------------------|
+    | forward move that does not collide | ``forward_reward``   |
+    | collision                          | ``-collision_penalty`` |
+    | rotation or speed change           | 0                    |
+
+    ## Starting State
+
+    The UAV is on the start cell (``start``, the map's ``S``, or the centre) facing ``start_heading`` at
+    ``start_speed``. ``reset(options=...)`` accepts ``grid`` (a new map, kept from then on), ``start``,
+    ``heading`` and ``speed`` (for this episode); any other key is a ``ValueError``.
+
+    ## Episode End
+
+    | Kind        | When                                                                                  |
+    |-------------|---------------------------------------------------------------------------------------|
+    | Termination | a forward move with ``reading <= speed``: the UAV stays put, ``info["collision"]``     |
+    | Truncation  | ``max_episode_steps`` steps (1000; ``None`` for never)                                 |
+
+    ## Info
+
+    ``collision`` (bool), ``distance`` (current reading), ``position`` ((row, col)), ``heading``, ``speed``
+    and ``movements`` (steps taken this episode).
+
+    ## Arguments
+
+    ```python
+    import gymnasium as gym
+    import envs  # registers UavGrid-v0
+    env = gym.make("UavGrid-v0", render_mode="rgb_array", speed_control=True)
+    ```
+
+    :param grid: a fixed map (array or ASCII); ``None`` for random maps.
+    :param height: rows of a random map.
+    :param width: columns of a random map.
+    :param n_obstacles: rectangles in a random map.
+    :param obstacle_size: ``(min, max)`` side of the rectangles, in cells.
+    :param map_seed: draw the random map from this seed at construction instead of at the first reset.
+    :param randomize_map: draw a new random map at every reset.
+    :param start: the start cell ``(row, col)``.
+    :param start_heading: heading at reset, 0 (north) to 7, clockwise.
+    :param start_speed: speed at reset, ``1..max_speed``.
+    :param max_speed: highest speed.
+    :param max_range: the sensor's range in cells.
+    :param window: number of readings in the observation.
+    :param observation: ``"window"`` or ``"reading"``.
+    :param speed_control: add the actions faster and slower.
+    :param forward_reward: reward of a safe forward move.
+    :param collision_penalty: the collision costs this much reward.
+    :param max_episode_steps: truncate after this many steps; ``None`` for never.
+    :param render_mode: ``"ansi"`` or ``"rgb_array"``.
+    """
+
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 10}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.config = UavGridConfig(**kwargs)
+        self.observation_space = self.config.observation_space
+        self.action_space = self.config.action_space
+        self.grid: np.ndarray | None = None
+        self.start: tuple[int, int] | None = None
+        self._table: list | None = None
+        if self.config.fixed_grid is not None:
+            self._set_map(self.config.fixed_grid, self.config.start)
+        self._max_speed = self.config.max_speed
+        self._window_obs = self.config.observation == "window"
+        self._moves = [tuple(int(v) for v in move) for move in HEADINGS]
+        self._row = self._col = self._heading = self._speed = self._steps = 0
+        self._window: list[float] = []
+        self.trajectory: list[tuple[int, int]] = []
+
+    def _set_map(self, grid: np.ndarray, start: tuple[int, int]) -> None:
+        self.grid, self.start = grid, start
+        # Nested lists: a step reads one reading, and list indexing is several times faster than NumPy's.
+        self._table = distance_table(grid, self.config.max_range).tolist()
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = self.config.check_options(options)
+        grid, start, position, self._heading, self._speed = self.config.begin_episode(
+            options, self.grid, self.start, self.np_random
+        )
+        if grid is not None:
+            self._set_map(grid, start)
+        self._row, self._col = position
+        self._steps = 0
+        reading = self._table[self._heading][self._row][self._col]
+        self._window = [float(reading)] * self.config.window
+        self.trajectory = [(self._row, self._col)]
+        return self._obs(), self._info(False, reading)
+
+    def step(self, action):
+        heading, speed = self._heading, self._speed
+        collision = False
+        reward = 0.0
+        if action == FORWARD:
+            if collides(self._table[heading][self._row][self._col], speed):
+                collision = True
+                reward = -self.config.collision_penalty
+            else:
+                d_row, d_col = self._moves[heading]
+                self._row += speed * d_row
+                self._col += speed * d_col
+                self.trajectory.append((self._row, self._col))
+                reward = self.config.forward_reward
+        elif action == LEFT:
+            self._heading = (heading - 1) % 8
+        elif action == RIGHT:
+            self._heading = (heading + 1) % 8
+        elif action == FASTER and self.config.speed_control:
+            self._speed = min(speed + 1, self._max_speed)
+        elif action == SLOWER and self.config.speed_control:
+            self._speed = max(speed - 1, 1)
+        else:
+            self.config.check_action(action)  # raises a ValueError that lists the allowed actions
+        self._steps += 1
+        reading = self._table[self._heading][self._row][self._col]
+        window = self._window
+        window.pop(0)
+        window.append(float(reading))
+        limit = self.config.max_episode_steps
+        truncated = not collision and limit is not None and self._steps >= limit
+        return self._obs(), reward, collision, truncated, self._info(collision, reading)
+
+    def _obs(self) -> np.ndarray:
+        if self._window_obs:
+            return np.array((*self._window, self._speed), dtype=np.float32)
+        return np.array((self._window[-1], self._speed), dtype=np.float32)
+
+    def _info(self, collision: bool, reading: int) -> dict[str, Any]:
+        return {
+            "collision": collision,
+            "distance": reading,
+            "position": (self._row, self._col),
+            "heading": self._heading,
+            "speed": self._speed,
+            "movements": self._steps,
+        }
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() was called without a render_mode; pass render_mode='ansi' or 'rgb_array'.")
+            return None
+        if self.grid is None:
+            raise RuntimeError("call reset() before render()")
+        position = (self._row, self._col)
+        if self.render_mode == "ansi":
+            return rendering.ansi(self.grid, position, self._heading, self.trajectory)
+        return rendering.rgb(self.grid, position, self._heading, self.trajectory)

@@ -1,0 +1,172 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import envs
+from envs import UavGridEnv
+
+CORRIDOR = "S....#"  # facing east (heading 2) the wall is 5 cells ahead
+
+
+@pytest.mark.parametrize(
+    "kwargs", [{}, {"speed_control": True}, {"observation": "reading"}, {"randomize_map": True}, {"grid": CORRIDOR}]
+)
+def test_passes_both_env_checkers(kwargs):
+    sb3_check_env(UavGridEnv(**kwargs))
+    gym_check_env(UavGridEnv(**kwargs))
+
+
+def test_registered_and_made_through_gymnasium():
+    env = gym.make("UavGrid-v0", render_mode="rgb_array", speed_control=True)
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.shape == (4,) and env.action_space.n == 5
+    assert obs in env.observation_space
+    image = env.render()
+    assert image.shape == (25 * 16, 25 * 16, 3) and image.dtype == np.uint8
+
+
+def test_spaces_and_first_observation():
+    env = UavGridEnv(grid=CORRIDOR, start_heading=2)
+    obs, info = env.reset()
+    assert obs.tolist() == [5.0, 5.0, 5.0, 1.0] and obs.dtype == np.float32
+    assert info == {"collision": False, "distance": 5, "position": (0, 0), "heading": 2, "speed": 1, "movements": 0}
+    assert env.observation_space.low.tolist() == [1, 1, 1, 1]
+    assert env.observation_space.high.tolist() == [20, 20, 20, 3]
+    reading_env = UavGridEnv(grid=CORRIDOR, start_heading=2, observation="reading")
+    assert reading_env.reset()[0].tolist() == [5.0, 1.0]
+
+
+def test_a_flight_down_the_corridor():
+    env = UavGridEnv(grid=CORRIDOR, start_heading=2, collision_penalty=7.0, forward_reward=0.5)
+    env.reset(options={"speed": 2})
+    obs, reward, terminated, truncated, info = env.step(envs.FORWARD)
+    assert (obs.tolist(), reward, terminated, info["position"]) == ([5, 5, 3, 2], 0.5, False, (0, 2))
+    obs, reward, terminated, truncated, info = env.step(envs.FORWARD)  # 3 ahead, speed 2: lands next to it
+    assert (obs.tolist(), reward, terminated, info["position"]) == ([5, 3, 1, 2], 0.5, False, (0, 4))
+    obs, reward, terminated, truncated, info = env.step(envs.FORWARD)
+    assert (reward, terminated, truncated, info["collision"], info["position"]) == (-7.0, True, False, True, (0, 4))
+    assert info["movements"] == 3
+
+
+def test_rotations_and_speed_changes_never_collide():
+    env = UavGridEnv(grid="S#\n#.", speed_control=True, max_speed=2)
+    env.reset()
+    for action, heading, speed in [(2, 1, 1), (2, 2, 1), (1, 1, 1), (3, 1, 2), (3, 1, 2), (4, 1, 1), (4, 1, 1)]:
+        _, reward, terminated, _, info = env.step(action)
+        assert (reward, terminated, info["heading"], info["speed"]) == (0.0, False, heading, speed)
+    # Heading 1 (north-east) leaves the grid at once.
+    assert env.step(0)[2] is True
+
+
+def test_truncation():
+    env = UavGridEnv(grid=CORRIDOR, max_episode_steps=3)
+    env.reset()
+    results = [env.step(1)[2:4] for _ in range(3)]
+    assert results == [(False, False), (False, False), (False, True)]
+
+
+def test_map_is_kept_across_resets_unless_randomized():
+    env = UavGridEnv()
+    env.reset(seed=3)
+    first = env.grid.copy()
+    env.reset()
+    assert np.array_equal(env.grid, first)
+    env.reset(seed=4)
+    assert np.array_equal(env.grid, first)
+    randomized = UavGridEnv(randomize_map=True)
+    randomized.reset(seed=3)
+    assert np.array_equal(randomized.grid, first)
+    randomized.reset()
+    assert not np.array_equal(randomized.grid, first)
+
+
+def test_same_seed_same_map_and_trajectory():
+    def flight(seed):
+        env = UavGridEnv(speed_control=True)
+        obs, _ = env.reset(seed=seed)
+        actions = np.random.default_rng(seed).integers(0, 5, 300)
+        return env.grid.copy(), [obs.tolist()] + [env.step(int(a))[0].tolist() for a in actions]
+
+    assert flight(1)[0].tolist() == flight(1)[0].tolist()
+    assert flight(1)[1] == flight(1)[1]
+    assert not np.array_equal(flight(1)[0], flight(2)[0])
+
+
+def test_map_seed_fixes_the_map_at_construction():
+    a, b = UavGridEnv(map_seed=5), UavGridEnv(map_seed=5)
+    assert np.array_equal(a.grid, b.grid)
+    a.reset(seed=99)
+    assert np.array_equal(a.grid, b.grid)
+
+
+def test_grid_through_reset_options():
+    env = UavGridEnv()
+    env.reset(seed=0, options={"grid": ".S.\n..."})
+    assert env.grid.shape == (2, 3) and env.start == (0, 1)
+    env.reset()
+    assert env.grid.shape == (2, 3)
+
+
+def test_ansi_render_shows_the_uav_heading():
+    env = UavGridEnv(grid="S.#", start_heading=2, render_mode="ansi")
+    env.reset()
+    env.step(0)
+    assert env.render() == "o→#\n"
+
+
+@pytest.mark.parametrize(
+    "kwargs,message",
+    [
+        ({"observation": "pixels"}, "observation must be one of"),
+        ({"start_speed": 4}, "start_speed must be an integer in 1..3"),
+        ({"start_heading": 8}, "start_heading must be an integer in 0..7"),
+        ({"grid": "#S"}, None),
+        ({"grid": "S#", "start": (0, 1)}, "start must be a free cell"),
+        ({"grid": "S.", "start": (3, 0)}, "start must be inside"),
+        ({"map_seed": 1, "randomize_map": True}, "pass only one"),
+        ({"max_range": 0}, "max_range"),
+        ({"render_mode": "human"}, "render_mode must be one of"),
+    ],
+)
+def test_bad_constructor_arguments(kwargs, message):
+    if message is None:
+        UavGridEnv(**kwargs)
+        return
+    with pytest.raises(ValueError, match=message):
+        UavGridEnv(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "options,message",
+    [
+        ({"speed": 0}, "speed must be an integer in 1..3"),
+        ({"speed": 1.5}, "speed must be an integer"),
+        ({"heading": -1}, "heading must be an integer in 0..7"),
+        ({"start": (0, 5)}, "start must be a free cell"),
+        ({"start": "corner"}, "start must be a \\(row, col\\) pair"),
+        ({"wind": 3}, "unknown reset option"),
+        ({"grid": "S\n.."}, "rectangular"),
+    ],
+)
+def test_bad_reset_options(options, message):
+    env = UavGridEnv(grid=CORRIDOR)
+    with pytest.raises(ValueError, match=message):
+        env.reset(options=options)
+
+
+@pytest.mark.parametrize("action", [3, 4, -1, 7, 0.5, "left"])
+def test_unknown_actions_are_refused_without_changing_state(action):
+    env = UavGridEnv(grid=CORRIDOR)
+    env.reset()
+    with pytest.raises(ValueError, match="action must be one of 0 forward, 1 left, 2 right"):
+        env.step(action)
+    assert env.step(0)[4]["movements"] == 1
+
+
+def test_numpy_actions_are_accepted():
+    env = UavGridEnv(grid=CORRIDOR, start_heading=2)
+    env.reset()
+    assert env.step(np.int64(0))[4]["position"] == (0, 1)
+    assert env.step(np.array(0))[4]["position"] == (0, 2)

@@ -1,0 +1,94 @@
+import numpy as np
+import pytest
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+
+from envs import UavGridEnv, UavGridVecEnv
+
+
+def both(num_envs, seed, **kwargs):
+    batched = UavGridVecEnv(num_envs, **kwargs)
+    singles = DummyVecEnv([lambda: UavGridEnv(**kwargs) for _ in range(num_envs)])
+    for vec in (batched, singles):
+        vec.seed(seed)
+    return batched, singles
+
+
+def assert_infos_equal(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        x, y = dict(x), dict(y)
+        tx, ty = x.pop("terminal_observation", None), y.pop("terminal_observation", None)
+        assert x == y
+        assert (tx is None) == (ty is None)
+        if tx is not None:
+            assert np.array_equal(tx, ty)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {},
+        {"speed_control": True, "max_episode_steps": 40},
+        {"observation": "reading", "speed_control": True},
+        {"randomize_map": True, "n_obstacles": 40, "max_episode_steps": 25},
+        {"grid": "S....#\n..#...\n......", "max_range": 4, "collision_penalty": 3.0},
+    ],
+)
+def test_identical_to_single_envs(kwargs):
+    num_envs = 6
+    batched, singles = both(num_envs, seed=11, **kwargs)
+    assert batched.observation_space == singles.observation_space
+    assert batched.action_space == singles.action_space
+    assert np.array_equal(batched.reset(), singles.reset())
+    assert_infos_equal(batched.reset_infos, singles.reset_infos)
+    rng = np.random.default_rng(0)
+    dones_seen = 0
+    for _ in range(400):
+        actions = rng.integers(0, batched.action_space.n, num_envs)
+        obs_a, rew_a, done_a, info_a = batched.step(actions)
+        obs_b, rew_b, done_b, info_b = singles.step(actions)
+        assert np.array_equal(obs_a, obs_b) and obs_a.dtype == obs_b.dtype
+        assert np.array_equal(rew_a, rew_b) and rew_a.dtype == rew_b.dtype
+        assert np.array_equal(done_a, done_b)
+        assert_infos_equal(info_a, info_b)
+        dones_seen += done_a.sum()
+    assert dones_seen > 10
+    assert all(np.array_equal(a, b) for a, b in zip(batched.get_attr("grid"), singles.get_attr("grid")))
+
+
+def test_options_apply_at_the_next_reset_only():
+    batched, singles = both(3, seed=2, grid="S....#")
+    for vec in (batched, singles):
+        vec.set_options([{"speed": 2}, {"heading": 2}, {}])
+    assert np.array_equal(batched.reset(), singles.reset())
+    assert batched.reset()[0, -1] == 1
+
+
+def test_sb3_algorithms_and_wrappers_run_on_it():
+    vec = VecMonitor(UavGridVecEnv(4, speed_control=True, max_episode_steps=50))
+    vec.seed(0)
+    model = PPO("MlpPolicy", vec, n_steps=32, batch_size=64, n_epochs=1, seed=0)
+    model.learn(256)
+    assert len(model.ep_info_buffer) > 0
+
+
+def test_bad_actions_and_sizes():
+    vec = UavGridVecEnv(2)
+    vec.reset()
+    with pytest.raises(ValueError, match="action must be one of 0 forward, 1 left, 2 right"):
+        vec.step(np.array([0, 3]))
+    with pytest.raises(ValueError, match="actions must be 2 integers"):
+        vec.step(np.array([0, 1, 2]))
+    with pytest.raises(ValueError, match="num_envs"):
+        UavGridVecEnv(0)
+    with pytest.raises(AttributeError, match="no per-env attribute"):
+        vec.get_attr("wind")
+
+
+def test_images():
+    vec = UavGridVecEnv(2, render_mode="rgb_array")
+    vec.reset()
+    vec.step(np.array([0, 0]))
+    images = vec.get_images()
+    assert len(images) == 2 and images[0].shape == (400, 400, 3)
