@@ -84,7 +84,7 @@ class UavGridConfig:
         return spaces.Discrete(self.n_actions)
 
     def parse(self, grid: GridLike, start: Any = None) -> tuple[np.ndarray, Cell]:
-        """A validated custom map and its start: ``start``, else the map's ``S``, else the free cell nearest the centre."""
+        """A validated custom map and its start: ``start``, else the map's ``S``, else the cell nearest the centre."""
         array, marked = parse_grid(grid)
         if start is None:
             start = marked if marked is not None else default_start(array)

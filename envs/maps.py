@@ -6,11 +6,10 @@ free cell and ``S`` for the (free) start cell.
 
 from __future__ import annotations
 
-from typing import Union
 
 import numpy as np
 
-GridLike = Union[str, np.ndarray, list]
+GridLike = str | np.ndarray | list
 Cell = tuple[int, int]
 
 OBSTACLE, FREE, START = "#", ".", "S"
