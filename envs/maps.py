@@ -6,7 +6,6 @@ free cell and ``S`` for the (free) start cell.
 
 from __future__ import annotations
 
-
 import numpy as np
 
 GridLike = str | np.ndarray | list
