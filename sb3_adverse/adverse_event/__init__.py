@@ -1,0 +1,5 @@
+from sb3_adverse.adverse_event.adverse_event import THESIS_HYPERPARAMS, AdverseEventLearner
+from sb3_adverse.adverse_event.memory import EventMemory
+from sb3_adverse.adverse_event.policies import ENCODINGS, LstmCollisionPolicy
+
+__all__ = ["ENCODINGS", "THESIS_HYPERPARAMS", "AdverseEventLearner", "EventMemory", "LstmCollisionPolicy"]

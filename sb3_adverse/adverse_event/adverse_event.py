@@ -1,0 +1,464 @@
+"""Adverse-event-based self-learning (Han, 2018, Algorithm 3) as a Stable-Baselines3 algorithm."""
+
+from __future__ import annotations
+
+import io
+import os
+import pathlib
+import sys
+import tempfile
+import time
+import zipfile
+from collections.abc import Iterable
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import safe_mean
+from stable_baselines3.common.vec_env import VecEnv
+from torch.nn import functional as F
+
+from sb3_adverse.adverse_event.memory import EventMemory
+from sb3_adverse.adverse_event.policies import FORWARD, LEFT, RIGHT, LstmCollisionPolicy
+
+FASTER, SLOWER = 3, 4
+
+SelfAdverseEventLearner = TypeVar("SelfAdverseEventLearner", bound="AdverseEventLearner")
+
+#: The settings of the thesis (sections 4.3 and 5.4): scalar time steps, 10 hidden units, Adam at 0.001, full
+#: batch, 100 training iterations per collision event, threshold 0.5, 100 collision events, and every unknown
+#: event flown forward.
+THESIS_HYPERPARAMS: dict[str, Any] = {
+    "learning_rate": 1e-3,
+    "train_epochs": 100,
+    "class_weight": None,
+    "test_predicted_collisions": 1.0,
+    "max_collision_events": 100,
+    "policy_kwargs": {"hidden_size": 10, "input_encoding": "thesis", "threshold": 0.5},
+}
+
+
+class AdverseEventLearner(BaseAlgorithm):
+    """
+    Adverse-event-based self-learning collision avoidance.
+
+    Paper: J. Han, "Learning Through Experience: A Self-Learning Collision Avoidance System", MSc thesis,
+    Gwangju Institute of Science and Technology (GIST), 2018; Algorithm 3 (Table III).
+
+    The agent alternates two phases. *Data gathering* (an SB3 rollout): every step forms the event
+    ``X = (x1, ..., x_window, speed)`` of each env; an unknown event is flown forward and stored in the memory
+    with the label the env reported (``info["collision"]``); a known event the classifier calls a collision
+    makes the UAV rotate, any other known event a random movement. *Training*: each newly discovered collision
+    event ends the rollout and trains the classifier full-batch on the whole memory for ``train_epochs``; the
+    collision has ended the episode, so the UAV starts again from its start cell. Each episode begins with a
+    full rotation (``initial_rotation_steps``) and, with ``speed_schedule`` on an env with speed actions, flies
+    one speed higher than the last (1, 2, ..., max, 1, ...) so the memory covers every speed.
+
+    Actions follow ``UavGridEnv``: 0 forward, 1 left, 2 right, and 3 faster / 4 slower when present.
+    One env step of one env is one timestep (a movement, in the thesis's words).
+
+    :param policy: the policy model (``"LstmCollisionPolicy"``).
+    :param env: the environment (a Gymnasium env, its registered id, or a VecEnv of any size).
+    :param learning_rate: learning rate of the classifier's optimizer; a constant or a schedule.
+    :param train_epochs: full-batch optimisation steps per training phase (the thesis's ``t_max_iter``).
+    :param class_weight: ``"balanced"`` weights collision events by ``n_safe / n_collisions`` in the loss;
+        ``None`` is the thesis's plain binary cross-entropy.
+    :param test_predicted_collisions: probability of flying forward into an *unknown* event that the
+        classifier already calls a collision (1.0 in the thesis: every unknown event is flown); otherwise the
+        UAV rotates, so that collisions are spent where the classifier is wrong.
+    :param random_action_probs: probabilities of forward, left and right in a random movement.
+    :param initial_rotation_steps: rotations at the start of each episode (8: one full turn).
+    :param speed_schedule: raise the speed by one for each new episode, using the speed actions.
+    :param max_collision_events: stop learning after this many collision events (``s_max_iter``); ``None``
+        for no limit but ``total_timesteps``.
+    :param collision_info_key: the ``info`` key that tells whether a step collided.
+    :param stats_window_size: window size for the rollout logging (episode reward and length means).
+    :param tensorboard_log: the log location for TensorBoard (if None, no logging).
+    :param policy_kwargs: additional arguments for the policy on creation (``hidden_size``,
+        ``input_encoding``, ``threshold``, ``event_window``, ``optimizer_kwargs``).
+    :param verbose: 0 no output, 1 info messages, 2 debug messages.
+    :param seed: seed for the pseudo random generators.
+    :param device: device (cpu, cuda, ...) on which the code should be run.
+    :param _init_setup_model: whether or not to build the network at the creation of the instance.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"LstmCollisionPolicy": LstmCollisionPolicy}
+    policy: LstmCollisionPolicy
+
+    def __init__(
+        self,
+        policy: str | type[LstmCollisionPolicy],
+        env: GymEnv | str | None,
+        learning_rate: float | Schedule = 1e-2,
+        train_epochs: int = 100,
+        class_weight: str | None = "balanced",
+        test_predicted_collisions: float = 0.1,
+        random_action_probs: Iterable[float] = (1 / 3, 1 / 3, 1 / 3),
+        initial_rotation_steps: int = 8,
+        speed_schedule: bool = True,
+        max_collision_events: int | None = None,
+        collision_info_key: str = "collision",
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            support_multi_env=True,
+            seed=seed,
+            supported_action_spaces=(spaces.Discrete,),
+        )
+        if train_epochs < 1:
+            raise ValueError(f"train_epochs must be >= 1, got {train_epochs}")
+        if class_weight not in (None, "balanced"):
+            raise ValueError(f"class_weight must be None or 'balanced', got {class_weight!r}")
+        if not 0.0 <= test_predicted_collisions <= 1.0:
+            raise ValueError(f"test_predicted_collisions must be in [0, 1], got {test_predicted_collisions}")
+        probs = np.asarray(tuple(random_action_probs), dtype=np.float64)
+        if probs.shape != (3,) or (probs < 0).any() or not np.isclose(probs.sum(), 1.0):
+            raise ValueError(
+                f"random_action_probs must be 3 probabilities (forward, left, right) summing to 1, got {probs}"
+            )
+        if max_collision_events is not None and max_collision_events < 1:
+            raise ValueError(f"max_collision_events must be >= 1 or None, got {max_collision_events}")
+        self.train_epochs = train_epochs
+        self.class_weight = class_weight
+        self.test_predicted_collisions = test_predicted_collisions
+        self.random_action_probs = tuple(float(p) for p in probs)
+        self.initial_rotation_steps = initial_rotation_steps
+        self.speed_schedule = speed_schedule
+        self.max_collision_events = max_collision_events
+        self.collision_info_key = collision_info_key
+        self.memory: EventMemory | None = None
+        #: Collision events learned (the thesis's ``s_iter``) and every collision during learning.
+        self.num_collision_events = 0
+        self.num_crashes = 0
+        #: Env steps at which each collision event was found: the thesis's Figs 15-16 come from it.
+        self.collision_event_timesteps: list[int] = []
+        self._rng: np.random.Generator | None = None
+        if _init_setup_model:
+            self._setup_model()
+
+    # -- set-up -------------------------------------------------------------------------------------------
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        if self._rng is None:
+            self._rng = np.random.default_rng(self.seed)
+        self.policy = self.policy_class(
+            self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
+        )
+        self.policy = self.policy.to(self.device)
+        if self.memory is None:
+            self.memory = EventMemory(self.policy.event_size)
+        elif self.memory.event_size != self.policy.event_size:
+            raise ValueError(
+                f"the memory holds events of {self.memory.event_size} values but the policy forms events of "
+                f"{self.policy.event_size}"
+            )
+        self._speed_actions = isinstance(self.action_space, spaces.Discrete) and self.action_space.n >= 5
+        self._cumulative_probs = np.cumsum(self.random_action_probs)
+        self._reset_prediction_cache()
+        self._episodes: np.ndarray | None = None
+
+    def _excluded_save_params(self) -> list[str]:
+        return [
+            *super()._excluded_save_params(),
+            "_known_danger",
+            "_unknown_danger",
+            "_episodes",
+            "_warmup",
+            "_event_state",
+            "_event_state_reset",
+            "_logs_pending",
+            "_cumulative_probs",
+            "_speed_actions",
+        ]
+
+    def _reset_prediction_cache(self) -> None:
+        # The classifier only changes in training, so its verdicts are computed once per event and phase.
+        self._known_danger = np.full(max(len(self.memory), 1024), -1, dtype=np.int8)
+        self._unknown_danger: dict[tuple[int, ...], bool] = {}
+        if self.memory is not None and len(self.memory) > 0 and self.num_collision_events > 0:
+            self._known_danger[: len(self.memory)] = self.policy.predict_collision(self.memory.events) >= self.threshold
+
+    @property
+    def threshold(self) -> float:
+        return self.policy.threshold
+
+    def predict_collision(self, events: np.ndarray) -> np.ndarray:
+        """Collision probabilities of an int array ``(N, window + 1)`` of events in raw cells."""
+        return self.policy.predict_collision(events)
+
+    @property
+    def movements_per_event(self) -> np.ndarray:
+        """Env steps between consecutive collision events (the thesis's Fig. 15)."""
+        return np.diff(np.asarray([0, *self.collision_event_timesteps]))
+
+    # -- data gathering -----------------------------------------------------------------------------------
+    def _begin_episodes(self, envs: np.ndarray) -> None:
+        """Start a new run in ``envs``: a full rotation, then the next speed of the schedule."""
+        self._warmup[envs] = self.initial_rotation_steps
+        self._episodes[envs] += 1
+        self._event_state_reset[envs] = True
+
+    def _target_speed(self, env: int) -> int:
+        max_speed = int(self.observation_space.high[-1])
+        return int((self._episodes[env] - 1) % max_speed) + 1
+
+    def _is_danger(self, key: tuple[int, ...], index: int) -> bool:
+        """The classifier's verdict on an event, cached until the next training."""
+        if self.num_collision_events == 0:
+            return False  # an untrained classifier has no opinion yet
+        if index < 0:
+            if key not in self._unknown_danger:
+                p = self.policy.predict_collision(np.asarray([key]))[0]
+                self._unknown_danger[key] = bool(p >= self.threshold)
+            return self._unknown_danger[key]
+        if index >= len(self._known_danger):
+            grown = np.full(2 * index + 1, -1, dtype=np.int8)
+            grown[: len(self._known_danger)] = self._known_danger
+            self._known_danger = grown
+        if self._known_danger[index] < 0:
+            p = self.policy.predict_collision(self.memory.events[index : index + 1])[0]
+            self._known_danger[index] = p >= self.threshold
+        return bool(self._known_danger[index])
+
+    def _random_movement(self) -> int:
+        u = self._rng.random()
+        probs = self._cumulative_probs
+        return FORWARD if u < probs[0] else (LEFT if u < probs[1] else RIGHT)
+
+    def _choose_actions(self, obs: np.ndarray, events: np.ndarray) -> tuple[np.ndarray, list[tuple[int, tuple]]]:
+        """Algorithm 3 for every env; returns the actions and the unknown events being flown forward."""
+        actions = np.empty(len(obs), dtype=np.int64)
+        flown: list[tuple[int, tuple]] = []
+        memory = self.memory
+        for i in range(len(obs)):
+            if self._warmup[i] > 0:
+                self._warmup[i] -= 1
+                actions[i] = RIGHT
+                continue
+            if self.speed_schedule and self._speed_actions:
+                target, speed = self._target_speed(i), int(obs[i, -1])
+                if speed != target:
+                    actions[i] = FASTER if speed < target else SLOWER
+                    continue
+            key = tuple(events[i].astype(np.int64).tolist())
+            index = memory.index(key)
+            if index < 0:
+                skip = (
+                    self.test_predicted_collisions < 1.0
+                    and self._is_danger(key, index)
+                    and self._rng.random() >= self.test_predicted_collisions
+                )
+                if not skip:
+                    actions[i] = FORWARD
+                    flown.append((i, key))
+                    continue
+                actions[i] = LEFT if self._rng.random() < 0.5 else RIGHT
+            elif self._is_danger(key, index):
+                actions[i] = LEFT if self._rng.random() < 0.5 else RIGHT
+            else:
+                actions[i] = self._random_movement()
+        return actions, flown
+
+    def collect_events(self, env: VecEnv, callback: BaseCallback, total_timesteps: int) -> int | None:
+        """One data-gathering phase: step until a new collision event is found or the budget is spent.
+
+        :return: the number of new collision events, or None when a callback stopped learning.
+        """
+        callback.on_rollout_start()
+        if self._logs_pending:
+            self.dump_logs()
+        new_collisions = 0
+        key = self.collision_info_key
+        while new_collisions == 0 and self.num_timesteps < total_timesteps:
+            obs = self._last_obs
+            events, self._event_state = self.policy.events_from_observations(
+                obs, self._event_state, self._event_state_reset
+            )
+            self._event_state_reset[:] = False
+            actions, flown = self._choose_actions(obs, events)
+            new_obs, rewards, dones, infos = env.step(actions)
+            self.num_timesteps += env.num_envs
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return None
+            for i in np.flatnonzero(actions == FORWARD):
+                self.num_crashes += bool(infos[i][key])
+            for i, event in flown:
+                if event in self.memory:
+                    continue  # another env flew the same new event in this step
+                collided = bool(infos[i][key])
+                self.memory.add(event, collided)
+                if collided:
+                    new_collisions += 1
+                    self.num_collision_events += 1
+                    self.collision_event_timesteps.append(self.num_timesteps)
+            done = np.flatnonzero(dones)
+            if len(done):
+                self._update_info_buffer([infos[i] for i in done], dones[done])
+                self._episode_num += len(done)
+                self._begin_episodes(done)
+            self._last_obs = new_obs
+            self._last_episode_starts = dones
+        callback.on_rollout_end()
+        return new_collisions
+
+    # -- training -----------------------------------------------------------------------------------------
+    def train(self) -> None:
+        """Full-batch optimisation of the classifier on the whole memory for ``train_epochs`` steps."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        events = th.as_tensor(self.memory.events, device=self.device)
+        labels = th.as_tensor(self.memory.labels, dtype=th.float32, device=self.device)
+        n_collisions = float(labels.sum())
+        pos_weight = None
+        if self.class_weight == "balanced" and 0 < n_collisions < len(labels):
+            pos_weight = th.tensor((len(labels) - n_collisions) / n_collisions, device=self.device)
+        for _ in range(self.train_epochs):
+            loss = F.binary_cross_entropy_with_logits(self.policy(events), labels, pos_weight=pos_weight)
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            self.policy.optimizer.step()
+        self._n_updates += self.train_epochs
+        self.policy.set_training_mode(False)
+        self._reset_prediction_cache()
+        previous = self.collision_event_timesteps[-2] if len(self.collision_event_timesteps) > 1 else 0
+        self.logger.record("train/loss", loss.item())
+        self.logger.record("train/dataset_size", len(self.memory))
+        self.logger.record("train/dataset_collisions", int(n_collisions))
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("rollout/collision_events", self.num_collision_events)
+        self.logger.record("rollout/movements_per_event", self.num_timesteps - previous)
+        self.logger.record("rollout/total_movements", self.num_timesteps)
+        self.logger.record("rollout/crashes", self.num_crashes)
+
+    def dump_logs(self) -> None:
+        """Write the log: SB3's rollout and time keys beside the thesis's."""
+        time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
+        fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
+        if self.ep_info_buffer:
+            self.logger.record("rollout/ep_rew_mean", safe_mean([info["r"] for info in self.ep_info_buffer]))
+            self.logger.record("rollout/ep_len_mean", safe_mean([info["l"] for info in self.ep_info_buffer]))
+        self.logger.record("time/fps", fps)
+        self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.dump(step=self.num_timesteps)
+        self._logs_pending = False
+
+    def learn(
+        self: SelfAdverseEventLearner,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "AdverseEventLearner",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfAdverseEventLearner:
+        """
+        Gather events and train on every new collision event until ``total_timesteps`` env steps (or
+        ``max_collision_events``, or a callback says stop).
+
+        :param total_timesteps: env steps to take (summed over envs).
+        :param callback: callback(s) called at every step, SB3's or this package's.
+        :param log_interval: write the log after every ``log_interval`` collision events.
+        :param tb_log_name: the name of the run for TensorBoard logging.
+        :param reset_num_timesteps: whether to reset the current timestep number (used in logging).
+        :param progress_bar: display a progress bar using tqdm and rich.
+        """
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        n_envs = self.env.num_envs
+        if self._episodes is None or reset_num_timesteps or len(self._episodes) != n_envs:
+            self._episodes = np.zeros(n_envs, dtype=np.int64)
+            self._warmup = np.zeros(n_envs, dtype=np.int64)
+            self._event_state_reset = np.ones(n_envs, dtype=bool)
+            self._event_state = None
+            self._begin_episodes(np.arange(n_envs))
+        self._logs_pending = False
+        callback.on_training_start(locals(), globals())
+        while self.num_timesteps < total_timesteps and not self._reached_max_events():
+            new_collisions = self.collect_events(self.env, callback, total_timesteps)
+            if new_collisions is None:
+                break
+            if new_collisions > 0:
+                self.train()
+                self._logs_pending = self.num_collision_events % log_interval == 0
+        callback.on_training_end()
+        if self._logs_pending:
+            self.dump_logs()
+        return self
+
+    def _reached_max_events(self) -> bool:
+        return self.max_collision_events is not None and self.num_collision_events >= self.max_collision_events
+
+    # -- persistence --------------------------------------------------------------------------------------
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+    ) -> None:
+        """Save as SB3 does, but atomically: the zip is written next to ``path`` and then moved onto it, so an
+        interrupted save leaves any earlier file at ``path`` intact."""
+        if isinstance(path, io.BufferedIOBase):
+            return super().save(path, exclude, include)
+        path = pathlib.Path(path)
+        if path.suffix == "":
+            path = path.with_suffix(".zip")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.close(handle)
+        try:
+            with open(tmp, "wb") as file:
+                super().save(file, exclude, include)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfAdverseEventLearner],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfAdverseEventLearner:
+        """SB3's ``load``, with errors that say which argument is wrong: ``path`` (missing, not a zip, not a
+        saved model) or ``env`` (spaces other than those the model was trained on)."""
+        try:
+            return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        except FileNotFoundError:
+            raise
+        except (zipfile.BadZipFile, KeyError, AssertionError, EOFError) as error:
+            raise ValueError(f"path: {path} is not a saved {cls.__name__} model ({error})") from error
+        except ValueError as error:
+            message = str(error)
+            if "spaces do not match" in message:
+                raise ValueError(f"env: its spaces differ from those the model was trained on: {message}") from error
+            if "zip-file" in message:
+                raise ValueError(f"path: {path} is not a saved {cls.__name__} model (not a zip file)") from error
+            raise

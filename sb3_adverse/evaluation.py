@@ -1,0 +1,87 @@
+"""The cube audit: how a collision classifier, or any policy, treats every event the env can produce."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from envs.events import event_space
+
+
+@dataclass(frozen=True)
+class ClassifierMetrics:
+    """Confusion counts on the cube (positive = collision) and the thesis's precision, recall and accuracy."""
+
+    tp: int
+    fp: int
+    fn: int
+    tn: int
+
+    @property
+    def total(self) -> int:
+        return self.tp + self.fp + self.fn + self.tn
+
+    @property
+    def misclassified(self) -> int:
+        return self.fp + self.fn
+
+    @property
+    def precision(self) -> float:
+        return self.tp / (self.tp + self.fp) if self.tp + self.fp else 0.0
+
+    @property
+    def recall(self) -> float:
+        return self.tp / (self.tp + self.fn) if self.tp + self.fn else 0.0
+
+    @property
+    def accuracy(self) -> float:
+        return (self.tp + self.tn) / self.total
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            **asdict(self),
+            "precision": self.precision,
+            "recall": self.recall,
+            "accuracy": self.accuracy,
+            "misclassified": self.misclassified,
+        }
+
+
+def confusion(predicted: np.ndarray, labels: np.ndarray) -> ClassifierMetrics:
+    predicted, labels = np.asarray(predicted, dtype=bool), np.asarray(labels, dtype=bool)
+    return ClassifierMetrics(
+        tp=int((predicted & labels).sum()),
+        fp=int((predicted & ~labels).sum()),
+        fn=int((~predicted & labels).sum()),
+        tn=int((~predicted & ~labels).sum()),
+    )
+
+
+def cube_for(model) -> tuple[np.ndarray, np.ndarray]:
+    """The event cube matching a model's observation space (its sensor range, top speed and window)."""
+    policy = model.policy if hasattr(model, "policy") else model
+    space = policy.observation_space
+    return event_space(int(space.high[0]), int(space.high[-1]), policy.window)
+
+
+def evaluate_event_classifier(
+    model, events: np.ndarray | None = None, labels: np.ndarray | None = None
+) -> ClassifierMetrics:
+    """
+    Score a collision classifier on every possible event (the thesis's test set, section 5.5).
+
+    :param model: an ``AdverseEventLearner`` or its ``LstmCollisionPolicy``.
+    :param events: events to score, int ``(N, window + 1)``; by default the whole cube of ``envs.event_space``
+        for the model's observation space (24,000 events for the thesis's settings).
+    :param labels: their labels (True: collision); required with ``events``.
+    :return: TP, FP, FN, TN, precision, recall, accuracy and the number misclassified.
+    """
+    if events is None:
+        events, labels = cube_for(model)
+    elif labels is None:
+        raise ValueError("labels must be given with events")
+    policy = model.policy if hasattr(model, "policy") else model
+    predicted = policy.predict_collision(events) >= policy.threshold
+    return confusion(predicted, labels)

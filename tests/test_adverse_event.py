@@ -1,0 +1,240 @@
+import io
+import zipfile
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+
+import envs
+from sb3_adverse import (
+    THESIS_HYPERPARAMS,
+    AdverseEventLearner,
+    EventClassifierEvalCallback,
+    StopTrainingOnCollisionEvents,
+    evaluate_event_classifier,
+)
+
+FAST = {"train_epochs": 5, "test_predicted_collisions": 1.0}
+
+
+def make_env(**kwargs):
+    return envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, **kwargs)
+
+
+def learner(env=None, **kwargs):
+    return AdverseEventLearner("LstmCollisionPolicy", env or make_env(), seed=0, **{**FAST, **kwargs})
+
+
+def test_learns_collision_events_and_stores_each_event_once():
+    model = learner(max_collision_events=5).learn(50_000)
+    assert model.num_collision_events == 5
+    assert model.memory.num_collisions == 5
+    events = model.memory.events
+    assert len(np.unique(events, axis=0)) == len(events) == len(model.memory)
+    assert model.num_crashes >= 5
+    assert len(model.collision_event_timesteps) == 5 and model.movements_per_event.sum() <= model.num_timesteps
+
+
+def test_labels_are_what_the_env_reported():
+    """Replay every stored event in the env: a forward move from it collides exactly as it was labelled."""
+    model = learner(max_collision_events=8).learn(50_000)
+    _, cube_labels = envs.event_space()
+    cube_index = {tuple(e): i for i, e in enumerate(envs.event_space()[0].tolist())}
+    for event, label in zip(model.memory.events.tolist(), model.memory.labels.tolist()):
+        assert cube_labels[cube_index[tuple(event)]] == label
+
+
+def scalars(run_dir):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    accumulator = EventAccumulator(str(run_dir))
+    accumulator.Reload()
+    return {tag: [e.value for e in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
+
+
+def test_tensorboard_runs_carry_the_thesis_keys(tmp_path):
+    model = learner(tensorboard_log=str(tmp_path), max_collision_events=3)
+    model.learn(50_000, tb_log_name="run", callback=EventClassifierEvalCallback())
+    assert (tmp_path / "run_1").is_dir()
+    model.max_collision_events = 4
+    model.learn(50_000, tb_log_name="run", reset_num_timesteps=False)
+    assert not (tmp_path / "run_2").exists()
+    model.learn(1, tb_log_name="run")
+    assert (tmp_path / "run_2").is_dir()
+    logged = scalars(tmp_path / "run_1")
+    assert logged["rollout/collision_events"] == [1, 2, 3, 4]
+    assert logged["train/dataset_collisions"] == [1, 2, 3, 4]
+    assert len(logged["eval/accuracy"]) == 3 and all(0 <= a <= 1 for a in logged["eval/accuracy"])
+    for key in ("train/loss", "train/dataset_size", "rollout/movements_per_event", "rollout/total_movements"):
+        assert len(logged[key]) == 4
+    assert "time/fps" in logged and "rollout/ep_len_mean" in logged
+    assert model._n_updates == 4 * FAST["train_epochs"]
+
+
+def test_same_seed_same_weights_and_memory():
+    a = learner(max_collision_events=4).learn(50_000)
+    b = learner(max_collision_events=4).learn(50_000)
+    for pa, pb in zip(a.policy.parameters(), b.policy.parameters()):
+        assert th.equal(pa, pb)
+    assert np.array_equal(a.memory.events, b.memory.events)
+    assert a.num_timesteps == b.num_timesteps
+
+
+def test_save_load_round_trip_and_learning_continues(tmp_path):
+    model = learner(max_collision_events=3).learn(50_000)
+    path = tmp_path / "model.zip"
+    model.save(path)
+    loaded = AdverseEventLearner.load(path, env=make_env())
+    assert np.array_equal(loaded.memory.events, model.memory.events)
+    assert np.array_equal(loaded.memory.labels, model.memory.labels)
+    cube, _ = envs.event_space()
+    assert np.array_equal(loaded.predict_collision(cube), model.predict_collision(cube))
+    obs = cube[:50].astype(np.float32)
+    assert np.array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    assert loaded.num_collision_events == 3
+    loaded.max_collision_events = 5
+    loaded.learn(50_000, reset_num_timesteps=False)
+    assert loaded.num_collision_events == 5 and len(loaded.memory) > len(model.memory)
+
+
+def test_load_errors_name_the_argument(tmp_path):
+    model = learner(max_collision_events=1).learn(50_000)
+    path = tmp_path / "model.zip"
+    model.save(path)
+    with pytest.raises(ValueError, match="env: its spaces differ"):
+        AdverseEventLearner.load(path, env=envs.UavGridEnv(max_range=10))
+    corrupt = tmp_path / "corrupt.zip"
+    corrupt.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(ValueError, match="path: .* is not a saved AdverseEventLearner model"):
+        AdverseEventLearner.load(corrupt)
+    other = tmp_path / "other.zip"
+    with zipfile.ZipFile(other, "w") as archive:
+        archive.writestr("readme.txt", "hello")
+    with pytest.raises(ValueError, match="path: .* is not a saved AdverseEventLearner model"):
+        AdverseEventLearner.load(other)
+
+
+def test_an_interrupted_save_leaves_the_previous_file(tmp_path, monkeypatch):
+    model = learner(max_collision_events=1).learn(50_000)
+    path = tmp_path / "model.zip"
+    model.save(path)
+    before = path.read_bytes()
+
+    def broken(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("stable_baselines3.common.base_class.save_to_zip_file", broken)
+    with pytest.raises(KeyboardInterrupt):
+        model.save(path)
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["model.zip"]
+
+
+def test_predict_shapes_single_and_vectorized():
+    model = learner(max_collision_events=2).learn(50_000)
+    obs, _ = make_env().reset(seed=0)
+    action, state = model.predict(obs, deterministic=True)
+    assert action.shape == () and state is None
+    vec = VecMonitor(envs.UavGridVecEnv(4, grid=envs.DEFAULT_MAP, speed_control=True))
+    actions, _ = model.predict(vec.reset(), deterministic=True)
+    assert actions.shape == (4,)
+    danger = model.predict_collision(np.array([[5, 5, 1, 3], [20, 20, 20, 1]])) >= 0.5
+    expected = np.where(danger, 2, 0)
+    assert (
+        model.predict(np.array([[5, 5, 1, 3], [20, 20, 20, 1]], dtype=np.float32), deterministic=True)[0].tolist()
+        == expected.tolist()
+    )
+
+
+def test_reading_observations_keep_the_window_in_the_state():
+    env = make_env(observation="reading")
+    model = learner(env, policy_kwargs={"event_window": 3}, max_collision_events=2).learn(50_000)
+    assert model.memory.event_size == 4
+    window_model = learner(max_collision_events=2).learn(50_000)
+    window_model.policy.load_state_dict(model.policy.state_dict())
+    reading_env, window_env = make_env(observation="reading"), make_env()
+    obs_r, _ = reading_env.reset(seed=1)
+    obs_w, _ = window_env.reset(seed=1)
+    state, start = None, np.array([True])
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        action_r, state = model.predict(obs_r, state=state, episode_start=start, deterministic=True)
+        action_w, _ = window_model.predict(obs_w, deterministic=True)
+        assert int(action_r) == int(action_w)
+        assert state[0].shape == (1, 3) and state[0][0].tolist() == obs_w[:3].tolist()
+        action = int(rng.integers(0, 3))
+        obs_r, _, term, trunc, _ = reading_env.step(action)
+        obs_w, _, _, _, _ = window_env.step(action)
+        start = np.array([term or trunc])
+        if term or trunc:
+            obs_r, _ = reading_env.reset()
+            obs_w, _ = window_env.reset()
+
+
+def test_batched_env_of_any_size():
+    vec = VecMonitor(envs.UavGridVecEnv(8, grid=envs.DEFAULT_MAP, speed_control=True))
+    model = AdverseEventLearner("LstmCollisionPolicy", vec, seed=0, max_collision_events=6, **FAST).learn(50_000)
+    assert model.num_collision_events >= 6
+    assert len(model.ep_info_buffer) > 0
+
+
+def test_sb3_callbacks_progress_bar_and_evaluate_policy(tmp_path):
+    model = learner(max_collision_events=3)
+    eval_env = DummyVecEnv([make_env])
+    callbacks = CallbackList(
+        [
+            CheckpointCallback(save_freq=20, save_path=str(tmp_path), name_prefix="ckpt"),
+            EvalCallback(eval_env, eval_freq=30, n_eval_episodes=2, verbose=0),
+            EventClassifierEvalCallback(),
+        ]
+    )
+    model.learn(5_000, callback=callbacks, progress_bar=True)
+    assert any(p.name.startswith("ckpt") for p in tmp_path.iterdir())
+    mean, std = evaluate_policy(model, make_env(max_episode_steps=50), n_eval_episodes=2)
+    assert np.isfinite(mean)
+    history = callbacks.callbacks[2].history
+    assert [row["collision_events"] for row in history] == list(range(1, model.num_collision_events + 1))
+
+
+def test_stop_callback_and_cube_audit():
+    audit = EventClassifierEvalCallback(eval_every=2)
+    model = learner().learn(100_000, callback=[StopTrainingOnCollisionEvents(4), audit])
+    assert model.num_collision_events == 4
+    assert [row["collision_events"] for row in audit.history] == [2, 4]
+    metrics = evaluate_event_classifier(model)
+    assert metrics.total == 24_000 and metrics.tp + metrics.fn == 2_400
+    assert audit.history[-1]["misclassified"] == metrics.misclassified
+
+
+def test_thesis_hyperparams_build_the_thesis_model():
+    model = AdverseEventLearner("LstmCollisionPolicy", make_env(), **THESIS_HYPERPARAMS)
+    assert model.policy.input_encoding == "thesis" and model.policy.hidden_size == 10
+    assert model.train_epochs == 100 and model.max_collision_events == 100
+    assert model.policy.optimizer.param_groups[0]["lr"] == 1e-3
+
+
+@pytest.mark.parametrize(
+    "kwargs,message",
+    [
+        ({"train_epochs": 0}, "train_epochs"),
+        ({"class_weight": "inverse"}, "class_weight"),
+        ({"test_predicted_collisions": 2.0}, "test_predicted_collisions"),
+        ({"random_action_probs": (0.5, 0.5)}, "random_action_probs"),
+        ({"policy_kwargs": {"input_encoding": "bits"}}, "input_encoding must be one of"),
+    ],
+)
+def test_bad_arguments(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        AdverseEventLearner("LstmCollisionPolicy", make_env(), **kwargs)
+
+
+def test_memory_refuses_a_duplicate():
+    model = learner(max_collision_events=1).learn(50_000)
+    with pytest.raises(ValueError, match="already in the memory"):
+        model.memory.add(model.memory.events[0], False)
+    buffer = io.BytesIO()
+    model.save(buffer)
+    assert buffer.getbuffer().nbytes > 0
