@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
@@ -53,6 +54,8 @@ class EventClassifierEvalCallback(BaseCallback):
         self.eval_every = eval_every
         self.stop_when_perfect = stop_when_perfect
         self.history: list[dict[str, Any]] = []
+        #: Wall time spent auditing, so that benchmarks can leave it out of the learner's time.
+        self.audit_seconds = 0.0
         self._last_event = 0
         self._continue = True
         self._cube = None
@@ -66,7 +69,9 @@ class EventClassifierEvalCallback(BaseCallback):
         if not due:
             return
         self._last_event = events
+        start = time.perf_counter()
         metrics = evaluate_event_classifier(self.model, *self._cube)
+        self.audit_seconds += time.perf_counter() - start
         row = {"collision_events": events, "timesteps": self.model.num_timesteps, **metrics.as_dict()}
         self.history.append(row)
         for name in ("precision", "recall", "accuracy", "misclassified"):

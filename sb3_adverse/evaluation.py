@@ -85,3 +85,87 @@ def evaluate_event_classifier(
     policy = model.policy if hasattr(model, "policy") else model
     predicted = policy.predict_collision(events) >= policy.threshold
     return confusion(predicted, labels)
+
+
+@dataclass(frozen=True)
+class FlightStats:
+    """What flights on some maps did: steps, collisions and forward moves, summed over the flights."""
+
+    flights: int
+    steps: int
+    collisions: int
+    forward: int
+
+    @property
+    def collisions_per_1000_steps(self) -> float:
+        return 1000.0 * self.collisions / self.steps if self.steps else 0.0
+
+    @property
+    def forward_fraction(self) -> float:
+        return self.forward / self.steps if self.steps else 0.0
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            **asdict(self),
+            "collisions_per_1000_steps": self.collisions_per_1000_steps,
+            "forward_fraction": self.forward_fraction,
+        }
+
+
+def evaluate_flights(
+    model,
+    map_seeds: list[int],
+    steps: int = 1000,
+    seed: int = 0,
+    deterministic: bool = True,
+    env_kwargs: dict[str, Any] | None = None,
+) -> FlightStats:
+    """
+    Fly a model on maps it has not seen, from random starts: one flight of ``steps`` steps per map, with a
+    collision ending the episode and the flight going on from a new random start.
+
+    :param model: anything with SB3's ``predict(obs, state, episode_start, deterministic)``.
+    :param map_seeds: one random map per seed (``UavGridEnv(map_seed=...)``).
+    :param steps: steps per flight.
+    :param seed: seed of the random starts (cell, heading, speed).
+    :param deterministic: passed to ``predict``.
+    :param env_kwargs: further ``UavGridEnv`` arguments; they must give the spaces the model was trained on.
+    """
+    from envs import UavGridEnv
+
+    rng = np.random.default_rng(seed)
+    collisions = forward = total = 0
+    for map_seed in map_seeds:
+        env = UavGridEnv(map_seed=map_seed, **(env_kwargs or {}))
+        free = np.argwhere(~env.grid)
+
+        def random_start(free: np.ndarray = free, max_speed: int = env.config.max_speed) -> dict[str, Any]:
+            row, col = free[rng.integers(len(free))]
+            speed = int(rng.integers(1, max_speed + 1))
+            return {"start": (int(row), int(col)), "heading": int(rng.integers(8)), "speed": speed}
+
+        obs, _ = env.reset(seed=map_seed, options=random_start())
+        state, episode_start = None, np.ones(1, dtype=bool)
+        for _ in range(steps):
+            action, state = model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+            action = int(action)
+            obs, _, terminated, truncated, info = env.step(action)
+            forward += action == 0
+            collisions += info["collision"]
+            total += 1
+            episode_start = np.array([terminated or truncated])
+            if terminated or truncated:
+                obs, _ = env.reset(options=random_start())
+    return FlightStats(flights=len(map_seeds), steps=total, collisions=collisions, forward=forward)
+
+
+def env_kwargs_for(model) -> dict[str, Any]:
+    """``UavGridEnv`` arguments that give the observation space a model was trained on."""
+    policy = model.policy if hasattr(model, "policy") else model
+    space = policy.observation_space
+    kwargs = {"max_range": int(space.high[0]), "max_speed": int(space.high[-1]), "window": policy.window}
+    if getattr(policy, "event_window", None) is not None:
+        kwargs["observation"] = "reading"
+    if policy.action_space.n >= 5:
+        kwargs["speed_control"] = True
+    return kwargs

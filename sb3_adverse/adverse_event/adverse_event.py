@@ -151,6 +151,8 @@ class AdverseEventLearner(BaseAlgorithm):
         self.num_crashes = 0
         #: Env steps at which each collision event was found: the thesis's Figs 15-16 come from it.
         self.collision_event_timesteps: list[int] = []
+        #: Wall time spent in training phases, in seconds.
+        self.train_seconds = 0.0
         self._rng: np.random.Generator | None = None
         if _init_setup_model:
             self._setup_model()
@@ -182,6 +184,7 @@ class AdverseEventLearner(BaseAlgorithm):
             *super()._excluded_save_params(),
             "_known_danger",
             "_unknown_danger",
+            "_classify",
             "_episodes",
             "_warmup",
             "_event_state",
@@ -195,6 +198,7 @@ class AdverseEventLearner(BaseAlgorithm):
         # The classifier only changes in training, so its verdicts are computed once per event and phase.
         self._known_danger = np.full(max(len(self.memory), 1024), -1, dtype=np.int8)
         self._unknown_danger: dict[tuple[int, ...], bool] = {}
+        self._classify = self.policy.numpy_classifier()
         if self.memory is not None and len(self.memory) > 0 and self.num_collision_events > 0:
             self._known_danger[: len(self.memory)] = self.policy.predict_collision(self.memory.events) >= self.threshold
 
@@ -228,7 +232,7 @@ class AdverseEventLearner(BaseAlgorithm):
             return False  # an untrained classifier has no opinion yet
         if index < 0:
             if key not in self._unknown_danger:
-                p = self.policy.predict_collision(np.asarray([key]))[0]
+                p = self._classify(np.asarray([key]))[0]
                 self._unknown_danger[key] = bool(p >= self.threshold)
             return self._unknown_danger[key]
         if index >= len(self._known_danger):
@@ -236,7 +240,7 @@ class AdverseEventLearner(BaseAlgorithm):
             grown[: len(self._known_danger)] = self._known_danger
             self._known_danger = grown
         if self._known_danger[index] < 0:
-            p = self.policy.predict_collision(self.memory.events[index : index + 1])[0]
+            p = self._classify(self.memory.events[index : index + 1])[0]
             self._known_danger[index] = p >= self.threshold
         return bool(self._known_danger[index])
 
@@ -325,6 +329,7 @@ class AdverseEventLearner(BaseAlgorithm):
     # -- training -----------------------------------------------------------------------------------------
     def train(self) -> None:
         """Full-batch optimisation of the classifier on the whole memory for ``train_epochs`` steps."""
+        start = time.perf_counter()
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
         events = th.as_tensor(self.memory.events, device=self.device)
@@ -341,6 +346,7 @@ class AdverseEventLearner(BaseAlgorithm):
         self._n_updates += self.train_epochs
         self.policy.set_training_mode(False)
         self._reset_prediction_cache()
+        self.train_seconds += time.perf_counter() - start
         previous = self.collision_event_timesteps[-2] if len(self.collision_event_timesteps) > 1 else 0
         self.logger.record("train/loss", loss.item())
         self.logger.record("train/dataset_size", len(self.memory))

@@ -44,7 +44,8 @@ def encode_pair(events: th.Tensor, max_reading: float, max_speed: float) -> th.T
     return th.stack([readings, speed], dim=-1)
 
 
-#: Input encodings by name: each maps raw events ``(batch, window + 1)`` to LSTM input ``(batch, time, features)``.
+#: Input encodings by name: each maps raw events ``(batch, window + 1)`` to LSTM input ``(batch, time, features)``,
+#: linearly (``LstmCollisionPolicy.numpy_classifier`` relies on it; a test checks it).
 ENCODINGS: dict[str, Callable[[th.Tensor, float, float], th.Tensor]] = {
     "thesis": encode_thesis,
     "scaled": encode_scaled,
@@ -148,6 +149,38 @@ class LstmCollisionPolicy(BasePolicy):
                 chunk = th.as_tensor(events[start : start + batch_size], device=self.device)
                 out[start : start + batch_size] = th.sigmoid(self(chunk)).cpu().numpy()
         return out
+
+    def numpy_classifier(self) -> Callable[[np.ndarray], np.ndarray]:
+        """A NumPy copy of the current classifier: ``f(events) -> probabilities``, the same function as
+        :meth:`predict_collision` without torch's per-call cost, for one event at a time while flying.
+        It is a snapshot: take a new one after each training."""
+
+        def array(t: th.Tensor) -> np.ndarray:
+            return t.detach().cpu().double().numpy()
+
+        # Every encoding is linear in the event, so encoding and input weights fold into one matrix per step.
+        basis = th.eye(self.event_size, dtype=th.float64)
+        encoded = self._encode(basis, self.max_reading, self.max_speed).numpy()  # (event_size, time, features)
+        w_ih, w_hh = array(self.lstm.weight_ih_l0), array(self.lstm.weight_hh_l0)
+        w_in = [encoded[:, t, :] @ w_ih.T for t in range(encoded.shape[1])]
+        bias = array(self.lstm.bias_ih_l0 + self.lstm.bias_hh_l0)
+        w_out, b_out = array(self.head.weight)[0], float(array(self.head.bias)[0])
+        n = self.hidden_size
+
+        def sigmoid(x: np.ndarray) -> np.ndarray:
+            return 1.0 / (1.0 + np.exp(-x))
+
+        def classify(events: np.ndarray) -> np.ndarray:
+            events = np.asarray(events, dtype=np.float64)
+            h = np.zeros((len(events), n))
+            c = np.zeros((len(events), n))
+            for w in w_in:
+                gates = events @ w + h @ w_hh.T + bias  # PyTorch's gate order: input, forget, cell, output
+                c = sigmoid(gates[:, n : 2 * n]) * c + sigmoid(gates[:, :n]) * np.tanh(gates[:, 2 * n : 3 * n])
+                h = sigmoid(gates[:, 3 * n :]) * np.tanh(c)
+            return sigmoid(h @ w_out + b_out)
+
+        return classify
 
     def actions_for(self, danger: th.Tensor, deterministic: bool) -> th.Tensor:
         """Forward when safe, else rotate; at random (the thesis's flight) unless deterministic."""
