@@ -1,0 +1,54 @@
+import numpy as np
+import pytest
+
+import envs
+from sb3_adverse.evaluation import confusion, evaluate_event_classifier, evaluate_flights
+
+
+class FixedClassifier:
+    """Answers from a table; stands in for a policy in the audit."""
+
+    threshold = 0.5
+    window = 3
+
+    def __init__(self, answer):
+        env = envs.UavGridEnv()
+        self.observation_space = env.observation_space
+        self.answer = answer
+
+    def predict_collision(self, events):
+        return self.answer(events).astype(np.float32)
+
+
+def test_perfect_and_blind_classifiers():
+    cube, labels = envs.event_space()
+    truth = dict(zip(map(tuple, cube.tolist()), labels.tolist()))
+    perfect = FixedClassifier(lambda ev: np.array([truth[tuple(e)] for e in ev.tolist()]))
+    m = evaluate_event_classifier(perfect)
+    assert (m.tp, m.fp, m.fn, m.tn, m.misclassified, m.accuracy) == (2400, 0, 0, 21600, 0, 1.0)
+    blind = evaluate_event_classifier(FixedClassifier(lambda ev: np.zeros(len(ev))))
+    assert (blind.tp, blind.fn, blind.tn, blind.precision, blind.recall) == (0, 2400, 21600, 0.0, 0.0)
+    assert blind.accuracy == pytest.approx(0.9)
+
+
+def test_confusion_counts():
+    m = confusion([1, 1, 0, 0, 1], [1, 0, 1, 0, 1])
+    assert (m.tp, m.fp, m.fn, m.tn) == (2, 1, 1, 1)
+    assert m.precision == pytest.approx(2 / 3) and m.recall == pytest.approx(2 / 3) and m.accuracy == 0.6
+
+
+class Constant:
+    def __init__(self, action):
+        self.action = action
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.array(self.action), state
+
+
+def test_flights_count_collisions_and_forward_moves():
+    spinning = evaluate_flights(Constant(1), [1, 2], steps=100)
+    assert (spinning.steps, spinning.collisions, spinning.forward, spinning.forward_fraction) == (200, 0, 0, 0.0)
+    reckless = evaluate_flights(Constant(0), [1, 2], steps=100)
+    assert reckless.forward_fraction == 1.0 and reckless.collisions > 0
+    assert reckless.collisions_per_1000_steps == 1000 * reckless.collisions / 200
+    assert evaluate_flights(Constant(0), [1, 2], steps=100) == reckless

@@ -1,0 +1,73 @@
+import numpy as np
+import pytest
+import torch as th
+
+import envs
+from sb3_adverse import ENCODINGS, LstmCollisionPolicy
+
+
+def policy(encoding="pair", **kwargs):
+    env = envs.UavGridEnv(**kwargs)
+    return LstmCollisionPolicy(env.observation_space, env.action_space, lambda _: 1e-3, input_encoding=encoding)
+
+
+@pytest.mark.parametrize("encoding", sorted(ENCODINGS))
+def test_encodings_are_linear_and_shaped(encoding):
+    events = th.tensor([[1.0, 5.0, 20.0, 3.0], [2.0, 2.0, 7.0, 1.0]])
+    x = ENCODINGS[encoding](events, 20.0, 3.0)
+    assert x.ndim == 3 and x.shape[0] == 2
+    y = ENCODINGS[encoding](events * 2 + 1, 20.0, 3.0)
+    ones = ENCODINGS[encoding](th.ones_like(events), 20.0, 3.0)
+    assert th.allclose(y, 2 * x + ones)
+
+
+@pytest.mark.parametrize("encoding", sorted(ENCODINGS))
+def test_numpy_snapshot_is_the_same_classifier(encoding):
+    p = policy(encoding)
+    cube, _ = envs.event_space()
+    assert np.abs(p.numpy_classifier()(cube) - p.predict_collision(cube)).max() < 1e-5
+
+
+def test_thesis_encoding_is_raw_cells_one_per_time_step():
+    x = ENCODINGS["thesis"](th.tensor([[3.0, 4.0, 5.0, 2.0]]), 20.0, 3.0)
+    assert x.tolist() == [[[3.0], [4.0], [5.0], [2.0]]]
+
+
+def test_deterministic_actions_follow_the_classifier():
+    p = policy()
+    events = np.array([[1, 1, 1, 3], [20, 20, 20, 1]], dtype=np.float32)
+    danger = p.predict_collision(events) >= p.threshold
+    actions, state = p.predict(events, deterministic=True)
+    assert actions.tolist() == np.where(danger, 2, 0).tolist() and state is None
+
+
+def test_stochastic_actions_rotate_on_danger():
+    p = policy()
+    th.manual_seed(0)
+    with th.no_grad():
+        p.head.bias.fill_(100.0)  # every event is a collision
+    actions, _ = p.predict(np.tile([[5, 5, 5, 1]], (200, 1)).astype(np.float32))
+    assert set(actions.tolist()) == {1, 2}
+    with th.no_grad():
+        p.head.bias.fill_(-100.0)
+    actions, _ = p.predict(np.tile([[5, 5, 5, 1]], (300, 1)).astype(np.float32))
+    assert set(actions.tolist()) == {0, 1, 2}
+
+
+@pytest.mark.parametrize(
+    "kwargs,message",
+    [
+        ({"threshold": 1.0}, "threshold"),
+        ({"input_encoding": "nope"}, "input_encoding"),
+        ({"event_window": 3}, "event_window=3 needs"),
+    ],
+)
+def test_bad_policy_arguments(kwargs, message):
+    env = envs.UavGridEnv()
+    with pytest.raises(ValueError, match=message):
+        LstmCollisionPolicy(env.observation_space, env.action_space, lambda _: 1e-3, **kwargs)
+
+
+def test_predict_collision_checks_the_shape():
+    with pytest.raises(ValueError, match=r"events must have shape \(N, 4\)"):
+        policy().predict_collision(np.zeros((3, 5)))
