@@ -25,7 +25,7 @@ import envs
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--steps", type=int, default=200_000, help="steps per timed run of the single envs")
-parser.add_argument("--batched-steps", type=int, default=2_000_000, help="env steps per timed batched run")
+parser.add_argument("--batched-steps", type=int, default=2_000_000, help="env steps per timed batched run (at most 20k calls)")
 parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 256, 4096], help="batch sizes N")
 parser.add_argument("--repeats", type=int, default=3, help="timed runs per figure; the best is kept")
 parser.add_argument("--seed", type=int, default=0)
@@ -54,7 +54,7 @@ def time_batched(n: int, total_steps: int, repeats: int, seed: int, read_infos: 
     vec = envs.UavGridVecEnv(n, speed_control=True)
     vec.seed(seed)
     vec.reset()
-    calls = max(total_steps // n, 10)
+    calls = max(min(total_steps // n, 20_000), 10)  # small N: 20k calls are plenty
     actions = np.random.default_rng(seed).integers(0, vec.action_space.n, size=(calls, n))
     best = 0.0
     for _ in range(repeats):

@@ -238,9 +238,19 @@ class UavGridVecEnv(VecEnv):
         height, width = self._shape
         index = ((self._env_offset[done] + config.start_heading) * height + self._row[done]) * width + self._col[done]
         self._window[done] = self._flat_table[index][:, None]
-        for i in done.tolist():
-            self._trails[i] = [(int(self._row[i]), int(self._col[i]))]
-            self.reset_infos[i] = self._info(i, False)
+        if self._render_mode is not None:
+            for i in done.tolist():
+                self._trails[i] = [(int(self._row[i]), int(self._col[i]))]
+        columns = (self._window[done, -1].astype(np.int64), self._row[done], self._col[done], self._speed[done])
+        for i, distance, row, col, speed in zip(done.tolist(), *(c.tolist() for c in columns)):
+            self.reset_infos[i] = {
+                "collision": False,
+                "distance": distance,
+                "position": (row, col),
+                "heading": config.start_heading,
+                "speed": speed,
+                "movements": 0,
+            }
 
     def close(self) -> None:
         pass
