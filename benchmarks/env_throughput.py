@@ -25,7 +25,7 @@ import envs
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--steps", type=int, default=200_000, help="steps per timed run of the single envs")
-parser.add_argument("--batched-steps", type=int, default=2_000_000, help="env steps per timed batched run (at most 20k calls)")
+parser.add_argument("--batched-steps", type=int, default=2_000_000, help="env steps per batched run (<= 20k calls)")
 parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 256, 4096], help="batch sizes N")
 parser.add_argument("--repeats", type=int, default=3, help="timed runs per figure; the best is kept")
 parser.add_argument("--seed", type=int, default=0)

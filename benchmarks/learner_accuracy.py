@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
+from stable_baselines3.common.vec_env import VecMonitor
 
 import envs
 from sb3_adverse import THESIS_HYPERPARAMS, AdverseEventLearner, EventClassifierEvalCallback
@@ -32,6 +33,7 @@ parser.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
 parser.add_argument("--settings", nargs="+", choices=["default", "thesis"], default=["default", "thesis"])
 parser.add_argument("--events", type=int, default=50, help="collision events to learn per run")
 parser.add_argument("--timesteps", type=int, default=5_000_000, help="env step budget per run")
+parser.add_argument("--n-envs", type=int, default=1, help="1: one UavGridEnv; more: a UavGridVecEnv of that size")
 parser.add_argument("--cpu", type=int, default=0, help="pin to this core (-1: do not pin)")
 parser.add_argument("--out", type=Path, default=Path("results/learner_accuracy.json"))
 parser.add_argument("--tensorboard-log", default="runs/learner_accuracy")
@@ -41,13 +43,16 @@ SETTINGS = {"default": {}, "thesis": THESIS_HYPERPARAMS}
 
 def run(settings: str, seed: int, args: argparse.Namespace) -> dict:
     hyperparams = {**SETTINGS[settings], "max_collision_events": args.events}
-    env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True)
+    if args.n_envs == 1:
+        env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True)
+    else:
+        env = VecMonitor(envs.UavGridVecEnv(args.n_envs, grid=envs.DEFAULT_MAP, speed_control=True))
     model = AdverseEventLearner(
         "LstmCollisionPolicy", env, seed=seed, tensorboard_log=args.tensorboard_log, **hyperparams
     )
     audit = EventClassifierEvalCallback()
     start = time.perf_counter()
-    model.learn(args.timesteps, callback=audit, tb_log_name=f"{settings}_seed{seed}")
+    model.learn(args.timesteps, callback=audit, tb_log_name=f"{settings}_seed{seed}_envs{args.n_envs}")
     wall = time.perf_counter() - start - audit.audit_seconds
     history = audit.history
     by_event = {row["collision_events"]: row for row in history}
