@@ -182,8 +182,7 @@ class AdverseEventLearner(BaseAlgorithm):
     def _excluded_save_params(self) -> list[str]:
         return [
             *super()._excluded_save_params(),
-            "_known_danger",
-            "_unknown_danger",
+            "_verdicts",
             "_classify",
             "_episodes",
             "_warmup",
@@ -195,12 +194,15 @@ class AdverseEventLearner(BaseAlgorithm):
         ]
 
     def _reset_prediction_cache(self) -> None:
-        # The classifier only changes in training, so its verdicts are computed once per event and phase.
-        self._known_danger = np.full(max(len(self.memory), 1024), -1, dtype=np.int8)
-        self._unknown_danger: dict[tuple[int, ...], bool] = {}
+        # The classifier only changes in training, so each event's verdict is computed once per phase.
         self._classify = self.policy.numpy_classifier()
-        if self.memory is not None and len(self.memory) > 0 and self.num_collision_events > 0:
-            self._known_danger[: len(self.memory)] = self.policy.predict_collision(self.memory.events) >= self.threshold
+        self._verdicts: dict[tuple[int, ...], bool] = {}
+        if len(self.memory) and self.num_collision_events > 0:
+            self._add_verdicts([tuple(event) for event in self.memory.events.tolist()])
+
+    def _add_verdicts(self, keys: list[tuple[int, ...]]) -> None:
+        danger = self._classify(np.asarray(keys)) >= self.threshold
+        self._verdicts.update(zip(keys, danger.tolist()))
 
     @property
     def threshold(self) -> float:
@@ -226,24 +228,6 @@ class AdverseEventLearner(BaseAlgorithm):
         max_speed = int(self.observation_space.high[-1])
         return int((self._episodes[env] - 1) % max_speed) + 1
 
-    def _is_danger(self, key: tuple[int, ...], index: int) -> bool:
-        """The classifier's verdict on an event, cached until the next training."""
-        if self.num_collision_events == 0:
-            return False  # an untrained classifier has no opinion yet
-        if index < 0:
-            if key not in self._unknown_danger:
-                p = self._classify(np.asarray([key]))[0]
-                self._unknown_danger[key] = bool(p >= self.threshold)
-            return self._unknown_danger[key]
-        if index >= len(self._known_danger):
-            grown = np.full(2 * index + 1, -1, dtype=np.int8)
-            grown[: len(self._known_danger)] = self._known_danger
-            self._known_danger = grown
-        if self._known_danger[index] < 0:
-            p = self._classify(self.memory.events[index : index + 1])[0]
-            self._known_danger[index] = p >= self.threshold
-        return bool(self._known_danger[index])
-
     def _random_movement(self) -> int:
         u = self._rng.random()
         probs = self._cumulative_probs
@@ -252,32 +236,31 @@ class AdverseEventLearner(BaseAlgorithm):
     def _choose_actions(self, obs: np.ndarray, events: np.ndarray) -> tuple[np.ndarray, list[tuple[int, tuple]]]:
         """Algorithm 3 for every env; returns the actions and the unknown events being flown forward."""
         actions = np.empty(len(obs), dtype=np.int64)
-        flown: list[tuple[int, tuple]] = []
-        memory = self.memory
+        active: list[int] = []
         for i in range(len(obs)):
             if self._warmup[i] > 0:
                 self._warmup[i] -= 1
                 actions[i] = RIGHT
-                continue
-            if self.speed_schedule and self._speed_actions:
-                target, speed = self._target_speed(i), int(obs[i, -1])
-                if speed != target:
-                    actions[i] = FASTER if speed < target else SLOWER
-                    continue
-            key = tuple(events[i].astype(np.int64).tolist())
-            index = memory.index(key)
-            if index < 0:
-                skip = (
-                    self.test_predicted_collisions < 1.0
-                    and self._is_danger(key, index)
-                    and self._rng.random() >= self.test_predicted_collisions
-                )
-                if not skip:
-                    actions[i] = FORWARD
-                    flown.append((i, key))
-                    continue
-                actions[i] = LEFT if self._rng.random() < 0.5 else RIGHT
-            elif self._is_danger(key, index):
+            elif self.speed_schedule and self._speed_actions and int(obs[i, -1]) != self._target_speed(i):
+                actions[i] = FASTER if int(obs[i, -1]) < self._target_speed(i) else SLOWER
+            else:
+                active.append(i)
+        keys = [tuple(event) for event in events[active].astype(np.int64).tolist()]
+        known = [key in self.memory for key in keys]
+        cautious = self.test_predicted_collisions < 1.0
+        trained = self.num_collision_events > 0  # an untrained classifier has no opinion yet
+        if trained:
+            # One batched call for every verdict this step needs (known events, and unknown ones when cautious).
+            missing = [k for k, is_known in zip(keys, known) if (is_known or cautious) and k not in self._verdicts]
+            if missing:
+                self._add_verdicts(list(dict.fromkeys(missing)))
+        flown: list[tuple[int, tuple]] = []
+        for i, key, is_known in zip(active, keys, known):
+            danger = trained and (is_known or cautious) and self._verdicts[key]
+            if not is_known and not (danger and self._rng.random() >= self.test_predicted_collisions):
+                actions[i] = FORWARD
+                flown.append((i, key))
+            elif danger:
                 actions[i] = LEFT if self._rng.random() < 0.5 else RIGHT
             else:
                 actions[i] = self._random_movement()
