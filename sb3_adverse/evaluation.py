@@ -169,3 +169,37 @@ def env_kwargs_for(model) -> dict[str, Any]:
     if policy.action_space.n >= 5:
         kwargs["speed_control"] = True
     return kwargs
+
+
+@dataclass(frozen=True)
+class PolicyAudit:
+    """What a policy's greedy action does on every event of the cube."""
+
+    unsafe_forward: int  # collision events it would fly into
+    over_cautious: int  # safe events it refuses to fly
+    collision_events: int
+    safe_events: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def audit_policy_actions(model, events: np.ndarray | None = None, labels: np.ndarray | None = None) -> PolicyAudit:
+    """
+    Give every event of the cube to any SB3 model as a ``window`` observation and read its greedy action: how
+    many of the collision events it would fly into, and how many safe events it would not fly.
+
+    :param model: anything with SB3's ``predict`` whose observations are events ``(x1, ..., x_window, speed)``.
+    :param events: events and ``labels`` to use instead of the thesis's cube.
+    """
+    if events is None:
+        events, labels = event_space()
+    actions, _ = model.predict(events.astype(np.float32), deterministic=True)
+    forward = np.asarray(actions).reshape(-1) == 0
+    labels = np.asarray(labels, dtype=bool)
+    return PolicyAudit(
+        unsafe_forward=int((forward & labels).sum()),
+        over_cautious=int((~forward & ~labels).sum()),
+        collision_events=int(labels.sum()),
+        safe_events=int((~labels).sum()),
+    )
