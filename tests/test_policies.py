@@ -14,10 +14,10 @@ def policy(encoding="pair", **kwargs):
 @pytest.mark.parametrize("encoding", sorted(ENCODINGS))
 def test_encodings_are_linear_and_shaped(encoding):
     events = th.tensor([[1.0, 5.0, 20.0, 3.0], [2.0, 2.0, 7.0, 1.0]])
-    x = ENCODINGS[encoding](events, 20.0, 3.0)
+    x = ENCODINGS[encoding](events)
     assert x.ndim == 3 and x.shape[0] == 2
-    y = ENCODINGS[encoding](events * 2 + 1, 20.0, 3.0)
-    ones = ENCODINGS[encoding](th.ones_like(events), 20.0, 3.0)
+    y = ENCODINGS[encoding](events * 2 + 1)
+    ones = ENCODINGS[encoding](th.ones_like(events))
     assert th.allclose(y, 2 * x + ones)
 
 
@@ -29,8 +29,10 @@ def test_numpy_snapshot_is_the_same_classifier(encoding):
 
 
 def test_thesis_encoding_is_raw_cells_one_per_time_step():
-    x = ENCODINGS["thesis"](th.tensor([[3.0, 4.0, 5.0, 2.0]]), 20.0, 3.0)
+    x = ENCODINGS["thesis"](th.tensor([[3.0, 4.0, 5.0, 2.0]]))
     assert x.tolist() == [[[3.0], [4.0], [5.0], [2.0]]]
+    pair = ENCODINGS["pair"](th.tensor([[3.0, 4.0, 5.0, 2.0]]))
+    assert pair.tolist() == [[[3.0, 2.0], [4.0, 2.0], [5.0, 2.0]]]
 
 
 def test_deterministic_actions_follow_the_classifier():

@@ -39,7 +39,7 @@ THESIS_HYPERPARAMS: dict[str, Any] = {
     "class_weight": None,
     "test_predicted_collisions": 1.0,
     "max_collision_events": 100,
-    "policy_kwargs": {"hidden_size": 10, "input_encoding": "thesis", "threshold": 0.5},
+    "policy_kwargs": {"hidden_size": 10, "input_encoding": "thesis", "input_scale": 1.0, "threshold": 0.5},
 }
 
 

@@ -15,44 +15,35 @@ from torch import nn
 FORWARD, LEFT, RIGHT = 0, 1, 2
 
 
-def encode_thesis(events: th.Tensor, max_reading: float, max_speed: float) -> th.Tensor:
-    """Section 4.3: ``window + 1`` scalar time steps ``(x1, ..., xs)`` in raw cells."""
+def encode_thesis(events: th.Tensor) -> th.Tensor:
+    """Section 4.3: ``window + 1`` scalar time steps ``(x1, ..., x_window, xs)``."""
     return events[..., None]
 
 
-def encode_scaled(events: th.Tensor, max_reading: float, max_speed: float) -> th.Tensor:
-    """The thesis's time steps, divided by the sensor range so that the LSTM's gates do not saturate."""
-    return events[..., None] / max_reading
-
-
-def encode_channels(events: th.Tensor, max_reading: float, max_speed: float) -> th.Tensor:
-    """The thesis's ``window + 1`` time steps, with readings and speed in separate input channels.
-
-    Both are in cells (divided by the sensor range), but on their own weights, so the LSTM need not tell a
-    reading from a speed by its position in time.
-    """
+def encode_channels(events: th.Tensor) -> th.Tensor:
+    """The thesis's ``window + 1`` time steps with readings and speed in separate input channels, so the LSTM
+    need not tell a reading from a speed by its position in time."""
     x = th.zeros((*events.shape, 2), dtype=events.dtype, device=events.device)
-    x[..., :-1, 0] = events[..., :-1] / max_reading
-    x[..., -1, 1] = events[..., -1] / max_reading
+    x[..., :-1, 0] = events[..., :-1]
+    x[..., -1, 1] = events[..., -1]
     return x
 
 
-def encode_pair(events: th.Tensor, max_reading: float, max_speed: float) -> th.Tensor:
-    """``window`` time steps, each ``(reading, speed)`` in cells divided by the sensor range."""
-    readings = events[..., :-1] / max_reading
-    speed = (events[..., -1:] / max_reading).expand_as(readings)
-    return th.stack([readings, speed], dim=-1)
+def encode_pair(events: th.Tensor) -> th.Tensor:
+    """``window`` time steps, each ``(reading, speed)``: the speed goes with every reading."""
+    readings = events[..., :-1]
+    return th.stack([readings, events[..., -1:].expand_as(readings)], dim=-1)
 
 
-#: Input encodings by name: each maps raw events ``(batch, window + 1)`` to LSTM input ``(batch, time, features)``,
-#: linearly (``LstmCollisionPolicy.numpy_classifier`` relies on it; a test checks it).
-ENCODINGS: dict[str, Callable[[th.Tensor, float, float], th.Tensor]] = {
+#: Input encodings by name: each maps raw events ``(batch, window + 1)`` to LSTM input ``(batch, time, features)``
+#: in cells, linearly (``LstmCollisionPolicy.numpy_classifier`` relies on it; a test checks it). The policy
+#: multiplies the result by ``input_scale``.
+ENCODINGS: dict[str, Callable[[th.Tensor], th.Tensor]] = {
     "thesis": encode_thesis,
-    "scaled": encode_scaled,
     "channels": encode_channels,
     "pair": encode_pair,
 }
-_FEATURES = {"thesis": 1, "scaled": 1, "channels": 2, "pair": 2}
+_FEATURES = {"thesis": 1, "channels": 2, "pair": 2}
 
 
 class LstmCollisionPolicy(BasePolicy):
@@ -71,6 +62,7 @@ class LstmCollisionPolicy(BasePolicy):
     :param lr_schedule: learning rate schedule of the optimizer.
     :param hidden_size: LSTM hidden units (10 in the thesis).
     :param input_encoding: one of :data:`ENCODINGS` (``"thesis"`` is section 4.3's scalar time steps).
+    :param input_scale: the encoded cells are multiplied by this (1.0 in the thesis: raw cells).
     :param threshold: collision probability from which the event counts as a collision (0.5 in the thesis).
     :param event_window: readings per event when the observation is a single reading; ``None`` when the
         observation already is the event.
@@ -85,6 +77,7 @@ class LstmCollisionPolicy(BasePolicy):
         lr_schedule: Schedule,
         hidden_size: int = 10,
         input_encoding: str = "pair",
+        input_scale: float = 2.0,
         threshold: float = 0.5,
         event_window: int | None = None,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
@@ -108,12 +101,11 @@ class LstmCollisionPolicy(BasePolicy):
             )
         self.hidden_size = hidden_size
         self.input_encoding = input_encoding
+        self.input_scale = float(input_scale)
         self.threshold = threshold
         self.event_window = event_window
         self.window = event_window if event_window is not None else obs_size - 1
         self.event_size = self.window + 1
-        self.max_reading = float(observation_space.high[0])
-        self.max_speed = float(observation_space.high[-1])
         self._encode = ENCODINGS[input_encoding]
         self.lstm = nn.LSTM(_FEATURES[input_encoding], hidden_size, batch_first=True)
         self.head = nn.Linear(hidden_size, 1)
@@ -124,6 +116,7 @@ class LstmCollisionPolicy(BasePolicy):
         data.update(
             hidden_size=self.hidden_size,
             input_encoding=self.input_encoding,
+            input_scale=self.input_scale,
             threshold=self.threshold,
             event_window=self.event_window,
             lr_schedule=self._dummy_schedule,
@@ -134,7 +127,7 @@ class LstmCollisionPolicy(BasePolicy):
 
     def forward(self, events: th.Tensor) -> th.Tensor:
         """Collision logits ``(batch,)`` of raw events ``(batch, window + 1)``."""
-        out, _ = self.lstm(self._encode(events.float(), self.max_reading, self.max_speed))
+        out, _ = self.lstm(self._encode(events.float()) * self.input_scale)
         return self.head(out[:, -1]).squeeze(-1)
 
     def predict_collision(self, events: np.ndarray, batch_size: int = 8192) -> np.ndarray:
@@ -160,7 +153,7 @@ class LstmCollisionPolicy(BasePolicy):
 
         # Every encoding is linear in the event, so encoding and input weights fold into one matrix per step.
         basis = th.eye(self.event_size, dtype=th.float64)
-        encoded = self._encode(basis, self.max_reading, self.max_speed).numpy()  # (event_size, time, features)
+        encoded = (self._encode(basis) * self.input_scale).numpy()  # (event_size, time, features)
         w_ih, w_hh = array(self.lstm.weight_ih_l0), array(self.lstm.weight_hh_l0)
         w_in = [encoded[:, t, :] @ w_ih.T for t in range(encoded.shape[1])]
         bias = array(self.lstm.bias_ih_l0 + self.lstm.bias_hh_l0)
