@@ -30,7 +30,7 @@ from sb3_adverse import THESIS_HYPERPARAMS, AdverseEventLearner, EventClassifier
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
-parser.add_argument("--settings", nargs="+", choices=["default", "thesis"], default=["default", "thesis"])
+parser.add_argument("--settings", nargs="+", default=["default", "thesis"], help="names from SETTINGS below")
 parser.add_argument("--events", type=int, default=50, help="collision events to learn per run")
 parser.add_argument("--timesteps", type=int, default=5_000_000, help="env step budget per run")
 parser.add_argument("--n-envs", type=int, default=1, help="1: one UavGridEnv; more: a UavGridVecEnv of that size")
@@ -38,10 +38,21 @@ parser.add_argument("--cpu", type=int, default=0, help="pin to this core (-1: do
 parser.add_argument("--out", type=Path, default=Path("results/learner_accuracy.json"))
 parser.add_argument("--tensorboard-log", default="runs/learner_accuracy")
 
-SETTINGS = {"default": {}, "thesis": THESIS_HYPERPARAMS}
+# The defaults, the thesis, and the defaults with one difference from the thesis undone (the README's table).
+SETTINGS = {
+    "default": {},
+    "thesis": THESIS_HYPERPARAMS,
+    "default-thesis_encoding": {"policy_kwargs": {"input_encoding": "thesis", "input_scale": 1.0}},
+    "default-unscaled_pair": {"policy_kwargs": {"input_scale": 1.0}},
+    "default-lr_1e-3": {"learning_rate": 1e-3},
+    "default-no_class_weight": {"class_weight": None},
+    "default-fly_every_unknown": {"test_predicted_collisions": 1.0},
+}
 
 
 def run(settings: str, seed: int, args: argparse.Namespace) -> dict:
+    if settings not in SETTINGS:
+        raise SystemExit(f"--settings: {settings!r} is not one of {sorted(SETTINGS)}")
     hyperparams = {**SETTINGS[settings], "max_collision_events": args.events}
     if args.n_envs == 1:
         env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True)
@@ -86,7 +97,7 @@ def main() -> None:
     th.set_num_threads(1)
     results = []
     header = (
-        f"{'settings':8s} {'seed':>4s} {'first 0':>7s} {'mis@30':>6s} {'mis@50':>6s} {'best acc (event)':>17s} "
+        f"{'settings':26s} {'seed':>4s} {'first 0':>7s} {'mis@30':>6s} {'mis@50':>6s} {'best acc (event)':>17s} "
         f"{'memory':>6s} {'steps':>7s} {'wall s':>6s} {'train s':>7s} {'gather st/s':>11s}"
     )
     print(header)
@@ -97,7 +108,7 @@ def main() -> None:
             first = "-" if r["first_perfect_event"] is None else str(r["first_perfect_event"])
             at_30, at_50 = str(r["misclassified_at_30"]), str(r["misclassified_at_50"])
             print(
-                f"{settings:8s} {seed:4d} {first:>7s} {at_30:>6s} {at_50:>6s} "
+                f"{settings:26s} {seed:4d} {first:>7s} {at_30:>6s} {at_50:>6s} "
                 f"{r['best_accuracy']:>10.4%} ({r['best_accuracy_event']:3d}) {r['memory_size']:6d} "
                 f"{r['timesteps']:7d} {r['wall_s']:6.1f} {r['train_s']:7.1f} {r['gathering_steps_per_s']:11,.0f}",
                 flush=True,

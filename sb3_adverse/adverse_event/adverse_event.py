@@ -62,6 +62,13 @@ class AdverseEventLearner(BaseAlgorithm):
     Actions follow ``UavGridEnv``: 0 forward, 1 left, 2 right, and 3 faster / 4 slower when present.
     One env step of one env is one timestep (a movement, in the thesis's words).
 
+    ``AdverseEventLearner("LstmCollisionPolicy", env, **THESIS_HYPERPARAMS)`` is the thesis exactly. The defaults
+    differ in four places, each measured (``benchmarks/learner_accuracy.py``, figures in the README): the input
+    is the ``"pair"`` encoding in cells times 2 instead of four scalar time steps in raw cells; the learning
+    rate is 0.01 instead of 0.001; the loss weights collision events by ``n_safe / n_collisions``; and an
+    unknown event the classifier already calls a collision is flown with probability 0.1 instead of always.
+    Together they take the cube from about 98.9 % to 100 % within 30 collision events.
+
     :param policy: the policy model (``"LstmCollisionPolicy"``).
     :param env: the environment (a Gymnasium env, its registered id, or a VecEnv of any size).
     :param learning_rate: learning rate of the classifier's optimizer; a constant or a schedule.
@@ -224,9 +231,9 @@ class AdverseEventLearner(BaseAlgorithm):
         self._episodes[envs] += 1
         self._event_state_reset[envs] = True
 
-    def _target_speed(self, env: int) -> int:
-        max_speed = int(self.observation_space.high[-1])
-        return int((self._episodes[env] - 1) % max_speed) + 1
+    def _target_speeds(self) -> np.ndarray:
+        """Each env's speed for this run: 1, 2, ..., max_speed, 1, ... by episode."""
+        return (self._episodes - 1) % int(self.observation_space.high[-1]) + 1
 
     def _random_movement(self) -> int:
         u = self._rng.random()
@@ -236,15 +243,16 @@ class AdverseEventLearner(BaseAlgorithm):
     def _choose_actions(self, obs: np.ndarray, events: np.ndarray) -> tuple[np.ndarray, list[tuple[int, tuple]]]:
         """Algorithm 3 for every env; returns the actions and the unknown events being flown forward."""
         actions = np.empty(len(obs), dtype=np.int64)
-        active: list[int] = []
-        for i in range(len(obs)):
-            if self._warmup[i] > 0:
-                self._warmup[i] -= 1
-                actions[i] = RIGHT
-            elif self.speed_schedule and self._speed_actions and int(obs[i, -1]) != self._target_speed(i):
-                actions[i] = FASTER if int(obs[i, -1]) < self._target_speed(i) else SLOWER
-            else:
-                active.append(i)
+        warmup = self._warmup > 0
+        actions[warmup] = RIGHT
+        self._warmup[warmup] -= 1
+        busy = warmup
+        if self.speed_schedule and self._speed_actions:
+            speed, target = obs[:, -1].astype(np.int64), self._target_speeds()
+            adjust = ~warmup & (speed != target)
+            actions[adjust] = np.where(speed[adjust] < target[adjust], FASTER, SLOWER)
+            busy = warmup | adjust
+        active = np.flatnonzero(~busy).tolist()
         keys = [tuple(event) for event in events[active].astype(np.int64).tolist()]
         known = [key in self.memory for key in keys]
         cautious = self.test_predicted_collisions < 1.0

@@ -44,6 +44,8 @@ class EventMemory:
         return int(self.labels.sum())
 
     def key(self, event) -> tuple[int, ...]:
+        if type(event) is tuple and len(event) == self.event_size:
+            return event  # already a key (the learner's hot path)
         key = tuple(int(v) for v in event)
         if len(key) != self.event_size:
             raise ValueError(f"event must have {self.event_size} values, got {len(key)}")

@@ -160,18 +160,18 @@ class LstmCollisionPolicy(BasePolicy):
         w_out, b_out = array(self.head.weight)[0], float(array(self.head.bias)[0])
         n = self.hidden_size
 
-        def sigmoid(x: np.ndarray) -> np.ndarray:
-            return 1.0 / (1.0 + np.exp(-x))
+        w_hh_t = np.ascontiguousarray(w_hh.T)
 
         def classify(events: np.ndarray) -> np.ndarray:
             events = np.asarray(events, dtype=np.float64)
             h = np.zeros((len(events), n))
             c = np.zeros((len(events), n))
             for w in w_in:
-                gates = events @ w + h @ w_hh.T + bias  # PyTorch's gate order: input, forget, cell, output
-                c = sigmoid(gates[:, n : 2 * n]) * c + sigmoid(gates[:, :n]) * np.tanh(gates[:, 2 * n : 3 * n])
-                h = sigmoid(gates[:, 3 * n :]) * np.tanh(c)
-            return sigmoid(h @ w_out + b_out)
+                gates = events @ w + h @ w_hh_t + bias  # PyTorch's gate order: input, forget, cell, output
+                sig = 1.0 / (1.0 + np.exp(-gates))
+                c = sig[:, n : 2 * n] * c + sig[:, :n] * np.tanh(gates[:, 2 * n : 3 * n])
+                h = sig[:, 3 * n :] * np.tanh(c)
+            return 1.0 / (1.0 + np.exp(-(h @ w_out + b_out)))
 
         return classify
 
