@@ -119,8 +119,9 @@ def evaluate(args: argparse.Namespace) -> int:
     except ValueError as error:
         raise SystemExit(str(error)) from None
     metrics = evaluate_event_classifier(model)
-    seeds = list(range(args.map_seed, args.map_seed + args.maps))
-    flights = evaluate_flights(model, seeds, steps=args.steps, seed=args.seed, env_kwargs=env_kwargs_for(model))
+    flights = evaluate_flights(
+        model, args.maps, args.map_seed, steps=args.steps, seed=args.seed, env_kwargs=env_kwargs_for(model)
+    )
     print(f"{path}: {model.num_collision_events} collision events learned, memory {model.memory}")
     print_table(
         [
@@ -129,7 +130,7 @@ def evaluate(args: argparse.Namespace) -> int:
             ("accuracy", f"{metrics.accuracy:.4%} ({metrics.misclassified} of {metrics.total} misclassified)"),
             (
                 f"flights on {args.maps} unseen maps",
-                f"{flights.steps} steps from random starts (map seeds {seeds[0]}..{seeds[-1]})",
+                f"{flights.steps} steps from random starts (map seeds from {args.map_seed})",
             ),
             ("collisions per 1000 steps", f"{flights.collisions_per_1000_steps:.2f}"),
             ("forward fraction", f"{flights.forward_fraction:.3f}"),

@@ -114,49 +114,49 @@ class FlightStats:
 
 def evaluate_flights(
     model,
-    map_seeds: list[int],
+    n_maps: int = 10,
+    map_seed: int = 10_000,
     steps: int = 1000,
     seed: int = 0,
     deterministic: bool = True,
     env_kwargs: dict[str, Any] | None = None,
 ) -> FlightStats:
     """
-    Fly a model on maps it has not seen, from random starts: one flight of ``steps`` steps per map, with a
-    collision ending the episode and the flight going on from a new random start.
+    Fly a model on random maps it has not seen, all at once in a :class:`envs.UavGridVecEnv`: one flight of
+    ``steps`` steps per map, each from a random free cell, heading and speed. A collision ends the episode and
+    the flight goes on from the map's centre.
 
     :param model: anything with SB3's ``predict(obs, state, episode_start, deterministic)``.
-    :param map_seeds: one random map per seed (``UavGridEnv(map_seed=...)``).
+    :param n_maps: number of maps; map ``i`` is drawn from seed ``map_seed + i``.
+    :param map_seed: seed of the first map.
     :param steps: steps per flight.
-    :param seed: seed of the random starts (cell, heading, speed).
+    :param seed: seed of the random starts.
     :param deterministic: passed to ``predict``.
     :param env_kwargs: further ``UavGridEnv`` arguments; they must give the spaces the model was trained on.
     """
-    from envs import UavGridEnv
+    from envs import UavGridVecEnv
 
     rng = np.random.default_rng(seed)
-    collisions = forward = total = 0
-    for map_seed in map_seeds:
-        env = UavGridEnv(map_seed=map_seed, **(env_kwargs or {}))
-        free = np.argwhere(~env.grid)
-
-        def random_start(free: np.ndarray = free, max_speed: int = env.config.max_speed) -> dict[str, Any]:
-            row, col = free[rng.integers(len(free))]
-            speed = int(rng.integers(1, max_speed + 1))
-            return {"start": (int(row), int(col)), "heading": int(rng.integers(8)), "speed": speed}
-
-        obs, _ = env.reset(seed=map_seed, options=random_start())
-        state, episode_start = None, np.ones(1, dtype=bool)
-        for _ in range(steps):
-            action, state = model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
-            action = int(action)
-            obs, _, terminated, truncated, info = env.step(action)
-            forward += action == 0
-            collisions += info["collision"]
-            total += 1
-            episode_start = np.array([terminated or truncated])
-            if terminated or truncated:
-                obs, _ = env.reset(options=random_start())
-    return FlightStats(flights=len(map_seeds), steps=total, collisions=collisions, forward=forward)
+    vec = UavGridVecEnv(n_maps, **(env_kwargs or {}))
+    vec.seed(map_seed)
+    vec.reset()  # draws the maps
+    starts = []
+    for grid in vec.get_attr("grid"):
+        row, col = np.argwhere(~grid)[rng.integers(int((~grid).sum()))]
+        heading, speed = int(rng.integers(8)), int(rng.integers(1, vec.config.max_speed + 1))
+        starts.append({"start": (int(row), int(col)), "heading": heading, "speed": speed})
+    vec.set_options(starts)
+    obs = vec.reset()  # the maps are kept; the UAVs go to their starts
+    state, episode_start = None, np.ones(n_maps, dtype=bool)
+    collisions = forward = 0
+    for _ in range(steps):
+        actions, state = model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+        actions = np.asarray(actions).reshape(n_maps)
+        obs, _, dones, infos = vec.step(actions)
+        forward += int((actions == 0).sum())
+        collisions += sum(infos[i]["collision"] for i in np.flatnonzero(dones))
+        episode_start = dones
+    return FlightStats(flights=n_maps, steps=n_maps * steps, collisions=collisions, forward=forward)
 
 
 def env_kwargs_for(model) -> dict[str, Any]:

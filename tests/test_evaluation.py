@@ -42,29 +42,25 @@ class Constant:
         self.action = action
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
-        return np.array(self.action), state
+        return np.full(len(obs), self.action), state
 
 
 def test_flights_count_collisions_and_forward_moves():
-    spinning = evaluate_flights(Constant(1), [1, 2], steps=100)
+    spinning = evaluate_flights(Constant(1), n_maps=2, steps=100)
     assert (spinning.steps, spinning.collisions, spinning.forward, spinning.forward_fraction) == (200, 0, 0, 0.0)
-    reckless = evaluate_flights(Constant(0), [1, 2], steps=100)
+    reckless = evaluate_flights(Constant(0), n_maps=2, steps=100)
     assert reckless.forward_fraction == 1.0 and reckless.collisions > 0
     assert reckless.collisions_per_1000_steps == 1000 * reckless.collisions / 200
-    assert evaluate_flights(Constant(0), [1, 2], steps=100) == reckless
+    assert evaluate_flights(Constant(0), n_maps=2, steps=100) == reckless
 
 
 def test_policy_audit_of_constant_policies():
     from sb3_adverse.evaluation import audit_policy_actions
 
-    class Vectorized(Constant):
-        def predict(self, obs, state=None, episode_start=None, deterministic=True):
-            return np.full(len(obs), self.action), state
-
-    assert audit_policy_actions(Vectorized(0)).as_dict() == {
+    assert audit_policy_actions(Constant(0)).as_dict() == {
         "unsafe_forward": 2400,
         "over_cautious": 0,
         "collision_events": 2400,
         "safe_events": 21600,
     }
-    assert audit_policy_actions(Vectorized(2)).over_cautious == 21600
+    assert audit_policy_actions(Constant(2)).over_cautious == 21600
