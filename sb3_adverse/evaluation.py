@@ -184,17 +184,33 @@ class PolicyAudit:
         return asdict(self)
 
 
-def audit_policy_actions(model, events: np.ndarray | None = None, labels: np.ndarray | None = None) -> PolicyAudit:
+def audit_policy_actions(
+    model,
+    events: np.ndarray | None = None,
+    labels: np.ndarray | None = None,
+    reading_observations: bool = False,
+) -> PolicyAudit:
     """
-    Give every event of the cube to any SB3 model as a ``window`` observation and read its greedy action: how
-    many of the collision events it would fly into, and how many safe events it would not fly.
+    Give every event of the cube to any SB3 model and read its greedy action: how many of the collision events
+    it would fly into, and how many safe events it would not fly.
 
-    :param model: anything with SB3's ``predict`` whose observations are events ``(x1, ..., x_window, speed)``.
+    :param model: anything with SB3's ``predict``; its observations are events ``(x1, ..., x_window, speed)``,
+        or ``(reading, speed)`` with ``reading_observations``.
     :param events: events and ``labels`` to use instead of the thesis's cube.
+    :param reading_observations: for recurrent policies on ``observation="reading"``: each event is given as
+        its readings one after the other from a fresh state, and the action after the newest one is read.
     """
     if events is None:
         events, labels = event_space()
-    actions, _ = model.predict(events.astype(np.float32), deterministic=True)
+    observations = events.astype(np.float32)
+    if reading_observations:
+        state, start = None, np.ones(len(events), dtype=bool)
+        for t in range(events.shape[1] - 1):
+            step = np.stack([observations[:, t], observations[:, -1]], axis=1)
+            actions, state = model.predict(step, state=state, episode_start=start, deterministic=True)
+            start = np.zeros(len(events), dtype=bool)
+    else:
+        actions, _ = model.predict(observations, deterministic=True)
     forward = np.asarray(actions).reshape(-1) == 0
     labels = np.asarray(labels, dtype=bool)
     return PolicyAudit(
