@@ -238,3 +238,8 @@ def test_memory_refuses_a_duplicate():
     buffer = io.BytesIO()
     model.save(buffer)
     assert buffer.getbuffer().nbytes > 0
+
+
+def test_warns_when_the_speed_schedule_has_no_speed_actions():
+    with pytest.warns(UserWarning, match="speed_schedule needs the speed actions"):
+        AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv())

@@ -8,6 +8,7 @@ import pathlib
 import sys
 import tempfile
 import time
+import warnings
 import zipfile
 from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar
@@ -182,6 +183,12 @@ class AdverseEventLearner(BaseAlgorithm):
                 f"{self.policy.event_size}"
             )
         self._speed_actions = isinstance(self.action_space, spaces.Discrete) and self.action_space.n >= 5
+        if self.speed_schedule and not self._speed_actions:
+            warnings.warn(
+                "speed_schedule needs the speed actions 3 faster and 4 slower (UavGridEnv(speed_control=True)); "
+                "without them the learner only meets the speeds the env starts at",
+                stacklevel=2,
+            )
         self._cumulative_probs = np.cumsum(self.random_action_probs)
         self._reset_prediction_cache()
         self._episodes: np.ndarray | None = None
