@@ -80,15 +80,14 @@ def make_model(method: str, env, seed: int, quick: bool):
     from sb3_contrib import QRDQN, RecurrentPPO
     from stable_baselines3 import DQN, PPO
 
-    from sb3_adverse import THESIS_HYPERPARAMS, AdverseEventLearner
+    from sb3_adverse import THESIS_HYPERPARAMS, AdverseEventLearner  # with the thesis's s_max_iter of 100
 
     n_steps = 128 if quick else 1024
     off_policy = {"learning_starts": 200 if quick else 1000, "buffer_size": 50_000, "target_update_interval": 500}
     if method == "adverse":
         return AdverseEventLearner("LstmCollisionPolicy", env, seed=seed)
     if method == "adverse_thesis":
-        hyperparams = {k: v for k, v in THESIS_HYPERPARAMS.items() if k != "max_collision_events"}
-        return AdverseEventLearner("LstmCollisionPolicy", env, seed=seed, **hyperparams)
+        return AdverseEventLearner("LstmCollisionPolicy", env, seed=seed, **THESIS_HYPERPARAMS)
     if method == "dqn":
         return DQN("MlpPolicy", env, seed=seed, exploration_fraction=0.2, **off_policy)
     if method == "qrdqn":
@@ -155,18 +154,25 @@ def run(method: str, seed: int, config: dict[str, Any]) -> dict[str, Any]:
     def count(infos, dones) -> None:
         state["crashes"] += sum(bool(infos[i].get("collision")) for i in np.flatnonzero(dones))
 
+    def fly(policy, env, t: int, deterministic: bool) -> int:
+        """Fly ``policy`` without learning from step ``t`` to the budget, counting crashes and evaluating."""
+        if t >= config["steps"]:
+            return t
+        obs = env.reset()
+        while t < config["steps"]:
+            obs, _, dones, infos = env.step(policy.predict(obs, deterministic=deterministic)[0])
+            count(infos, dones)
+            t += env.num_envs
+            if t >= state["next_eval"]:
+                evaluate(policy, t)
+        return t
+
     if method in ("oracle", "random"):
         policy = Oracle() if method == "oracle" else RandomFlight(seed)
         env = envs.UavGridVecEnv(1, grid=envs.DEFAULT_MAP, **env_kwargs(method))
         env.seed(seed)
-        obs = env.reset()
-        for t in range(config["steps"] + 1):
-            if t >= state["next_eval"]:
-                evaluate(policy, t)
-            if t == config["steps"]:
-                break
-            obs, _, dones, infos = env.step(policy.predict(obs)[0])
-            count(infos, dones)
+        evaluate(policy, 0)
+        fly(policy, env, 0, deterministic=True)
     else:
 
         class Evaluation(BaseCallback):
@@ -176,13 +182,15 @@ def run(method: str, seed: int, config: dict[str, Any]) -> dict[str, Any]:
                     evaluate(self.model, self.num_timesteps)
                 return True
 
-        model = make_model(
-            method, Monitor(envs.UavGridEnv(grid=envs.DEFAULT_MAP, **env_kwargs(method))), seed, config["quick"]
-        )
+        env = Monitor(envs.UavGridEnv(grid=envs.DEFAULT_MAP, **env_kwargs(method)))
+        model = make_model(method, env, seed, config["quick"])
         evaluate(model, 0)
         model.learn(config["steps"], callback=Evaluation())
-        if rows[-1]["timesteps"] < model.num_timesteps:
-            evaluate(model, model.num_timesteps)
+        # The thesis stops learning after s_max_iter collision events; it flies on (its own random flight
+        # with the trained classifier) for the rest of the budget, so every method spends the same steps.
+        end = fly(model, model.get_env(), model.num_timesteps, deterministic=False)
+        if rows[-1]["timesteps"] < end:
+            evaluate(model, end)  # after the last update
     writer.close()
     safe = next(
         (r for r in rows if r["collisions_per_1000_steps"] == 0 and r["forward_fraction"] >= SAFE_FORWARD_FRACTION),
