@@ -24,6 +24,7 @@ import argparse
 import csv
 import multiprocessing
 import os
+import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -46,6 +47,7 @@ parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="paral
 parser.add_argument("--ray", metavar="ADDRESS", help="run the grid as Ray tasks on this cluster (extra [ray])")
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budget, every method")
 parser.add_argument("--out", type=Path, default=Path("results/compare"))
+parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
 
 def env_kwargs(method: str) -> dict[str, Any]:
@@ -340,6 +342,10 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, config: 
 
 def main() -> None:
     args = parser.parse_args()
+    if (args.out / "summary.md").exists() or (args.out / "tensorboard").exists():
+        if not args.overwrite:
+            raise SystemExit(f"--out: {args.out} holds an earlier run; pass --overwrite to replace it")
+        shutil.rmtree(args.out / "tensorboard", ignore_errors=True)
     config = {
         "steps": args.steps,
         "eval_every": args.eval_every,

@@ -13,7 +13,8 @@ METHODS = ["adverse", "adverse_thesis", "dqn", "ppo", "recurrent_ppo", "qrdqn", 
 
 @pytest.mark.slow
 def test_quick_run_of_every_method(tmp_path):
-    subprocess.run([sys.executable, str(SCRIPT), "--quick", "--jobs", "2", "--out", str(tmp_path)], check=True)
+    command = [sys.executable, str(SCRIPT), "--quick", "--jobs", "2", "--out", str(tmp_path)]
+    subprocess.run(command, check=True)
     with open(tmp_path / "summary.csv") as file:
         rows = list(csv.DictReader(file))
     assert [row["method"] for row in rows] == METHODS
@@ -22,6 +23,8 @@ def test_quick_run_of_every_method(tmp_path):
     for name in ("evaluations.csv", "train_crashes.png", "collisions_per_1000_steps.png", "unsafe_forward.png"):
         assert (tmp_path / name).stat().st_size > 0
     assert len(list((tmp_path / "tensorboard").iterdir())) >= len(METHODS)
+    again = subprocess.run(command, capture_output=True, text=True)
+    assert again.returncode != 0 and "holds an earlier run; pass --overwrite" in again.stderr
 
 
 @pytest.mark.slow
