@@ -1,0 +1,171 @@
+"""Reproduce the thesis's results: Table IV and Figs 15-18, for the thesis's settings and the project's defaults.
+
+    python benchmarks/reproduce_thesis.py [--seeds 0 1 2] [--events 100] [--out results/thesis]
+
+Each trial learns ``--events`` collision events on the embedded default map with a cube audit (all 24,000
+events) after every one. Writes to ``--out``: ``table4.md`` (the best precision, recall and accuracy within 50
+events and the event where each was first reached, beside the thesis's Table IV), ``fig15_movements_per_event.png``
+(mean movements per event over intervals of 10 events), ``fig16_total_movements.png``,
+``fig17_precision_recall_accuracy.png``, ``fig18_misclassified.png``, ``per_event.csv`` (every audit of every
+trial) and TensorBoard runs under ``--out``/tensorboard.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch as th
+
+import envs
+from sb3_adverse import THESIS_HYPERPARAMS, AdverseEventLearner, EventClassifierEvalCallback
+
+parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="one trial per seed")
+parser.add_argument("--events", type=int, default=100, help="collision events per trial (s_max_iter)")
+parser.add_argument("--settings", nargs="+", choices=["thesis", "default"], default=["thesis", "default"])
+parser.add_argument("--cpu", type=int, default=0, help="pin to this core (-1: do not pin)")
+parser.add_argument("--out", type=Path, default=Path("results/thesis"))
+
+#: Table IV of the thesis: best value within 50 iterations (and the iteration), trials 1-3.
+TABLE_IV = {
+    "precision": [(1.0, 36), (1.0, 46), (1.0, 39)],
+    "recall": [(0.9888, 31), (0.9996, 43), (0.9904, 46)],
+    "accuracy": [(0.9986, 36), (0.9999, 44), (0.9990, 46)],
+}
+HORIZON = 50
+
+
+def trial(settings: str, seed: int, args: argparse.Namespace) -> list[dict]:
+    hyperparams = {**(THESIS_HYPERPARAMS if settings == "thesis" else {}), "max_collision_events": args.events}
+    model = AdverseEventLearner(
+        "LstmCollisionPolicy",
+        envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True),
+        seed=seed,
+        tensorboard_log=str(args.out / "tensorboard"),
+        **hyperparams,
+    )
+    audit = EventClassifierEvalCallback()
+    start = time.perf_counter()
+    model.learn(10_000_000, callback=audit, tb_log_name=f"{settings}_seed{seed}")
+    print(f"{settings} seed {seed}: {model.num_collision_events} events in {time.perf_counter() - start:.1f} s")
+    movements = model.movements_per_event
+    return [
+        {"settings": settings, "seed": seed, "movements": int(movements[i]), **row}
+        for i, row in enumerate(audit.history)
+    ]
+
+
+def best_within(rows: list[dict], metric: str) -> tuple[float, int]:
+    rows = [r for r in rows if r["collision_events"] <= HORIZON]
+    best = max(r[metric] for r in rows)
+    return best, next(r["collision_events"] for r in rows if r[metric] == best)
+
+
+def table(rows: list[dict], args: argparse.Namespace) -> str:
+    lines = [
+        f"# Table IV: best value within {HORIZON} collision events (event where first reached)",
+        "",
+        "| metric | "
+        + " | ".join(f"Table IV trial {i + 1}" for i in range(3))
+        + " | "
+        + " | ".join(f"{s} seed {seed}" for s in args.settings for seed in args.seeds)
+        + " |",
+        "|---" * (1 + 3 + len(args.settings) * len(args.seeds)) + "|",
+    ]
+    for metric, paper in TABLE_IV.items():
+        cells = [f"{v:.2%} ({i})" for v, i in paper]
+        for settings in args.settings:
+            for seed in args.seeds:
+                value, event = best_within([r for r in rows if (r["settings"], r["seed"]) == (settings, seed)], metric)
+                cells.append(f"{value:.2%} ({event})")
+        lines.append(f"| {metric} | " + " | ".join(cells) + " |")
+    least = []
+    for settings in args.settings:
+        for seed in args.seeds:
+            mine = [r for r in rows if (r["settings"], r["seed"]) == (settings, seed) and r["collision_events"] <= 50]
+            least.append(f"{settings} seed {seed}: {min(r['misclassified'] for r in mine)}")
+    lines += ["", "Least misclassified within 50 events: Table IV trials 37, 2, 21; here " + ", ".join(least) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def figures(rows: list[dict], args: argparse.Namespace) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def runs():
+        for settings in args.settings:
+            for seed in args.seeds:
+                yield settings, seed, [r for r in rows if (r["settings"], r["seed"]) == (settings, seed)]
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    width = 0.8 / (len(args.settings) * len(args.seeds))
+    for k, (settings, seed, mine) in enumerate(runs()):
+        movements = np.array([r["movements"] for r in mine])
+        intervals = np.arange(0, len(movements), 10)
+        means = [movements[i : i + 10].mean() for i in intervals]
+        ax.bar(intervals / 10 + k * width, means, width, label=f"{settings} seed {seed}")
+    ax.set(
+        xlabel="collision events learned (intervals of 10)",
+        ylabel="mean movements per event",
+        title="Fig. 15: movements to discover a new collision event",
+    )
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(args.out / "fig15_movements_per_event.png", dpi=100)
+    plt.close(fig)
+
+    for name, key, title, ylabel in (
+        ("fig16_total_movements", "timesteps", "Fig. 16: accumulated movements", "total movements"),
+        ("fig18_misclassified", "misclassified", "Fig. 18: misclassified events (FP + FN)", "misclassified"),
+    ):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for settings, seed, mine in runs():
+            ax.plot([r["collision_events"] for r in mine], [r[key] for r in mine], label=f"{settings} seed {seed}")
+        ax.set(xlabel="collision events learned", ylabel=ylabel, title=title)
+        if key == "timesteps":
+            ax.set_yscale("log")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(args.out / f"{name}.png", dpi=100)
+        plt.close(fig)
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4), sharey=True)
+    for ax, metric in zip(axes, ("precision", "recall", "accuracy")):
+        for settings, seed, mine in runs():
+            mine = [r for r in mine if r["collision_events"] <= HORIZON]
+            ax.plot([r["collision_events"] for r in mine], [r[metric] for r in mine], label=f"{settings} seed {seed}")
+        ax.set(xlabel="collision events learned", title=metric)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Fig. 17: precision, recall and accuracy on all 24,000 events")
+    fig.tight_layout()
+    fig.savefig(args.out / "fig17_precision_recall_accuracy.png", dpi=100)
+    plt.close(fig)
+
+
+def main() -> None:
+    args = parser.parse_args()
+    if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {args.cpu})
+    th.set_num_threads(1)
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = [row for settings in args.settings for seed in args.seeds for row in trial(settings, seed, args)]
+    with open(args.out / "per_event.csv", "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    text = table(rows, args)
+    (args.out / "table4.md").write_text(text)
+    figures(rows, args)
+    print(text)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
