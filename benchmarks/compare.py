@@ -130,6 +130,8 @@ def run(method: str, seed: int, config: dict[str, Any]) -> dict[str, Any]:
             metrics = evaluate_event_classifier(model)
             for key in ("precision", "recall", "accuracy", "misclassified"):
                 writer.add_scalar(f"eval/{key}", getattr(metrics, key), timesteps)
+                # The thesis plots these against collision events learned (Figs 17-18), not env steps.
+                writer.add_scalar(f"eval_by_event/{key}", getattr(metrics, key), model.num_collision_events)
         row = {
             "method": method,
             "seed": seed,
@@ -331,9 +333,12 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, config: 
             "cube: unsafe forward": ["Multiline", ["eval/unsafe_forward"]],
             "cube: over-cautious": ["Multiline", ["eval/over_cautious"]],
         },
-        "adverse-event learner (thesis Figs 17-18)": {
-            "precision / recall / accuracy": ["Multiline", ["eval/precision", "eval/recall", "eval/accuracy"]],
-            "misclassified": ["Multiline", ["eval/misclassified"]],
+        "adverse-event learner, by collision event (thesis Figs 17-18)": {
+            "precision / recall / accuracy": [
+                "Multiline",
+                ["eval_by_event/precision", "eval_by_event/recall", "eval_by_event/accuracy"],
+            ],
+            "misclassified": ["Multiline", ["eval_by_event/misclassified"]],
         },
     }
     with SummaryWriter(str(out / "tensorboard")) as writer:
