@@ -141,9 +141,9 @@ class UavGridVecEnv(VecEnv):
         obs[:, -1] = self._speed
         return obs
 
-    def _info(self, i: int, collision: bool) -> dict[str, Any]:
+    def _reset_info(self, i: int) -> dict[str, Any]:
         return {
-            "collision": collision,
+            "collision": False,
             "distance": int(self._window[i, -1]),
             "position": (int(self._row[i]), int(self._col[i])),
             "heading": int(self._heading[i]),
@@ -164,7 +164,7 @@ class UavGridVecEnv(VecEnv):
         self._heading[i], self._speed[i], self._steps[i] = heading, speed, 0
         self._window[i] = self._table[i, heading, position[0], position[1]]
         self._trails[i] = [position]
-        return self._info(i, False)
+        return self._reset_info(i)
 
     # -- VecEnv API ---------------------------------------------------------------------------------------
     def reset(self) -> np.ndarray:

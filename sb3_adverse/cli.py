@@ -15,7 +15,7 @@ from tqdm import tqdm
 import envs
 from sb3_adverse.adverse_event import THESIS_HYPERPARAMS, AdverseEventLearner
 from sb3_adverse.callbacks import EventClassifierEvalCallback
-from sb3_adverse.evaluation import env_kwargs_for, evaluate_event_classifier, evaluate_flights
+from sb3_adverse.evaluation import ClassifierMetrics, env_kwargs_for, evaluate_event_classifier, evaluate_flights
 
 
 class EventProgressBar(BaseCallback):
@@ -61,6 +61,14 @@ def load_map(value: str) -> str:
     return path.read_text()
 
 
+def cube_rows(metrics: ClassifierMetrics) -> list[tuple[str, Any]]:
+    return [
+        ("cube TP / FP / FN / TN", f"{metrics.tp} / {metrics.fp} / {metrics.fn} / {metrics.tn}"),
+        ("precision / recall", f"{metrics.precision:.4f} / {metrics.recall:.4f}"),
+        ("accuracy", f"{metrics.accuracy:.4%} ({metrics.misclassified} of {metrics.total} misclassified)"),
+    ]
+
+
 def print_table(rows: list[tuple[str, Any]]) -> None:
     width = max(len(name) for name, _ in rows)
     for name, value in rows:
@@ -97,9 +105,7 @@ def train(args: argparse.Namespace) -> int:
             ("env steps (movements)", model.num_timesteps),
             ("crashes while learning", model.num_crashes),
             ("memory: events / collisions", f"{len(model.memory)} / {model.memory.num_collisions}"),
-            ("cube TP / FP / FN / TN", f"{metrics.tp} / {metrics.fp} / {metrics.fn} / {metrics.tn}"),
-            ("precision / recall", f"{metrics.precision:.4f} / {metrics.recall:.4f}"),
-            ("accuracy", f"{metrics.accuracy:.4%} ({metrics.misclassified} of {metrics.total} misclassified)"),
+            *cube_rows(metrics),
             ("first event with 0 misclassified", first_perfect if first_perfect is not None else "not reached"),
             ("wall time", f"{wall:.1f} s"),
             ("model", str(out)),
@@ -125,9 +131,7 @@ def evaluate(args: argparse.Namespace) -> int:
     print(f"{path}: {model.num_collision_events} collision events learned, memory {model.memory}")
     print_table(
         [
-            ("cube TP / FP / FN / TN", f"{metrics.tp} / {metrics.fp} / {metrics.fn} / {metrics.tn}"),
-            ("precision / recall", f"{metrics.precision:.4f} / {metrics.recall:.4f}"),
-            ("accuracy", f"{metrics.accuracy:.4%} ({metrics.misclassified} of {metrics.total} misclassified)"),
+            *cube_rows(metrics),
             (
                 f"flights on {args.maps} unseen maps",
                 f"{flights.steps} steps from random starts (map seeds from {args.map_seed})",
