@@ -8,12 +8,14 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from envs.maps import Cell, GridLike, check_start, default_start, parse_grid, random_grid
+from envs.goals import BEARING_RANGE, draw_goal
+from envs.maps import Cell, GridLike, check_start, default_start, marked_goal, parse_grid, random_grid
 
 FORWARD, LEFT, RIGHT, FASTER, SLOWER = range(5)
 ACTION_NAMES = ("forward", "left", "right", "faster", "slower")
 OBSERVATIONS = ("window", "reading")
-RESET_OPTIONS = ("grid", "start", "heading", "speed")
+RESET_OPTIONS = ("grid", "start", "heading", "speed", "goal")
+RANDOM_GOAL = "random"
 
 
 @dataclass
@@ -35,9 +37,13 @@ class UavGridConfig:
     window: int = 3
     observation: str = "window"
     speed_control: bool = False
-    forward_reward: float = 1.0
+    forward_reward: float | None = None
     collision_penalty: float = 10.0
     max_episode_steps: int | None = 1000
+    goal: Cell | str | None = None
+    goal_min_distance: float = 5.0
+    progress_reward: float = 1.0
+    goal_reward: float = 10.0
     fixed_grid: np.ndarray | None = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -57,6 +63,12 @@ class UavGridConfig:
             raise ValueError(
                 "map_seed fixes one map and randomize_map draws a new one at every reset: pass only one of them"
             )
+        if isinstance(self.grid, str) and self.goal is None:
+            self.goal = marked_goal(self.grid)
+        if not (self.goal is None or self.goal == RANDOM_GOAL):
+            self.goal = self.check_goal_cell(self.goal)
+        if self.forward_reward is None:
+            self.forward_reward = 0.0 if self.goal_mode else 1.0
         if self.grid is not None:
             if self.randomize_map:
                 raise ValueError("randomize_map cannot be used with a fixed grid: pass only one of them")
@@ -66,6 +78,19 @@ class UavGridConfig:
                 raise ValueError(f"start must be inside the {self.height} x {self.width} grid, got {self.start}")
         if self.map_seed is not None:
             self.fixed_grid, self.start = self.draw_map(np.random.default_rng(self.map_seed))
+        if isinstance(self.goal, tuple) and self.fixed_grid is not None:
+            check_start(self.fixed_grid, self.goal, "goal")
+
+    @property
+    def goal_mode(self) -> bool:
+        """Whether episodes have a destination (``goal`` given, or a ``G`` in the map)."""
+        return self.goal is not None
+
+    def check_goal_cell(self, goal: Any) -> Cell:
+        if isinstance(goal, str):
+            raise ValueError(f"goal must be a (row, col) cell, {RANDOM_GOAL!r} or None, got {goal!r}")
+        height, width = (self.height, self.width) if self.grid is None else parse_grid(self.grid)[0].shape
+        return check_start(np.zeros((height, width), dtype=bool), goal, "goal")  # bounds; freedom per map
 
     @property
     def n_actions(self) -> int:
@@ -75,9 +100,13 @@ class UavGridConfig:
     def observation_space(self) -> spaces.Box:
         """``window`` readings then the speed, or (reading, speed) for ``observation="reading"``."""
         n_readings = self.window if self.observation == "window" else 1
-        low = np.ones(n_readings + 1, dtype=np.float32)
-        high = np.array([self.max_range] * n_readings + [self.max_speed], dtype=np.float32)
-        return spaces.Box(low=low, high=high, dtype=np.float32)
+        low = [1.0] * (n_readings + 1)
+        high = [self.max_range] * n_readings + [self.max_speed]
+        if self.goal_mode:
+            height, width = self.fixed_grid.shape if self.fixed_grid is not None else (self.height, self.width)
+            low += [BEARING_RANGE[0], 0.0]
+            high += [BEARING_RANGE[1], float(np.hypot(height - 1, width - 1))]
+        return spaces.Box(low=np.array(low, dtype=np.float32), high=np.array(high, dtype=np.float32))
 
     @property
     def action_space(self) -> spaces.Discrete:
@@ -91,7 +120,10 @@ class UavGridConfig:
         return array, check_start(array, start)
 
     def draw_map(self, rng: np.random.Generator) -> tuple[np.ndarray, Cell]:
-        return random_grid(rng, self.height, self.width, self.n_obstacles, self.obstacle_size, self.start)
+        grid, start = random_grid(rng, self.height, self.width, self.n_obstacles, self.obstacle_size, self.start)
+        if isinstance(self.goal, tuple):
+            grid[self.goal] = False  # a fixed goal stays free on every random map, as the start does
+        return grid, start
 
     def check_speed(self, speed: Any, name: str = "speed") -> int:
         if isinstance(speed, bool) or not isinstance(speed, (int, np.integer)) or not 1 <= speed <= self.max_speed:
@@ -117,7 +149,22 @@ class UavGridConfig:
             checked["speed"] = self.check_speed(checked["speed"])
         if "heading" in checked:
             checked["heading"] = self.check_heading(checked["heading"])
+        if "goal" in checked:
+            if not self.goal_mode:
+                raise ValueError("the reset option goal needs an env in goal mode: construct it with goal=")
+            if checked["goal"] != RANDOM_GOAL:
+                checked["goal"] = self.check_goal_cell(checked["goal"])
         return checked
+
+    def episode_goal(self, options: dict, grid: np.ndarray, position: Cell, rng: np.random.Generator) -> Cell:
+        """This episode's destination: the ``goal`` option, else the env's goal; ``"random"`` draws one."""
+        goal = options.get("goal", self.goal)
+        if goal == RANDOM_GOAL:
+            return draw_goal(rng, grid, position, self.goal_min_distance)
+        check_start(grid, goal, "goal")
+        if tuple(goal) == tuple(position):
+            raise ValueError(f"goal must differ from the start cell, both are {tuple(goal)}")
+        return goal
 
     def begin_episode(
         self, options: dict, grid: np.ndarray | None, start: Cell | None, rng: np.random.Generator

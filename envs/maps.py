@@ -1,7 +1,7 @@
 """Maps of the UAV grid: random obstacle fields, ASCII maps, and their validation.
 
 A map is a 2D bool array, True where a cell is an obstacle. ASCII maps use ``#`` for an obstacle, ``.`` for a
-free cell and ``S`` for the (free) start cell.
+free cell, ``S`` for the (free) start cell and ``G`` for a (free) goal cell.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 GridLike = str | np.ndarray | list
 Cell = tuple[int, int]
 
-OBSTACLE, FREE, START = "#", ".", "S"
+OBSTACLE, FREE, START, GOAL = "#", ".", "S", "G"
 
 #: The map the ``sb3-adverse`` commands fly on by default: 25 x 25 with rectangles of 1-4 cells a side,
 #: drawn once by ``random_grid(np.random.default_rng(2018), 25, 25, 15)`` and kept here verbatim so that it
@@ -93,18 +93,15 @@ def parse_grid(grid: GridLike) -> tuple[np.ndarray, Cell | None]:
         lengths = {len(line) for line in lines}
         if len(lengths) != 1:
             raise ValueError(f"grid must be rectangular; its rows have lengths {sorted(lengths)}")
-        bad = set("".join(lines)) - {OBSTACLE, FREE, START}
+        bad = set("".join(lines)) - {OBSTACLE, FREE, START, GOAL}
         if bad:
             raise ValueError(
-                f"grid may only contain {OBSTACLE!r} (obstacle), {FREE!r} (free) and {START!r} (start); "
-                f"found {sorted(bad)}"
+                f"grid may only contain {OBSTACLE!r} (obstacle), {FREE!r} (free), {START!r} (start) and "
+                f"{GOAL!r} (goal); found {sorted(bad)}"
             )
         chars = np.array([list(line) for line in lines])
-        starts = np.argwhere(chars == START)
-        if len(starts) > 1:
-            raise ValueError(f"grid may have at most one start {START!r}; found {len(starts)}")
-        if len(starts) == 1:
-            start = (int(starts[0][0]), int(starts[0][1]))
+        start = _marked(chars, START, "start")
+        _marked(chars, GOAL, "goal")
         array = chars == OBSTACLE
     else:
         try:
@@ -124,6 +121,22 @@ def parse_grid(grid: GridLike) -> tuple[np.ndarray, Cell | None]:
     return array, start
 
 
+def marked_goal(grid: GridLike) -> Cell | None:
+    """The ``G`` cell of an ASCII map (``None`` for arrays and maps without one)."""
+    if not isinstance(grid, str):
+        return None
+    parse_grid(grid)  # the same validation as the map itself
+    lines = [line.strip() for line in grid.strip("\n").splitlines() if line.strip()]
+    return _marked(np.array([list(line) for line in lines]), GOAL, "goal")
+
+
+def _marked(chars: np.ndarray, symbol: str, name: str) -> Cell | None:
+    cells = np.argwhere(chars == symbol)
+    if len(cells) > 1:
+        raise ValueError(f"grid may have at most one {name} {symbol!r}; found {len(cells)}")
+    return (int(cells[0][0]), int(cells[0][1])) if len(cells) else None
+
+
 def default_start(grid: np.ndarray) -> Cell:
     """The free cell nearest the centre (ties broken in row-major order)."""
     height, width = grid.shape
@@ -133,25 +146,27 @@ def default_start(grid: np.ndarray) -> Cell:
     return int(row), int(col)
 
 
-def check_start(grid: np.ndarray, start) -> Cell:
-    """Validate a start cell: two integers inside the grid, on a free cell."""
+def check_start(grid: np.ndarray, start, name: str = "start") -> Cell:
+    """Validate a start (or goal) cell: two integers inside the grid, on a free cell."""
     try:
         row, col = (int(v) for v in start)
     except (TypeError, ValueError):
-        raise ValueError(f"start must be a (row, col) pair of integers, got {start!r}") from None
+        raise ValueError(f"{name} must be a (row, col) pair of integers, got {start!r}") from None
     height, width = grid.shape
     if not (0 <= row < height and 0 <= col < width):
-        raise ValueError(f"start must be inside the {height} x {width} grid, got {(row, col)}")
+        raise ValueError(f"{name} must be inside the {height} x {width} grid, got {(row, col)}")
     if grid[row, col]:
-        raise ValueError(f"start must be a free cell, but {(row, col)} is an obstacle")
+        raise ValueError(f"{name} must be a free cell, but {(row, col)} is an obstacle")
     return row, col
 
 
-def to_ascii(grid: np.ndarray, start: Cell | None = None) -> str:
-    """The ASCII form of a grid (the inverse of :func:`parse_grid`)."""
+def to_ascii(grid: np.ndarray, start: Cell | None = None, goal: Cell | None = None) -> str:
+    """The ASCII form of a grid (the inverse of :func:`parse_grid` and :func:`marked_goal`)."""
     chars = np.where(grid, OBSTACLE, FREE)
     if start is not None:
         chars[start] = START
+    if goal is not None:
+        chars[goal] = GOAL
     return "\n".join("".join(row) for row in chars)
 
 

@@ -17,11 +17,19 @@ GOAL_RGB = np.array([220, 30, 30], dtype=np.uint8)
 MARK_RGB = np.array([255, 150, 0], dtype=np.uint8)
 
 
-def ansi(grid: np.ndarray, position: tuple[int, int], heading: int, trail: Sequence[tuple[int, int]] = ()) -> str:
-    """A text map: ``#`` obstacles, ``.`` free, ``o`` visited cells and the UAV as an arrow."""
+def ansi(
+    grid: np.ndarray,
+    position: tuple[int, int],
+    heading: int,
+    trail: Sequence[tuple[int, int]] = (),
+    goal: tuple[int, int] | None = None,
+) -> str:
+    """A text map: ``#`` obstacles, ``.`` free, ``o`` visited cells, ``G`` the goal and the UAV as an arrow."""
     chars = np.where(grid, OBSTACLE, ".").astype(object)
     for cell in trail:
         chars[cell] = "o"
+    if goal is not None:
+        chars[goal] = "G"
     chars[position] = ARROWS[heading]
     return "\n".join("".join(row) for row in chars) + "\n"
 

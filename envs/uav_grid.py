@@ -9,6 +9,7 @@ import numpy as np
 
 from envs import rendering
 from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, UavGridConfig
+from envs.goals import goal_distance, reaches, relative_bearing
 from envs.physics import HEADINGS, collides, distance_table
 
 
@@ -56,6 +57,15 @@ class UavGridEnv(gym.Env):
     own history. A reading ``d`` is the smallest ``k`` in ``1..max_range`` with the cell ``k`` steps ahead
     blocked, ``max_range`` when none is. At reset the window is filled with the current reading.
 
+    In goal mode (``goal=`` a cell or ``"random"``, or a ``G`` in an ASCII map) two entries follow:
+
+    | Index | Observation                                                                  | Min | Max      |
+    |-------|------------------------------------------------------------------------------|-----|----------|
+    | -2    | bearing of the goal from the heading, in 45 degree turns (- left, + right)   | -3  | 4 (behind) |
+    | -1    | straight-line distance to the goal, in cells                                 | 0   | the map's diagonal |
+
+    The readings and speed stay first, so ``obs[:window + 1]`` is always the thesis's event.
+
     ## Rewards
 
     | Event                              | Reward               |
@@ -64,23 +74,31 @@ class UavGridEnv(gym.Env):
     | collision                          | ``-collision_penalty`` |
     | rotation or speed change           | 0                    |
 
+    In goal mode ``forward_reward`` defaults to 0 (a reward per move would pay for circling) and a safe forward
+    move also earns ``progress_reward`` times the decrease in distance to the goal, plus ``goal_reward`` when it
+    arrives.
+
     ## Starting State
 
     The UAV is on the start cell (``start``, the map's ``S``, or the centre) facing ``start_heading`` at
     ``start_speed``. ``reset(options=...)`` accepts ``grid`` (a new map, kept from then on), ``start``,
-    ``heading`` and ``speed`` (for this episode); any other key is a ``ValueError``.
+    ``heading``, ``speed`` and, in goal mode, ``goal`` (a cell or ``"random"``, for this episode); any other
+    key is a ``ValueError``. ``goal="random"`` draws the goal at every reset from the env's RNG: a free cell
+    the UAV can fly to from its start, at least ``goal_min_distance`` cells away.
 
     ## Episode End
 
     | Kind        | When                                                                                  |
     |-------------|---------------------------------------------------------------------------------------|
     | Termination | a forward move with ``reading <= speed``: the UAV stays put, ``info["collision"]``     |
+    | Termination | goal mode: a forward move passes over the goal; it stops there, ``info["is_success"]`` |
     | Truncation  | ``max_episode_steps`` steps (1000; ``None`` for never)                                 |
 
     ## Info
 
     ``collision`` (bool), ``distance`` (current reading), ``position`` ((row, col)), ``heading``, ``speed``
-    and ``movements`` (steps taken this episode).
+    and ``movements`` (steps taken this episode); in goal mode also ``goal`` and ``is_success`` (True on
+    arrival, which SB3 counts as ``rollout/success_rate``).
 
     ## Arguments
 
@@ -105,9 +123,14 @@ class UavGridEnv(gym.Env):
     :param window: number of readings in the observation.
     :param observation: ``"window"`` or ``"reading"``.
     :param speed_control: add the actions faster and slower.
-    :param forward_reward: reward of a safe forward move.
+    :param forward_reward: reward of a safe forward move; ``None``: 1, or 0 in goal mode.
     :param collision_penalty: the collision costs this much reward.
     :param max_episode_steps: truncate after this many steps; ``None`` for never.
+    :param goal: goal mode: a destination cell ``(row, col)`` or ``"random"``; ``None`` (default) for the
+        collision task alone, unless the ASCII map marks a ``G``.
+    :param goal_min_distance: the least distance in cells of a random goal from the start.
+    :param progress_reward: goal mode: reward per cell of progress toward the goal.
+    :param goal_reward: goal mode: the bonus on arrival.
     :param render_mode: ``"ansi"`` or ``"rgb_array"``.
     """
 
@@ -131,6 +154,7 @@ class UavGridEnv(gym.Env):
         self._row = self._col = self._heading = self._speed = self._steps = 0
         self._window: list[float] = []
         self.trajectory: list[tuple[int, int]] = []
+        self.goal: tuple[int, int] | None = None
 
     def _set_map(self, grid: np.ndarray, start: tuple[int, int]) -> None:
         self.grid, self.start = grid, start
@@ -146,26 +170,37 @@ class UavGridEnv(gym.Env):
         if grid is not None:
             self._set_map(grid, start)
         self._row, self._col = position
+        if self.config.goal_mode:
+            self.goal = self.config.episode_goal(options, self.grid, position, self.np_random)
         self._steps = 0
         reading = self._table[self._heading][self._row][self._col]
         self._window = [float(reading)] * self.config.window
         self.trajectory = [(self._row, self._col)]
-        return self._obs(), self._info(False, reading)
+        return self._obs(), self._info(False, reading, False)
 
     def step(self, action):
         heading, speed = self._heading, self._speed
-        collision = False
+        collision = arrived = False
         reward = 0.0
         if action == FORWARD:
             if collides(self._table[heading][self._row][self._col], speed):
                 collision = True
                 reward = -self.config.collision_penalty
             else:
+                cells = speed
+                if self.goal is not None:
+                    before = (self._row, self._col)
+                    k = reaches(before, heading, speed, self.goal)
+                    arrived = k > 0
+                    cells = k or speed  # a move that passes over the goal stops on it
                 d_row, d_col = self._moves[heading]
-                self._row += speed * d_row
-                self._col += speed * d_col
+                self._row += cells * d_row
+                self._col += cells * d_col
                 self.trajectory.append((self._row, self._col))
                 reward = self.config.forward_reward
+                if self.goal is not None:
+                    progress = goal_distance(before, self.goal) - goal_distance((self._row, self._col), self.goal)
+                    reward += self.config.progress_reward * progress + (self.config.goal_reward if arrived else 0.0)
         elif action == LEFT:
             self._heading = (heading - 1) % 8
         elif action == RIGHT:
@@ -182,16 +217,20 @@ class UavGridEnv(gym.Env):
         window.pop(0)
         window.append(float(reading))
         limit = self.config.max_episode_steps
-        truncated = not collision and limit is not None and self._steps >= limit
-        return self._obs(), reward, collision, truncated, self._info(collision, reading)
+        terminated = collision or arrived
+        truncated = not terminated and limit is not None and self._steps >= limit
+        return self._obs(), reward, terminated, truncated, self._info(collision, reading, arrived)
 
     def _obs(self) -> np.ndarray:
-        if self._window_obs:
-            return np.array((*self._window, self._speed), dtype=np.float32)
-        return np.array((self._window[-1], self._speed), dtype=np.float32)
+        readings = self._window if self._window_obs else self._window[-1:]
+        if self.goal is None:
+            return np.array((*readings, self._speed), dtype=np.float32)
+        position = (self._row, self._col)
+        bearing = relative_bearing(position, self._heading, self.goal)
+        return np.array((*readings, self._speed, bearing, goal_distance(position, self.goal)), dtype=np.float32)
 
-    def _info(self, collision: bool, reading: int) -> dict[str, Any]:
-        return {
+    def _info(self, collision: bool, reading: int, arrived: bool) -> dict[str, Any]:
+        info = {
             "collision": collision,
             "distance": reading,
             "position": (self._row, self._col),
@@ -199,6 +238,10 @@ class UavGridEnv(gym.Env):
             "speed": self._speed,
             "movements": self._steps,
         }
+        if self.goal is not None:
+            info["goal"] = self.goal
+            info["is_success"] = arrived
+        return info
 
     def render(self):
         if self.render_mode is None:
@@ -208,5 +251,5 @@ class UavGridEnv(gym.Env):
             raise RuntimeError("call reset() before render()")
         position = (self._row, self._col)
         if self.render_mode == "ansi":
-            return rendering.ansi(self.grid, position, self._heading, self.trajectory)
-        return rendering.rgb(self.grid, position, self._heading, self.trajectory)
+            return rendering.ansi(self.grid, position, self._heading, self.trajectory, self.goal)
+        return rendering.rgb(self.grid, position, self._heading, self.trajectory, goal=self.goal)

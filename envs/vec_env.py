@@ -91,6 +91,11 @@ class UavGridVecEnv(VecEnv):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
         self.config = UavGridConfig(**env_kwargs)
+        if self.config.goal_mode:
+            raise ValueError(
+                "goal must be None for UavGridVecEnv (goal mode runs in UavGridEnv only): "
+                "use make_vec_env('UavGrid-v0', env_kwargs={'goal': ...}) for batches of goal-reaching envs"
+            )
         self._render_mode = render_mode
         super().__init__(num_envs, self.config.observation_space, self.config.action_space)
         self.metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
