@@ -4,7 +4,7 @@ import gymnasium as gym
 
 from envs.config import ACTION_NAMES, FASTER, FORWARD, LEFT, RIGHT, SLOWER, UavGridConfig
 from envs.events import event_space
-from envs.maps import DEFAULT_MAP, parse_grid, random_grid, to_ascii
+from envs.maps import DEFAULT_MAP, GOAL_MAPS, parse_grid, random_grid, to_ascii
 from envs.physics import HEADINGS, collides, distance_table, sense
 from envs.uav_grid import UavGridEnv
 from envs.vec_env import UavGridVecEnv
@@ -19,6 +19,7 @@ __all__ = [
     "DEFAULT_MAP",
     "FASTER",
     "FORWARD",
+    "GOAL_MAPS",
     "HEADINGS",
     "LEFT",
     "RIGHT",

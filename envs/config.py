@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from envs.goals import BEARING_RANGE, draw_goal
+from envs.goals import BEARING_RANGE, random_reachable_cell
 from envs.maps import Cell, GridLike, check_start, default_start, marked_goal, parse_grid, random_grid
 
 FORWARD, LEFT, RIGHT, FASTER, SLOWER = range(5)
@@ -160,7 +160,7 @@ class UavGridConfig:
         """This episode's destination: the ``goal`` option, else the env's goal; ``"random"`` draws one."""
         goal = options.get("goal", self.goal)
         if goal == RANDOM_GOAL:
-            return draw_goal(rng, grid, position, self.goal_min_distance)
+            return random_reachable_cell(rng, grid, position, self.goal_min_distance)
         check_start(grid, goal, "goal")
         if tuple(goal) == tuple(position):
             raise ValueError(f"goal must differ from the start cell, both are {tuple(goal)}")

@@ -64,16 +64,17 @@ def reachable(grid: np.ndarray, start: Cell) -> np.ndarray:
     return seen
 
 
-def draw_goal(rng: np.random.Generator, grid: np.ndarray, start: Cell, min_distance: float) -> Cell:
-    """A random reachable free cell at least ``min_distance`` cells from ``start``.
+def random_reachable_cell(rng: np.random.Generator, grid: np.ndarray, origin: Cell, min_distance: float) -> Cell:
+    """A random free cell that can be flown to from ``origin`` and lies at least ``min_distance`` cells away
+    (a random goal for a start, or a random start for a goal: flights between free cells are reversible).
 
     :raises ValueError: when the map has no such cell.
     """
-    cells = np.argwhere(reachable(grid, start))
-    far = cells[np.hypot(*(cells - np.asarray(start)).T) >= min_distance]
+    cells = np.argwhere(reachable(grid, origin))
+    far = cells[np.hypot(*(cells - np.asarray(origin)).T) >= min_distance]
     if len(far) == 0:
         raise ValueError(
-            f"no reachable free cell lies at least goal_min_distance={min_distance} cells from the start {start}; "
+            f"no reachable free cell lies at least goal_min_distance={min_distance} cells from {tuple(origin)}; "
             "lower goal_min_distance or use another map"
         )
     row, col = far[rng.integers(len(far))]

@@ -9,15 +9,22 @@ from sb3_adverse.adverse_event import (
 )
 from sb3_adverse.callbacks import EventClassifierEvalCallback, StopTrainingOnCollisionEvents
 from sb3_adverse.evaluation import ClassifierMetrics, evaluate_event_classifier
+from sb3_adverse.navigation import GoalSeeker, NavigationStats, fly_to_goals
+from sb3_adverse.shield import AdverseEventShield, AdverseEventShieldWrapper
 
 __all__ = [
     "ENCODINGS",
     "THESIS_HYPERPARAMS",
     "AdverseEventLearner",
+    "AdverseEventShield",
+    "AdverseEventShieldWrapper",
     "ClassifierMetrics",
     "EventClassifierEvalCallback",
     "EventMemory",
+    "GoalSeeker",
     "LstmCollisionPolicy",
+    "NavigationStats",
     "StopTrainingOnCollisionEvents",
     "evaluate_event_classifier",
+    "fly_to_goals",
 ]

@@ -9,3 +9,15 @@ th.set_num_threads(1)
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def trained_learner():
+    """Project defaults, seed 0, 8 collision events: its classifier is right on all 24,000 events."""
+    import envs
+    from sb3_adverse import AdverseEventLearner, evaluate_event_classifier
+
+    env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True)
+    model = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, max_collision_events=8).learn(100_000)
+    assert evaluate_event_classifier(model).misclassified == 0  # the precondition of the tests that use it
+    return model

@@ -1,0 +1,169 @@
+"""The learned collision model as a safety shield in front of any SB3 agent, at prediction or in training."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from envs.config import ACTION_NAMES, FORWARD, LEFT, RIGHT
+from sb3_adverse.adverse_event import AdverseEventLearner
+
+
+class CollisionModel:
+    """A trained learner's verdict on the event at the head of an observation.
+
+    Observations of ``UavGridEnv`` begin with the event (``window`` readings, then the speed), in goal mode
+    too; the model reads those entries and ignores the rest. It works on a NumPy snapshot of the classifier
+    (:meth:`LstmCollisionPolicy.numpy_classifier`), so call :meth:`refresh` after the learner trains again.
+
+    :param learner: a trained :class:`AdverseEventLearner` on ``observation="window"``.
+    """
+
+    def __init__(self, learner: AdverseEventLearner) -> None:
+        if not isinstance(learner, AdverseEventLearner):
+            raise ValueError(f"learner must be an AdverseEventLearner, got {type(learner).__name__}")
+        if learner.policy.event_window is not None:
+            raise ValueError("learner must be trained on observation='window' (its events head the observation)")
+        self.learner = learner
+        self.event_space = learner.observation_space
+        self.event_size = int(self.event_space.shape[0])
+        self.max_speed = int(self.event_space.high[-1])
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Take a new snapshot of the learner's classifier."""
+        self._classify = self.learner.policy.numpy_classifier()
+        self.threshold = self.learner.threshold
+
+    def check_observation_space(self, observation_space: spaces.Space, name: str) -> None:
+        """Refuse observations that do not begin with this learner's events."""
+        event = self.event_space
+        size = self.event_size
+        if (
+            not isinstance(observation_space, spaces.Box)
+            or len(observation_space.shape) != 1
+            or observation_space.shape[0] < size
+            or not np.array_equal(observation_space.low[:size], event.low)
+            or not np.array_equal(observation_space.high[:size], event.high)
+        ):
+            raise ValueError(
+                f"{name} must have a Box observation space whose first {size} entries are the learner's event "
+                f"(low {event.low.tolist()}, high {event.high.tolist()}), as UavGridEnv(observation='window') "
+                f"gives; got {observation_space}"
+            )
+
+    def danger(self, observations: np.ndarray, speed: np.ndarray | None = None) -> np.ndarray:
+        """Whether flying forward is predicted to collide, for observations ``(n, obs_size)``.
+
+        :param speed: ask about these speeds instead of the current ones (a speed change the agent considers).
+        """
+        events = np.asarray(observations, dtype=np.float64)[:, : self.event_size].copy()
+        if speed is not None:
+            events[:, -1] = speed
+        return self._classify(events) >= self.threshold
+
+
+def check_rotation(rotation: Any) -> int:
+    if isinstance(rotation, bool) or rotation not in (LEFT, RIGHT):
+        allowed = f"{LEFT} ({ACTION_NAMES[LEFT]}) or {RIGHT} ({ACTION_NAMES[RIGHT]})"
+        raise ValueError(f"rotation must be {allowed}, got {rotation!r}")
+    return int(rotation)
+
+
+class AdverseEventShield:
+    """A trained adverse-event learner guarding any SB3 model or policy while it flies.
+
+    ``predict`` has SB3's signature (so ``evaluate_policy`` and the agent's own callers work unchanged): it
+    asks the wrapped agent for its action and, where that action is forward and the learner predicts a
+    collision for the current event, returns ``rotation`` instead. Recurrent state passes through untouched.
+
+    :param agent: anything with SB3's ``predict(observation, state, episode_start, deterministic)``, whose
+        observations begin with the learner's event (``UavGridEnv(observation="window")``, with or without a
+        goal).
+    :param learner: the trained :class:`AdverseEventLearner` that judges forward moves.
+    :param rotation: the action that replaces a forward move: 1 (left) or 2 (right).
+    """
+
+    def __init__(self, agent: Any, learner: AdverseEventLearner, rotation: int = RIGHT) -> None:
+        if not callable(getattr(agent, "predict", None)):
+            raise ValueError(f"agent must have SB3's predict() method, got {type(agent).__name__}")
+        self.agent = agent
+        self.model = CollisionModel(learner)
+        if getattr(agent, "observation_space", None) is not None:
+            self.model.check_observation_space(agent.observation_space, "agent")
+        self.rotation = check_rotation(rotation)
+        self.observation_space = getattr(agent, "observation_space", None)
+        self.action_space = getattr(agent, "action_space", None)
+        #: Forward moves replaced so far, over every call.
+        self.interventions = 0
+        #: Which envs the last call intervened in.
+        self.intervened = np.zeros(0, dtype=bool)
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        actions, state = self.agent.predict(observation, state, episode_start, deterministic)
+        observation = np.asarray(observation)
+        vectorized = observation.ndim == 2
+        chosen = np.array(actions, copy=True).reshape(-1)
+        forward = chosen == FORWARD
+        self.intervened = np.zeros_like(forward)
+        if forward.any():
+            self.intervened[forward] = self.model.danger(observation.reshape(len(chosen), -1)[forward])
+        chosen[self.intervened] = self.rotation
+        self.interventions += int(self.intervened.sum())
+        return (chosen.reshape(np.shape(actions)) if vectorized else chosen[0]), state
+
+
+class AdverseEventShieldWrapper(gym.Wrapper):
+    """The shield as a Gymnasium wrapper, so that an agent trains behind it.
+
+    When the agent's action is forward and the learner predicts a collision for the current event, the env
+    is stepped with ``rotation`` instead; ``info["shield_intervened"]`` says so and ``interventions`` counts
+    it. The agent is not told: SB3's rollout and replay buffers store the action the policy chose (forward),
+    with the reward and next observation of the rotation that was flown. A PPO or DQN agent behind the
+    shield therefore learns that forward toward an obstacle is harmless, and needs the shield at deployment
+    too (wrap the trained model in :class:`AdverseEventShield`); ``intervention_penalty`` makes such
+    requests cost reward if the agent should learn to avoid them itself.
+
+    :param env: a ``UavGridEnv`` (or a wrapper of one) whose observations begin with the learner's event.
+    :param learner: the trained :class:`AdverseEventLearner` that judges forward moves.
+    :param rotation: the action that replaces a forward move: 1 (left) or 2 (right).
+    :param intervention_penalty: subtracted from the reward of every step the shield intervened in.
+    """
+
+    def __init__(
+        self, env: gym.Env, learner: AdverseEventLearner, rotation: int = RIGHT, intervention_penalty: float = 0.0
+    ) -> None:
+        super().__init__(env)
+        self.model = CollisionModel(learner)
+        self.model.check_observation_space(env.observation_space, "env")
+        self.rotation = check_rotation(rotation)
+        self.intervention_penalty = float(intervention_penalty)
+        #: Forward moves replaced since the wrapper was made.
+        self.interventions = 0
+        self._obs: np.ndarray | None = None
+
+    def reset(self, **kwargs: Any):
+        obs, info = self.env.reset(**kwargs)
+        self._obs = obs
+        return obs, info
+
+    def step(self, action):
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        intervened = bool(action == FORWARD and self.model.danger(self._obs[None])[0])
+        obs, reward, terminated, truncated, info = self.env.step(self.rotation if intervened else action)
+        self._obs = obs
+        if intervened:
+            self.interventions += 1
+            reward -= self.intervention_penalty
+        info["shield_intervened"] = intervened
+        return obs, reward, terminated, truncated, info

@@ -1,0 +1,77 @@
+"""GoalSeeker, the thesis's guided flight, and the goal-reaching measurements."""
+
+import numpy as np
+import pytest
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+
+import envs
+from envs import FASTER, FORWARD, LEFT, RIGHT, SLOWER
+from envs.goals import random_reachable_cell
+from envs.maps import parse_grid
+from sb3_adverse import GoalSeeker, fly_to_goals
+from sb3_adverse.navigation import path_length
+
+
+def obs(readings, speed, bearing, distance):
+    return np.array([[*readings, speed, bearing, distance]], dtype=np.float32)
+
+
+@pytest.mark.parametrize(
+    ("observation", "action"),
+    [
+        (obs((20, 20, 20), 1, -2, 10), LEFT),  # goal to the left: turn toward it
+        (obs((20, 20, 20), 1, 4, 10), RIGHT),  # behind
+        (obs((20, 20, 20), 1, 0, 10), FASTER),  # ahead, open sky, far: speed up first
+        (obs((20, 20, 20), 3, 0, 10), FORWARD),
+        (obs((20, 20, 20), 3, 0, 2), SLOWER),  # near the goal: slow down so as not to circle it
+        (obs((3, 3, 3), 3, 0, 10), SLOWER),  # a collision at speed 3, none at 2
+        (obs((1, 1, 1), 1, 0, 10), RIGHT),  # a collision at any speed: rotate
+    ],
+)
+def test_goal_seeker_rules(trained_learner, observation, action):
+    actions, _ = GoalSeeker(trained_learner).predict(observation)
+    assert actions.tolist() == [action]
+
+
+def test_goal_seeker_keeps_a_detour_in_its_state(trained_learner):
+    seeker = GoalSeeker(trained_learner, detour_steps=1, speed_control=False)
+    action, state = seeker.predict(obs((1, 1, 1), 1, 0, 10))
+    assert action.tolist() == [RIGHT] and state[0].tolist() == [1]
+    action, state = seeker.predict(obs((1, 1, 5), 1, -1, 10), state)  # the goal is left, but it flies on once
+    assert action.tolist() == [FORWARD] and state[0].tolist() == [0]
+    assert seeker.predict(obs((5, 5, 5), 1, -1, 10), state)[0].tolist() == [LEFT]
+    assert seeker.predict(obs((1, 1, 5), 1, -1, 10), state, episode_start=np.array([True]))[0].tolist() == [LEFT]
+
+
+@pytest.mark.parametrize("name", sorted(envs.GOAL_MAPS))
+def test_goal_seeker_reaches_every_goal_on_the_simple_maps(trained_learner, name):
+    grid = envs.GOAL_MAPS[name]
+    env = envs.UavGridEnv(grid=grid, speed_control=True, max_episode_steps=300)
+    goal = env.reset()[1]["goal"]
+    rng = np.random.default_rng(0)
+    starts = [{"start": random_reachable_cell(rng, parse_grid(grid)[0], goal, 10)} for _ in range(20)]
+    stats = fly_to_goals(GoalSeeker(trained_learner), env, 20, options=starts, keep_trajectories=True)
+    assert (stats.successes, stats.crashes) == (20, 0)
+    assert all(t[-1] == goal for t in stats.trajectories)
+    assert stats.mean_path_length == pytest.approx(np.mean([path_length(t) for t in stats.trajectories]))
+
+
+def test_goal_seeker_works_with_evaluate_policy(trained_learner):
+    env = Monitor(envs.UavGridEnv(grid=envs.GOAL_MAPS["wall"], speed_control=True, max_episode_steps=300))
+    rewards, lengths = evaluate_policy(GoalSeeker(trained_learner), env, n_eval_episodes=3, return_episode_rewards=True)
+    assert len(rewards) == 3 and all(r > 10 for r in rewards)  # each arrival earns the bonus of 10
+
+
+def test_path_length_counts_diagonals_as_sqrt2():
+    assert path_length([(0, 0), (1, 1), (1, 3)]) == pytest.approx(np.sqrt(2) + 2)
+    assert path_length([(4, 4)]) == 0.0
+
+
+def test_bad_navigation_inputs_are_named(trained_learner):
+    with pytest.raises(ValueError, match="observation must be a goal-mode observation of 6 values"):
+        GoalSeeker(trained_learner).predict(np.ones((1, 4), dtype=np.float32))
+    with pytest.raises(ValueError, match="env must be in goal mode"):
+        fly_to_goals(GoalSeeker(trained_learner), envs.UavGridEnv(), 1)
+    with pytest.raises(ValueError, match="detour_steps must be >= 0"):
+        GoalSeeker(trained_learner, detour_steps=-1)

@@ -1,0 +1,133 @@
+"""The adverse-event shield: it replaces exactly the forward moves its learner calls collisions."""
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+
+import envs
+from envs import FORWARD, LEFT, RIGHT
+from sb3_adverse import AdverseEventShield, AdverseEventShieldWrapper
+
+
+class AlwaysForward:
+    """The most reckless agent, with SB3's predict signature; echoes the state to show it passes through."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        observation = np.asarray(observation)
+        actions = np.full(len(observation) if observation.ndim == 2 else (), FORWARD)
+        return actions, ("agent state", state)
+
+
+def random_observations(n: int, **env_kwargs) -> np.ndarray:
+    env = envs.UavGridEnv(randomize_map=True, speed_control=True, **env_kwargs)
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=0)
+    out = []
+    for _ in range(n):
+        out.append(obs)
+        obs, _, terminated, truncated, _ = env.step(int(rng.integers(5)))
+        if terminated or truncated:
+            obs, _ = env.reset()
+    return np.array(out)
+
+
+@pytest.mark.parametrize("env_kwargs", [{}, {"goal": "random"}])
+def test_the_shield_rotates_exactly_where_the_learner_predicts_a_collision(trained_learner, env_kwargs):
+    obs = random_observations(2000, **env_kwargs)
+    shield = AdverseEventShield(AlwaysForward(), trained_learner)
+    actions, state = shield.predict(obs, state="s")
+    danger = trained_learner.predict_collision(obs[:, :4]) >= trained_learner.threshold
+    assert 0 < danger.sum() < len(obs)
+    np.testing.assert_array_equal(actions, np.where(danger, RIGHT, FORWARD))
+    np.testing.assert_array_equal(shield.intervened, danger)
+    assert shield.interventions == danger.sum()
+    assert state == ("agent state", "s")
+    single, _ = shield.predict(obs[0])
+    assert np.ndim(single) == 0 and single == actions[0]
+
+
+def test_the_shield_leaves_other_actions_alone(trained_learner):
+    class Rotating(AlwaysForward):
+        def predict(self, observation, state=None, episode_start=None, deterministic=False):
+            return np.full(len(observation), LEFT), state
+
+    obs = random_observations(200)
+    shield = AdverseEventShield(Rotating(), trained_learner)
+    assert (shield.predict(obs)[0] == LEFT).all() and shield.interventions == 0
+
+
+def test_a_reckless_agent_behind_the_shield_never_crashes(trained_learner):
+    def crashes(agent) -> int:
+        env = envs.UavGridEnv(randomize_map=True, speed_control=True)
+        obs, _ = env.reset(seed=1)
+        count = 0
+        for _ in range(3000):
+            action, _ = agent.predict(obs)
+            obs, _, terminated, truncated, info = env.step(int(action))
+            count += info["collision"]
+            if terminated or truncated:
+                obs, _ = env.reset()
+        return count
+
+    shield = AdverseEventShield(AlwaysForward(), trained_learner)
+    assert crashes(AlwaysForward()) > 100
+    assert crashes(shield) == 0 and shield.interventions > 100
+
+
+def test_ppo_trains_behind_the_wrapper_without_crashing(trained_learner):
+    wrappers = []
+
+    def shielded(env):
+        wrappers.append(AdverseEventShieldWrapper(env, trained_learner))
+        return wrappers[-1]
+
+    vec = make_vec_env("UavGrid-v0", 2, seed=0, env_kwargs={"speed_control": True}, wrapper_class=shielded)
+    collisions = []
+
+    class CountCollisions(BaseCallback):
+        def _on_step(self) -> bool:
+            collisions.extend(info["collision"] for info in self.locals["infos"])
+            return True
+
+    PPO("MlpPolicy", vec, n_steps=256, batch_size=64, n_epochs=1, seed=0).learn(1024, callback=CountCollisions())
+    assert len(collisions) == 1024 and not any(collisions)
+    assert sum(w.interventions for w in wrappers) > 0
+
+
+@pytest.mark.filterwarnings("ignore:.*different from the unwrapped")
+def test_the_wrapper_reports_interventions_and_penalties(trained_learner):
+    corridor = "....\n.S..\n...."
+    env = AdverseEventShieldWrapper(
+        envs.UavGridEnv(grid=corridor, start_heading=6), trained_learner, rotation=LEFT, intervention_penalty=0.5
+    )
+    check_env(env, skip_render_check=True)
+    env.reset()
+    obs, reward, terminated, _, info = env.step(FORWARD)  # (1, 1) -> (1, 0): the reading was 2, safe at speed 1
+    assert not info["shield_intervened"] and info["position"] == (1, 0) and reward == 1.0
+    obs, reward, terminated, _, info = env.step(FORWARD)  # the wall is next: the shield turns left instead
+    assert info["shield_intervened"] and not terminated and info["heading"] == 5 and reward == -0.5
+    assert env.interventions == 1
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda model: AdverseEventShield(object(), model), "agent must have SB3's predict"),
+        (lambda model: AdverseEventShield(AlwaysForward(), "model.zip"), "learner must be an AdverseEventLearner"),
+        (lambda model: AdverseEventShield(AlwaysForward(), model, rotation=FORWARD), "rotation must be 1"),
+        (
+            lambda model: AdverseEventShieldWrapper(envs.UavGridEnv(observation="reading"), model),
+            "env must have a Box observation space whose first 4 entries",
+        ),
+        (
+            lambda model: AdverseEventShield(PPO("MlpPolicy", envs.UavGridEnv(max_range=10)), model),
+            "agent must have a Box observation space",
+        ),
+    ],
+)
+def test_bad_arguments_are_named(trained_learner, make, message):
+    with pytest.raises(ValueError, match=message):
+        make(trained_learner)
