@@ -97,6 +97,69 @@ class GoalSeeker:
 
 
 @dataclass
+class Flight:
+    """One episode of one agent, step by step: what ``sb3-adverse render`` draws."""
+
+    grid: np.ndarray
+    positions: list[tuple[int, int]]  # at reset, then after every step
+    headings: list[int]
+    goal: tuple[int, int] | None
+    interventions: list[int]  # steps at which a shield replaced a forward move (at positions[step])
+    collisions: list[int]  # steps that ended in a collision (the UAV stays at positions[step])
+    success: bool
+    truncated: bool
+
+    @property
+    def steps(self) -> int:
+        return len(self.positions) - 1
+
+    @property
+    def path_length(self) -> float:
+        """Length in cells of the flown path (a diagonal cell counts sqrt(2))."""
+        return path_length(self.positions)
+
+
+def path_length(trajectory: list[tuple[int, int]]) -> float:
+    """Length in cells of a path of cells (a diagonal cell counts sqrt(2))."""
+    cells = np.asarray(trajectory, dtype=np.float64)
+    return float(np.hypot(*np.diff(cells, axis=0).T).sum()) if len(cells) > 1 else 0.0
+
+
+def fly(
+    agent: Any,
+    env: Any,
+    seed: int | None = None,
+    options: dict | None = None,
+    deterministic: bool = True,
+    max_steps: int | None = None,
+) -> Flight:
+    """Fly one episode of ``env`` (a ``UavGridEnv``, maybe wrapped) with ``agent`` (SB3's ``predict``).
+
+    The episode ends when the env terminates or truncates it, or after ``max_steps`` steps. Where the agent
+    is an :class:`AdverseEventShield`, the places it intervened are recorded.
+    """
+    base = env.unwrapped
+    obs, info = env.reset(seed=seed, options=options)
+    flight = Flight(base.grid, [info["position"]], [info["heading"]], info.get("goal"), [], [], False, False)
+    state, start = None, np.ones(1, dtype=bool)
+    while max_steps is None or flight.steps < max_steps:
+        action, state = agent.predict(obs[None], state=state, episode_start=start, deterministic=deterministic)
+        if np.any(getattr(agent, "intervened", False)):
+            flight.interventions.append(flight.steps)
+        obs, _, terminated, truncated, info = env.step(int(np.asarray(action).reshape(-1)[0]))
+        start = np.zeros(1, dtype=bool)
+        flight.positions.append(info["position"])
+        flight.headings.append(info["heading"])
+        if info["collision"]:
+            flight.collisions.append(flight.steps)
+        if terminated or truncated:
+            flight.success = bool(info.get("is_success", False))
+            flight.truncated = truncated
+            break
+    return flight
+
+
+@dataclass
 class NavigationStats:
     """Goal-reaching episodes of one agent: how many arrived, crashed, or ran out of steps, and how far it flew."""
 
@@ -106,7 +169,7 @@ class NavigationStats:
     steps: list[int] = field(default_factory=list)
     path_lengths: list[float] = field(default_factory=list)
     interventions: int = 0
-    trajectories: list[list[tuple[int, int]]] = field(default_factory=list, repr=False)
+    flights: list[Flight] = field(default_factory=list, repr=False)
 
     @property
     def success_rate(self) -> float:
@@ -118,14 +181,8 @@ class NavigationStats:
         return float(np.mean(self.path_lengths)) if self.path_lengths else math.nan
 
     def as_dict(self) -> dict[str, Any]:
-        out = {k: v for k, v in asdict(self).items() if k not in ("trajectories", "steps", "path_lengths")}
+        out = {k: v for k, v in asdict(self).items() if k not in ("flights", "steps", "path_lengths")}
         return out | {"success_rate": self.success_rate, "mean_path_length": self.mean_path_length}
-
-
-def path_length(trajectory: list[tuple[int, int]]) -> float:
-    """Length in cells of a flown path (a diagonal cell counts sqrt(2))."""
-    cells = np.asarray(trajectory, dtype=np.float64)
-    return float(np.hypot(*np.diff(cells, axis=0).T).sum()) if len(cells) > 1 else 0.0
 
 
 def fly_to_goals(
@@ -135,7 +192,7 @@ def fly_to_goals(
     seed: int = 0,
     deterministic: bool = True,
     options: list[dict] | None = None,
-    keep_trajectories: bool = False,
+    keep_flights: bool = False,
 ) -> NavigationStats:
     """Fly ``agent`` (anything with SB3's ``predict``) for ``episodes`` goal-mode episodes of ``env``.
 
@@ -144,25 +201,17 @@ def fly_to_goals(
 
     :return: the episodes' outcomes; path lengths are of successful episodes only.
     """
-    base = env.unwrapped
-    if not base.config.goal_mode:
+    if not env.unwrapped.config.goal_mode:
         raise ValueError("env must be in goal mode: make it with goal= (a cell or 'random')")
     stats = NavigationStats(episodes=episodes, successes=0, crashes=0)
-    before = getattr(agent, "interventions", 0)
     for i in range(episodes):
-        obs, info = env.reset(seed=seed + i, options=None if options is None else options[i])
-        state, start, done = None, np.ones(1, dtype=bool), False
-        while not done:
-            action, state = agent.predict(obs[None], state=state, episode_start=start, deterministic=deterministic)
-            obs, _, terminated, truncated, info = env.step(int(np.asarray(action).reshape(-1)[0]))
-            start = np.zeros(1, dtype=bool)
-            done = terminated or truncated
-        stats.crashes += int(info["collision"])
-        if info["is_success"]:
+        flight = fly(agent, env, seed + i, None if options is None else options[i], deterministic)
+        stats.crashes += len(flight.collisions)
+        stats.interventions += len(flight.interventions)
+        if flight.success:
             stats.successes += 1
-            stats.path_lengths.append(path_length(base.trajectory))
-        stats.steps.append(int(info["movements"]))
-        if keep_trajectories:
-            stats.trajectories.append(list(base.trajectory))
-    stats.interventions = getattr(agent, "interventions", 0) - before
+            stats.path_lengths.append(flight.path_length)
+        stats.steps.append(flight.steps)
+        if keep_flights:
+            stats.flights.append(flight)
     return stats

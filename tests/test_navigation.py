@@ -51,10 +51,10 @@ def test_goal_seeker_reaches_every_goal_on_the_simple_maps(trained_learner, name
     goal = env.reset()[1]["goal"]
     rng = np.random.default_rng(0)
     starts = [{"start": random_reachable_cell(rng, parse_grid(grid)[0], goal, 10)} for _ in range(20)]
-    stats = fly_to_goals(GoalSeeker(trained_learner), env, 20, options=starts, keep_trajectories=True)
+    stats = fly_to_goals(GoalSeeker(trained_learner), env, 20, options=starts, keep_flights=True)
     assert (stats.successes, stats.crashes) == (20, 0)
-    assert all(t[-1] == goal for t in stats.trajectories)
-    assert stats.mean_path_length == pytest.approx(np.mean([path_length(t) for t in stats.trajectories]))
+    assert all(f.positions[0] == s["start"] and f.positions[-1] == goal for f, s in zip(stats.flights, starts))
+    assert stats.mean_path_length == pytest.approx(np.mean([path_length(f.positions) for f in stats.flights]))
 
 
 def test_goal_seeker_works_with_evaluate_policy(trained_learner):

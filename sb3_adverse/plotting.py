@@ -1,0 +1,79 @@
+"""Pictures of flights in the style of the thesis's Fig. 20: the map, the path as blue triangles pointing along
+the UAV's heading, the goal as a red dot, and where a shield intervened."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only: no display is needed or expected
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
+
+from sb3_adverse.navigation import Flight  # noqa: E402
+
+FIGURE_FORMATS = (".png", ".gif")
+
+
+def draw_flight(ax: plt.Axes, flight: Flight, upto: int | None = None, title: str | None = None) -> None:
+    """Draw ``flight`` (its first ``upto`` steps) on ``ax``."""
+    end = flight.steps if upto is None else min(upto, flight.steps)
+    ax.imshow(flight.grid, cmap="Greys", vmin=0, vmax=1.25, origin="upper")
+    rows = [p[0] for p in flight.positions[: end + 1]]
+    cols = [p[1] for p in flight.positions[: end + 1]]
+    ax.plot(cols, rows, color="#9ab8f0", linewidth=1, zorder=1)
+    # One triangle per cell left (and the last), pointing along the heading it left in: heading h is 45 h
+    # degrees clockwise from north (up). Rotations in place would otherwise pile up into stars.
+    for i in range(end + 1):
+        if i == end or flight.positions[i + 1] != flight.positions[i]:
+            marker = (3, 0, -45 * flight.headings[i])
+            ax.plot(cols[i], rows[i], marker=marker, color="#1446dc", markersize=7, linestyle="", zorder=3)
+    marks = [flight.positions[step] for step in flight.interventions if step <= end]
+    if marks:
+        ax.scatter(
+            [p[1] for p in marks],
+            [p[0] for p in marks],
+            s=90,
+            facecolors="none",
+            edgecolors="#ff9600",
+            linewidths=2,
+            zorder=4,
+            label=f"shield intervened ({len(marks)})",
+        )
+    crashes = [flight.positions[step] for step in flight.collisions if step <= end]
+    if crashes:
+        ax.scatter(
+            [p[1] for p in crashes], [p[0] for p in crashes], marker="x", s=80, color="red", zorder=5, label="collision"
+        )
+    if flight.goal is not None:
+        ax.scatter([flight.goal[1]], [flight.goal[0]], s=80, color="#dc1e1e", zorder=2, label="goal")
+    height, width = flight.grid.shape
+    ax.set(xlim=(-0.5, width - 0.5), ylim=(height - 0.5, -0.5), xticks=[], yticks=[])
+    if title:
+        ax.set_title(title, fontsize=9)
+    if marks or crashes or flight.goal is not None:
+        ax.legend(loc="lower right", fontsize=6, framealpha=0.8)
+
+
+def save_flight(flight: Flight, path: str | Path, title: str | None = None, fps: int = 8) -> Path:
+    """Write ``flight`` as a still (``.png``) or an animation of every step (``.gif``)."""
+    path = Path(path)
+    if path.suffix.lower() not in FIGURE_FORMATS:
+        raise ValueError(f"out must end in one of {FIGURE_FORMATS}, got {str(path)!r}")
+    fig, ax = plt.subplots(figsize=(5, 5))
+    try:
+        if path.suffix.lower() == ".png":
+            draw_flight(ax, flight, title=title)
+            fig.tight_layout()
+            fig.savefig(path, dpi=120)
+        else:
+
+            def frame(step: int) -> None:
+                ax.clear()
+                draw_flight(ax, flight, upto=step, title=f"{title or ''} step {step}".strip())
+
+            FuncAnimation(fig, frame, frames=flight.steps + 1).save(path, writer=PillowWriter(fps=fps))
+    finally:
+        plt.close(fig)
+    return path
