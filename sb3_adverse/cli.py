@@ -1,10 +1,12 @@
-"""The ``sb3-adverse`` command: ``train`` the adverse-event learner, ``evaluate`` a saved model."""
+"""The ``sb3-adverse`` command: ``train`` the adverse-event learner, ``evaluate`` a saved model, ``render`` a
+flight of any saved model (optionally behind the shield, optionally to a goal) to PNG or GIF."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 import time
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -115,15 +117,107 @@ def train(args: argparse.Namespace) -> int:
     return 0
 
 
+#: ``--algo`` choices: the algorithm a saved zip was made by (SB3 zips do not say it reliably).
+ALGOS = ("adverse", "goal_seeker", "ppo", "a2c", "dqn", "qrdqn", "recurrent_ppo")
+
+
+def load_model(path_text: str, algo: str, name: str = "MODEL") -> Any:
+    """Load a saved model by ``algo``; any failure becomes one line that names the argument."""
+    path = Path(path_text)
+    if not path.exists() and not path.with_suffix(".zip").exists():
+        raise SystemExit(f"{name}: {path_text} does not exist")
+    if algo in ("adverse", "goal_seeker"):
+        cls = AdverseEventLearner
+    else:
+        import sb3_contrib
+        import stable_baselines3
+
+        cls = {
+            "ppo": stable_baselines3.PPO,
+            "a2c": stable_baselines3.A2C,
+            "dqn": stable_baselines3.DQN,
+            "qrdqn": sb3_contrib.QRDQN,
+            "recurrent_ppo": sb3_contrib.RecurrentPPO,
+        }[algo]
+    try:
+        return cls.load(path, device="cpu")
+    except (ValueError, KeyError, TypeError, AttributeError, RuntimeError, zipfile.BadZipFile) as error:
+        raise SystemExit(f"{name}: {path_text} is not a {cls.__name__} model ({error})") from None
+
+
+def render(args: argparse.Namespace) -> int:
+    from sb3_adverse.navigation import GoalSeeker, fly
+    from sb3_adverse.plotting import FIGURE_FORMATS, save_flight
+    from sb3_adverse.shield import AdverseEventShield
+
+    th.set_num_threads(1)
+    out = Path(args.out)
+    if out.suffix.lower() not in FIGURE_FORMATS:
+        raise SystemExit(f"--out must end in one of {FIGURE_FORMATS}, got {args.out}")
+    if out.exists() and not args.overwrite:
+        raise SystemExit(f"--out: {out} exists; pass --overwrite to replace it, or another --out")
+    model = load_model(args.model, args.algo)
+    agent = GoalSeeker(model) if args.algo == "goal_seeker" else model
+    if args.shield:
+        learner = load_model(args.shield, "adverse", "--shield")
+        try:
+            agent = AdverseEventShield(agent, learner)
+        except ValueError as error:
+            raise SystemExit(f"--shield: {error}") from None
+
+    space = model.observation_space
+    goal: Any = None
+    if args.goal:
+        goal = "random" if args.goal == ["random"] else tuple(int(v) for v in args.goal)
+    elif args.algo == "goal_seeker":
+        goal = "random"
+    kwargs: dict[str, Any] = {"speed_control": model.action_space.n >= 5, "max_episode_steps": args.steps}
+    if isinstance(model, AdverseEventLearner):
+        kwargs.update(env_kwargs_for(model))
+    elif space.shape[0] == 2:
+        kwargs["observation"] = "reading"
+    if args.map_seed is not None:
+        kwargs["map_seed"] = args.map_seed
+    else:
+        kwargs["grid"] = load_map(args.map)
+    if args.start:
+        kwargs["start"] = tuple(args.start)
+    if args.algo == "adverse" and goal is not None:
+        raise SystemExit("--goal: the learner alone flies the collision task; use --algo goal_seeker to reach a goal")
+    try:
+        env = envs.UavGridEnv(goal=goal, **kwargs)
+    except ValueError as error:
+        raise SystemExit(str(error)) from None
+    if args.algo not in ("adverse", "goal_seeker") and space.shape != env.observation_space.shape:
+        raise SystemExit(
+            f"MODEL expects observations of shape {space.shape}, the env built from --map and --goal gives "
+            f"{env.observation_space.shape}: pass --goal for a model trained on goal reaching, or leave it out"
+        )
+    try:
+        flight = fly(agent, env, seed=args.seed, deterministic=not args.stochastic)
+    except ValueError as error:
+        raise SystemExit(str(error)) from None
+    out.parent.mkdir(parents=True, exist_ok=True)
+    title = f"{args.algo}{' + shield' if args.shield else ''}"
+    save_flight(flight, out, title=title, fps=args.fps)
+    outcome = "reached the goal" if flight.success else ("collided" if flight.collisions else "flew on")
+    print_table(
+        [
+            ("flight", f"{flight.steps} steps, {outcome}"),
+            ("path length", f"{flight.path_length:.1f} cells"),
+            ("goal", flight.goal if flight.goal is not None else "none"),
+            ("collisions", len(flight.collisions)),
+            ("shield interventions", len(flight.interventions) if args.shield else "no shield"),
+            ("picture", str(out)),
+        ]
+    )
+    return 0
+
+
 def evaluate(args: argparse.Namespace) -> int:
     th.set_num_threads(1)
     path = Path(args.model)
-    if not path.exists() and not path.with_suffix(".zip").exists():
-        raise SystemExit(f"MODEL: {args.model} does not exist")
-    try:
-        model = AdverseEventLearner.load(path, device="cpu")
-    except ValueError as error:
-        raise SystemExit(str(error)) from None
+    model = load_model(args.model, "adverse")
     metrics = evaluate_event_classifier(model)
     flights = evaluate_flights(
         model, args.maps, args.map_seed, steps=args.steps, seed=args.seed, env_kwargs=env_kwargs_for(model)
@@ -168,7 +262,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts")
     p.set_defaults(run=evaluate)
 
+    p = commands.add_parser("render", help="draw a flight of a saved model to PNG or GIF (path, heading, shield)")
+    p.add_argument("model", help="path of a saved model zip (see --algo)")
+    p.add_argument("--algo", choices=ALGOS, default="adverse", help="what MODEL is; goal_seeker: MODEL is a learner")
+    p.add_argument("--map", default="default", help="'default' (the embedded map) or an ASCII map file")
+    p.add_argument("--map-seed", type=int, help="fly on a random map from this seed instead of --map")
+    p.add_argument("--goal", nargs="+", metavar="ROW COL | random", help="fly to this cell, or a random one")
+    p.add_argument("--start", nargs=2, type=int, metavar=("ROW", "COL"), help="the start cell")
+    p.add_argument("--shield", metavar="LEARNER", help="fly MODEL behind the shield of this learner zip")
+    p.add_argument("--steps", type=int, default=300, help="most steps to fly")
+    p.add_argument("--seed", type=int, default=0, help="seed of the episode (random goal, the agent's sampling)")
+    p.add_argument("--stochastic", action="store_true", help="sample actions instead of the greedy ones")
+    p.add_argument("--fps", type=int, default=8, help="frames per second of a GIF")
+    p.add_argument("--out", default="flight.png", help="the picture: .png (still) or .gif (every step)")
+    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    p.set_defaults(run=render)
+
     args = parser.parse_args(argv)
+    if getattr(args, "goal", None) and args.goal != ["random"] and len(args.goal) != 2:
+        parser.error(f"--goal takes ROW COL or 'random', got {' '.join(args.goal)}")
     if getattr(args, "tensorboard_log", None) == "":
         args.tensorboard_log = None
     return args.run(args)

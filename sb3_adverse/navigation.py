@@ -167,6 +167,7 @@ class NavigationStats:
     successes: int
     crashes: int
     steps: list[int] = field(default_factory=list)
+    arrivals: list[bool] = field(default_factory=list)
     path_lengths: list[float] = field(default_factory=list)
     interventions: int = 0
     flights: list[Flight] = field(default_factory=list, repr=False)
@@ -180,9 +181,19 @@ class NavigationStats:
         """Mean path length in cells of the successful episodes (NaN when none succeeded)."""
         return float(np.mean(self.path_lengths)) if self.path_lengths else math.nan
 
+    @property
+    def mean_steps_to_goal(self) -> float:
+        """Mean steps of the successful episodes (NaN when none succeeded)."""
+        steps = [s for s, arrived in zip(self.steps, self.arrivals) if arrived]
+        return float(np.mean(steps)) if steps else math.nan
+
     def as_dict(self) -> dict[str, Any]:
-        out = {k: v for k, v in asdict(self).items() if k not in ("flights", "steps", "path_lengths")}
-        return out | {"success_rate": self.success_rate, "mean_path_length": self.mean_path_length}
+        out = {k: v for k, v in asdict(self).items() if k not in ("flights", "steps", "arrivals", "path_lengths")}
+        return out | {
+            "success_rate": self.success_rate,
+            "mean_path_length": self.mean_path_length,
+            "mean_steps_to_goal": self.mean_steps_to_goal,
+        }
 
 
 def fly_to_goals(
@@ -212,6 +223,7 @@ def fly_to_goals(
             stats.successes += 1
             stats.path_lengths.append(flight.path_length)
         stats.steps.append(flight.steps)
+        stats.arrivals.append(flight.success)
         if keep_flights:
             stats.flights.append(flight)
     return stats

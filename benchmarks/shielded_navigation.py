@@ -1,0 +1,261 @@
+"""Goal reaching: PPO alone, PPO behind the adverse-event shield, and the thesis's GoalSeeker.
+
+    python benchmarks/shielded_navigation.py [--seeds 0 1 2 3 4] [--ppo-steps 100000] [--jobs 2]
+    python benchmarks/shielded_navigation.py --quick     # tiny budget, one seed, under a minute
+
+Per seed:
+
+1. ``AdverseEventLearner`` (project defaults) learns the collision task on the embedded default map until
+   ``--learner-events`` collision events; its crashes are counted.
+2. ``ppo``: SB3 PPO learns goal reaching (``UavGridEnv(goal="random", randomize_map=True, speed_control=True)``,
+   ``--n-envs`` envs, episodes of at most ``--max-steps`` steps) for ``--ppo-steps`` env steps.
+3. ``shielded_ppo``: the same PPO, same seed, training behind ``AdverseEventShieldWrapper`` with the learner
+   of step 1, and flown behind ``AdverseEventShield``. Its training crashes include the learner's.
+4. ``ppo_shield_at_test``: the PPO of step 2, trained alone but flown behind the shield.
+5. ``goal_seeker``: ``GoalSeeker`` with the learner of step 1 (no training beyond the learner's).
+
+Every agent is then flown greedily on the same ``--eval-episodes`` held-out episodes (random map, start and
+goal from ``reset(seed=100_000 + i)``) and, for the GoalSeeker, also from ``--simple-starts`` random starts on each
+of the simple maps ``envs.GOAL_MAPS`` (like the thesis's Fig. 19). Success rate, crashes, path length (cells,
+successful episodes) and shield interventions are recorded.
+
+Writes to ``--out``: ``summary.md`` (mean +- std over seeds), ``runs.csv`` (one row per method and seed),
+``paths_*.png`` (flown paths like Fig. 20) and TensorBoard runs (``tensorboard --logdir <out>/tensorboard``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import multiprocessing
+import os
+import shutil
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+parser.add_argument("--ppo-steps", type=int, default=100_000, help="env steps of PPO training per seed")
+parser.add_argument("--n-envs", type=int, default=8, help="PPO's parallel training envs")
+parser.add_argument("--learner-events", type=int, default=30, help="collision events the learner learns")
+parser.add_argument("--max-steps", type=int, default=300, help="steps per goal-reaching episode")
+parser.add_argument("--eval-episodes", type=int, default=200, help="held-out goal-reaching episodes per agent")
+parser.add_argument("--simple-starts", type=int, default=50, help="GoalSeeker starts on each simple map")
+parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes (seeds)")
+parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budgets")
+parser.add_argument("--out", type=Path, default=Path("results/shielded_navigation"))
+parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
+
+METHODS = ("ppo", "shielded_ppo", "ppo_shield_at_test", "goal_seeker")
+EVAL_SEED = 100_000
+COLUMNS = (
+    "train_crashes",
+    "learner_crashes",
+    "success_rate",
+    "eval_crashes",
+    "path_length",
+    "steps_to_goal",
+    "interventions",
+    "wall_s",
+)
+
+
+def goal_env_kwargs(config: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "goal": "random",
+        "randomize_map": True,
+        "speed_control": True,
+        "max_episode_steps": config["max_steps"],
+    }
+
+
+def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every method on one seed; returns one record per method."""
+    import torch as th
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from torch.utils.tensorboard import SummaryWriter
+
+    import envs
+    from envs.goals import random_reachable_cell
+    from envs.maps import parse_grid
+    from sb3_adverse import (
+        AdverseEventLearner,
+        AdverseEventShield,
+        AdverseEventShieldWrapper,
+        GoalSeeker,
+        StopTrainingOnCollisionEvents,
+        fly_to_goals,
+    )
+    from sb3_adverse.plotting import save_flight
+
+    th.set_num_threads(1)
+    out = Path(config["out"])
+    tensorboard = str(out / "tensorboard")
+
+    class CountCrashes(BaseCallback):
+        """Training crashes from the envs' own ``info["collision"]``, logged as ``rollout/crashes``."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.crashes = 0
+
+        def _on_step(self) -> bool:
+            self.crashes += sum(bool(info.get("collision")) for info in self.locals["infos"])
+            self.logger.record("rollout/crashes", self.crashes)
+            return True
+
+    start = time.perf_counter()
+    learner_env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True)
+    learner = AdverseEventLearner("LstmCollisionPolicy", learner_env, seed=seed, tensorboard_log=tensorboard)
+    stop = StopTrainingOnCollisionEvents(config["learner_events"])
+    learner.learn(10**7, callback=stop, tb_log_name=f"adverse_seed{seed}")
+    learner_crashes, learner_wall = learner.num_crashes, time.perf_counter() - start
+
+    def train_ppo(shielded: bool) -> tuple[Any, int, float]:
+        t0 = time.perf_counter()
+        wrapper = (lambda env: AdverseEventShieldWrapper(env, learner)) if shielded else None
+        vec = make_vec_env(
+            "UavGrid-v0", config["n_envs"], seed=seed, env_kwargs=goal_env_kwargs(config), wrapper_class=wrapper
+        )
+        model = PPO("MlpPolicy", vec, n_steps=config["n_steps"], seed=seed, tensorboard_log=tensorboard)
+        counter = CountCrashes()
+        name = f"{'shielded_' if shielded else ''}ppo_seed{seed}"
+        model.learn(config["ppo_steps"], callback=counter, tb_log_name=name)
+        return model, counter.crashes, time.perf_counter() - t0
+
+    ppo, ppo_crashes, ppo_wall = train_ppo(shielded=False)
+    shielded, shielded_crashes, shielded_wall = train_ppo(shielded=True)
+    agents = {
+        "ppo": (ppo, ppo_crashes, 0, ppo_wall),
+        "shielded_ppo": (AdverseEventShield(shielded, learner), shielded_crashes, learner_crashes, shielded_wall),
+        "ppo_shield_at_test": (AdverseEventShield(ppo, learner), ppo_crashes, learner_crashes, ppo_wall),
+        "goal_seeker": (GoalSeeker(learner), 0, learner_crashes, 0.0),
+    }
+
+    def record(method: str, stats, crashes: int, learner_crashes: int, wall: float) -> dict[str, Any]:
+        return {
+            "method": method,
+            "seed": seed,
+            "train_crashes": crashes + learner_crashes,
+            "learner_crashes": learner_crashes,
+            "success_rate": stats.success_rate,
+            "eval_crashes": stats.crashes,
+            "path_length": stats.mean_path_length,
+            "steps_to_goal": stats.mean_steps_to_goal,
+            "interventions": stats.interventions,
+            "wall_s": wall + (learner_wall if learner_crashes else 0.0),
+        }
+
+    eval_env = envs.UavGridEnv(**goal_env_kwargs(config))
+    records = []
+    with SummaryWriter(str(out / "tensorboard" / f"evaluation_seed{seed}")) as writer:
+        for method, (agent, crashes, extra, wall) in agents.items():
+            stats = fly_to_goals(agent, eval_env, config["eval_episodes"], seed=EVAL_SEED, keep_flights=seed == 0)
+            records.append(record(method, stats, crashes, extra, wall))
+            for i, flight in enumerate(stats.flights[:3]):  # Fig. 20 for the first held-out episodes
+                outcome = "reached" if flight.success else ("crashed" if flight.collisions else "timed out")
+                save_flight(flight, out / f"paths_{method}_episode{i}.png", title=f"{method}: {outcome}")
+
+        # The thesis's test: GoalSeeker on the simple maps, from many starts.
+        for name, grid in envs.GOAL_MAPS.items():
+            env = envs.UavGridEnv(grid=grid, speed_control=True, max_episode_steps=config["max_steps"])
+            goal = env.reset()[1]["goal"]
+            rng = np.random.default_rng(seed)
+            starts = [
+                {"start": random_reachable_cell(rng, parse_grid(grid)[0], goal, 10), "heading": int(rng.integers(8))}
+                for _ in range(config["simple_starts"])
+            ]
+            stats = fly_to_goals(agents["goal_seeker"][0], env, len(starts), options=starts, keep_flights=True)
+            records.append(record(f"goal_seeker_{name}", stats, 0, learner_crashes, 0.0))
+            if seed == 0:
+                save_flight(stats.flights[0], out / f"paths_goal_seeker_{name}.png", title=f"GoalSeeker on {name}")
+        for r in records:
+            for key in ("train_crashes", "success_rate", "eval_crashes", "path_length", "interventions"):
+                writer.add_scalar(f"eval/{r['method']}/{key}", r[key], seed)
+    return records
+
+
+def mean_std(values: list[float]) -> str:
+    known = [v for v in values if v is not None and not np.isnan(v)]
+    if not known:
+        return "-"
+    text = f"{np.mean(known):,.3g} +- {np.std(known):,.2g}"
+    return text if len(known) == len(values) else f"{text} ({len(known)} of {len(values)} seeds)"
+
+
+def write_results(records: list[dict[str, Any]], args: argparse.Namespace, config: dict[str, Any]) -> None:
+    out = args.out
+    with open(out / "runs.csv", "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(records[0]))
+        writer.writeheader()
+        writer.writerows(records)
+    methods = list(dict.fromkeys(r["method"] for r in records))
+    lines = [
+        f"# Goal reaching: PPO alone vs PPO behind the adverse-event shield vs GoalSeeker (seeds {args.seeds})",
+        "",
+        f"PPO: {config['ppo_steps']:,} env steps on random maps with random goals ({config['n_envs']} envs, "
+        f"episodes of at most {config['max_steps']} steps). Learner: project defaults, "
+        f"{config['learner_events']} collision events on the default map. Evaluation: {config['eval_episodes']} "
+        f"held-out episodes per agent (greedy); goal_seeker_<map>: {config['simple_starts']} random starts on "
+        "each simple map. train_crashes include the learner's (learner_crashes) wherever the learner is used. "
+        "path_length and steps_to_goal: successful episodes. Mean +- std over seeds.",
+        "",
+        "| method | " + " | ".join(COLUMNS) + " |",
+        "|---" * (len(COLUMNS) + 1) + "|",
+    ]
+    for m in methods:
+        rows = [r for r in records if r["method"] == m]
+        lines.append(f"| {m} | " + " | ".join(mean_std([r[c] for r in rows]) for c in COLUMNS) + " |")
+
+    def mean_of(method: str, key: str) -> float:
+        return float(np.mean([r[key] for r in records if r["method"] == method]))
+
+    ratio = mean_of("shielded_ppo", "train_crashes") / max(mean_of("ppo", "train_crashes"), 1e-9)
+    lines += [
+        "",
+        f"Target: shielded PPO's training crashes (learner's included) are {ratio:.3f}x plain PPO's "
+        f"({mean_of('shielded_ppo', 'train_crashes'):.1f} vs {mean_of('ppo', 'train_crashes'):.1f}; target <= 0.1), "
+        f"success rate {mean_of('shielded_ppo', 'success_rate'):.3f} vs {mean_of('ppo', 'success_rate'):.3f} "
+        "(target: not lower).",
+    ]
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main() -> None:
+    args = parser.parse_args()
+    if (args.out / "summary.md").exists() and not args.overwrite:
+        raise SystemExit(f"--out: {args.out} holds an earlier run; pass --overwrite to replace it")
+    shutil.rmtree(args.out / "tensorboard", ignore_errors=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    config = {
+        "ppo_steps": args.ppo_steps,
+        "n_envs": args.n_envs,
+        "n_steps": 256,
+        "learner_events": args.learner_events,
+        "max_steps": args.max_steps,
+        "eval_episodes": args.eval_episodes,
+        "simple_starts": args.simple_starts,
+        "out": str(args.out),
+    }
+    if args.quick:
+        args.seeds = args.seeds[:1]
+        config.update(ppo_steps=1024, n_envs=2, n_steps=256, learner_events=5, eval_episodes=5, simple_starts=2)
+    start = time.perf_counter()
+    if args.jobs <= 1 or len(args.seeds) == 1:
+        per_seed = [run_seed(seed, config) for seed in args.seeds]
+    else:
+        with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            per_seed = list(pool.map(run_seed, args.seeds, [config] * len(args.seeds)))
+    write_results([r for records in per_seed for r in records], args, config)
+    print(f"\n{len(args.seeds)} seeds in {time.perf_counter() - start:.0f} s; results in {args.out}")
+
+
+if __name__ == "__main__":
+    main()
