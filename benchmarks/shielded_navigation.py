@@ -92,7 +92,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
         StopTrainingOnCollisionEvents,
         fly_to_goals,
     )
-    from sb3_adverse.plotting import save_flight
+    from sb3_adverse.plotting import save_flights
 
     th.set_num_threads(1)
     out = Path(config["out"])
@@ -154,13 +154,13 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
 
     eval_env = envs.UavGridEnv(**goal_env_kwargs(config))
     records = []
+    pictures: dict[str, Any] = {}
+    drawn = seed == config["picture_seed"]
     with SummaryWriter(str(out / "tensorboard" / f"evaluation_seed{seed}")) as writer:
         for method, (agent, crashes, extra, wall) in agents.items():
-            stats = fly_to_goals(agent, eval_env, config["eval_episodes"], seed=EVAL_SEED, keep_flights=seed == 0)
+            stats = fly_to_goals(agent, eval_env, config["eval_episodes"], seed=EVAL_SEED, keep_flights=drawn)
             records.append(record(method, stats, crashes, extra, wall))
-            for i, flight in enumerate(stats.flights[:3]):  # Fig. 20 for the first held-out episodes
-                outcome = "reached" if flight.success else ("crashed" if flight.collisions else "timed out")
-                save_flight(flight, out / f"paths_{method}_episode{i}.png", title=f"{method}: {outcome}")
+            pictures |= {f"{method}, episode {i}": flight for i, flight in enumerate(stats.flights[:3])}
 
         # The thesis's test: GoalSeeker on the simple maps, from many starts.
         for name, grid in envs.GOAL_MAPS.items():
@@ -173,11 +173,13 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
             ]
             stats = fly_to_goals(agents["goal_seeker"][0], env, len(starts), options=starts, keep_flights=True)
             records.append(record(f"goal_seeker_{name}", stats, 0, learner_crashes, 0.0))
-            if seed == 0:
-                save_flight(stats.flights[0], out / f"paths_goal_seeker_{name}.png", title=f"GoalSeeker on {name}")
+            if drawn:
+                pictures[f"GoalSeeker on {name}"] = stats.flights[0]
         for r in records:
             for key in ("train_crashes", "success_rate", "eval_crashes", "path_length", "interventions"):
                 writer.add_scalar(f"eval/{r['method']}/{key}", r[key], seed)
+    if drawn:  # Fig. 20: the first held-out episodes of every method, then the simple maps
+        save_flights(pictures, out / "paths.png", columns=3)
     return records
 
 
@@ -243,6 +245,7 @@ def main() -> None:
         "eval_episodes": args.eval_episodes,
         "simple_starts": args.simple_starts,
         "out": str(args.out),
+        "picture_seed": args.seeds[0],
     }
     if args.quick:
         args.seeds = args.seeds[:1]

@@ -77,3 +77,18 @@ def save_flight(flight: Flight, path: str | Path, title: str | None = None, fps:
     finally:
         plt.close(fig)
     return path
+
+
+def save_flights(flights: dict[str, Flight], path: str | Path, columns: int = 3) -> Path:
+    """Several flights side by side in one PNG, each titled by its key and its outcome."""
+    rows = -(-len(flights) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 3.3 * rows), squeeze=False)
+    for ax, (title, flight) in zip(axes.flat, flights.items()):
+        outcome = "reached" if flight.success else ("crashed" if flight.collisions else "timed out")
+        draw_flight(ax, flight, title=f"{title}: {outcome}, {flight.path_length:.0f} cells")
+    for ax in list(axes.flat)[len(flights) :]:
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)

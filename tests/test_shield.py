@@ -131,3 +131,16 @@ def test_the_wrapper_reports_interventions_and_penalties(trained_learner):
 def test_bad_arguments_are_named(trained_learner, make, message):
     with pytest.raises(ValueError, match=message):
         make(trained_learner)
+
+
+def test_a_recorded_flight_marks_where_the_shield_intervened(trained_learner):
+    from sb3_adverse.navigation import fly
+
+    shield = AdverseEventShield(AlwaysForward(), trained_learner)
+    flight = fly(shield, envs.UavGridEnv(grid=envs.DEFAULT_MAP), max_steps=200)
+    assert flight.steps == 200 and not flight.collisions
+    assert len(flight.interventions) == shield.interventions > 0
+    # Every intervention turned the UAV right on the spot.
+    for step in flight.interventions:
+        assert flight.positions[step + 1] == flight.positions[step]
+        assert flight.headings[step + 1] == (flight.headings[step] + 1) % 8
