@@ -232,9 +232,10 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
 
 def main() -> None:
     args = parser.parse_args()
-    if (args.out / "summary.md").exists() and not args.overwrite:
-        raise SystemExit(f"--out: {args.out} holds an earlier run; pass --overwrite to replace it")
-    shutil.rmtree(args.out / "tensorboard", ignore_errors=True)
+    if (args.out / "summary.md").exists() or (args.out / "tensorboard").exists():
+        if not args.overwrite:
+            raise SystemExit(f"--out: {args.out} holds an earlier run; pass --overwrite to replace it")
+        shutil.rmtree(args.out / "tensorboard", ignore_errors=True)
     args.out.mkdir(parents=True, exist_ok=True)
     config = {
         "ppo_steps": args.ppo_steps,

@@ -1,0 +1,30 @@
+"""The goal-reaching benchmark's smoke run (slow: about 15 s)."""
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).parent.parent / "benchmarks" / "shielded_navigation.py"
+
+
+@pytest.mark.slow
+def test_quick_run(tmp_path):
+    command = [sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path)]
+    subprocess.run(command, check=True)
+    with open(tmp_path / "runs.csv") as file:
+        rows = list(csv.DictReader(file))
+    methods = [row["method"] for row in rows]
+    assert methods[:4] == ["ppo", "shielded_ppo", "ppo_shield_at_test", "goal_seeker"]
+    assert {f"goal_seeker_{name}" for name in ("pillars", "wall", "two_blocks")} <= set(methods)
+    by_method = {row["method"]: row for row in rows}
+    # The learner's crashes are counted in wherever the learner is used, and only there.
+    assert by_method["ppo"]["learner_crashes"] == "0"
+    assert int(by_method["shielded_ppo"]["train_crashes"]) >= int(by_method["shielded_ppo"]["learner_crashes"]) > 0
+    assert "Target: shielded PPO's training crashes" in (tmp_path / "summary.md").read_text()
+    assert (tmp_path / "paths.png").stat().st_size > 0
+    assert any((tmp_path / "tensorboard").iterdir())
+    again = subprocess.run(command, capture_output=True, text=True)
+    assert again.returncode != 0 and "holds an earlier run; pass --overwrite" in again.stderr
