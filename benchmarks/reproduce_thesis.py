@@ -30,6 +30,7 @@ parser.add_argument("--events", type=int, default=100, help="collision events pe
 parser.add_argument("--settings", nargs="+", choices=["thesis", "default"], default=["thesis", "default"])
 parser.add_argument("--cpu", type=int, default=0, help="pin to this core (-1: do not pin)")
 parser.add_argument("--out", type=Path, default=Path("results/thesis"))
+parser.add_argument("--from-csv", action="store_true", help="redraw table and figures from --out's per_event.csv")
 
 #: Table IV of the thesis: best value within 50 iterations (and the iteration), trials 1-3.
 TABLE_IV = {
@@ -111,8 +112,10 @@ def figures(rows: list[dict], args: argparse.Namespace) -> None:
         intervals = np.arange(0, len(movements), 10)
         means = [movements[i : i + 10].mean() for i in intervals]
         ax.bar(intervals / 10 + k * width, means, width, label=f"{settings} seed {seed}")
+    n_intervals = -(-max(r["collision_events"] for r in rows) // 10)
+    ax.set_xticks(np.arange(n_intervals) + 0.4 - width / 2, [f"{10 * i + 1}-{10 * i + 10}" for i in range(n_intervals)])
     ax.set(
-        xlabel="collision events learned (intervals of 10)",
+        xlabel="collision events learned",
         ylabel="mean movements per event",
         title="Fig. 15: movements to discover a new collision event",
     )
@@ -155,11 +158,20 @@ def main() -> None:
         os.sched_setaffinity(0, {args.cpu})
     th.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = [row for settings in args.settings for seed in args.seeds for row in trial(settings, seed, args)]
-    with open(args.out / "per_event.csv", "w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    if args.from_csv:
+        with open(args.out / "per_event.csv") as file:
+            rows = [
+                {k: v if k == "settings" else float(v) if "." in v else int(v) for k, v in row.items()}
+                for row in csv.DictReader(file)
+            ]
+        args.settings = list(dict.fromkeys(r["settings"] for r in rows))
+        args.seeds = list(dict.fromkeys(r["seed"] for r in rows))
+    else:
+        rows = [row for settings in args.settings for seed in args.seeds for row in trial(settings, seed, args)]
+        with open(args.out / "per_event.csv", "w", newline="") as file:
+            writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
     text = table(rows, args)
     (args.out / "table4.md").write_text(text)
     figures(rows, args)
