@@ -47,7 +47,6 @@ def reaches(position: Cell, heading: int, speed: int, goal: Cell) -> int:
 
 def reachable(grid: np.ndarray, start: Cell) -> np.ndarray:
     """Bool mask of the cells the UAV can fly to from ``start`` at speed 1 (by the env's collision rule)."""
-    height, width = grid.shape
     table = distance_table(grid, 2)  # a range of 2 tells blocked (1) from free (2) next cells
     seen = np.zeros_like(grid, dtype=bool)
     seen[start] = True

@@ -127,7 +127,8 @@ class UavGridEnv(gym.Env):
     :param collision_penalty: the collision costs this much reward.
     :param max_episode_steps: truncate after this many steps; ``None`` for never.
     :param goal: goal mode: a destination cell ``(row, col)`` or ``"random"``; ``None`` (default) for the
-        collision task alone, unless the ASCII map marks a ``G``.
+        collision task alone, unless the ASCII map marks a ``G``. On random maps a fixed goal cell is kept
+        free, like the start, but it may be walled in; ``"random"`` goals are always reachable.
     :param goal_min_distance: the least distance in cells of a random goal from the start.
     :param progress_reward: goal mode: reward per cell of progress toward the goal.
     :param goal_reward: goal mode: the bonus on arrival.
