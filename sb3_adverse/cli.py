@@ -157,7 +157,10 @@ def render(args: argparse.Namespace) -> int:
     if out.exists() and not args.overwrite:
         raise SystemExit(f"--out: {out} exists; pass --overwrite to replace it, or another --out")
     model = load_model(args.model, args.algo)
-    agent = GoalSeeker(model) if args.algo == "goal_seeker" else model
+    try:
+        agent = GoalSeeker(model) if args.algo == "goal_seeker" else model
+    except ValueError as error:
+        raise SystemExit(f"MODEL: {error}") from None
     if args.shield:
         learner = load_model(args.shield, "adverse", "--shield")
         try:

@@ -64,6 +64,8 @@ class GoalSeeker:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """Actions for goal-mode observations and the next state; ``deterministic`` is accepted for SB3's
+        signature, the rules have no randomness."""
         observation = np.asarray(observation, dtype=np.float64)
         vectorized = observation.ndim == 2
         obs = observation.reshape(-1, observation.shape[-1])
