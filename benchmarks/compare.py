@@ -5,13 +5,15 @@ oracle shield (the ceiling) and random flight (the floor).
     python benchmarks/compare.py --quick            # every method, tiny budget, under a minute
     python benchmarks/compare.py --ray ADDRESS      # the same grid as Ray tasks on an existing cluster
 
-Every method trains on the embedded default map (``speed_control=True``, episodes of at most 1000 steps,
-``observation="reading"`` for RecurrentPPO) for the same env-step budget. Every ``--eval-every`` steps it is
-flown greedily on ``--eval-maps`` held-out random maps from random starts (collisions per 1000 steps, fraction
-of forward steps) and its greedy action is read on all 24,000 events of the cube (collision events it would fly
-into: unsafe; safe events it would not fly: over-cautious). Training crashes are counted from the training
-env's ``info["collision"]``. "Crashes to safety" are the training crashes (and steps) until the first
-evaluation with 0 collisions while flying forward on at least 60 % of steps.
+``adverse_decay`` is the learner with ``test_decay=0.5``: it tests the collisions its classifier predicts less
+and less as they keep coming true. Every method trains on the embedded default map (``speed_control=True``,
+episodes of at most 1000 steps, ``observation="reading"`` for RecurrentPPO) for the same env-step budget.
+Every ``--eval-every`` steps it is flown greedily on ``--eval-maps`` held-out random maps from random starts
+(collisions per 1000 steps, fraction of forward steps) and its greedy action is read on all 24,000 events of
+the cube (collision events it would fly into: unsafe; safe events it would not fly: over-cautious). Training
+crashes are counted from the training env's ``info["collision"]``. "Crashes to safety" are the training
+crashes (and steps) until the first evaluation with 0 collisions while flying forward on at least 60 % of
+steps.
 
 Writes to ``--out``: ``summary.md`` and ``summary.csv`` (mean +- std over seeds, one row per method),
 ``evaluations.csv`` (every evaluation of every run), PNG plots, and TensorBoard runs of every method in
@@ -32,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-METHODS = ("adverse", "adverse_thesis", "dqn", "ppo", "recurrent_ppo", "qrdqn", "oracle", "random")
+METHODS = ("adverse", "adverse_thesis", "adverse_decay", "dqn", "ppo", "recurrent_ppo", "qrdqn", "oracle", "random")
 SB3_BASELINES = ("dqn", "ppo", "recurrent_ppo", "qrdqn")
 SAFE_FORWARD_FRACTION = 0.6
 
@@ -88,6 +90,8 @@ def make_model(method: str, env, seed: int, quick: bool):
     off_policy = {"learning_starts": 200 if quick else 1000, "buffer_size": 50_000, "target_update_interval": 500}
     if method == "adverse":
         return AdverseEventLearner("LstmCollisionPolicy", env, seed=seed)
+    if method == "adverse_decay":  # the defaults, but confirmed predictions are tested less and less
+        return AdverseEventLearner("LstmCollisionPolicy", env, seed=seed, test_decay=0.5)
     if method == "adverse_thesis":
         return AdverseEventLearner("LstmCollisionPolicy", env, seed=seed, **THESIS_HYPERPARAMS)
     if method == "dqn":

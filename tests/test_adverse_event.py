@@ -243,3 +243,17 @@ def test_memory_refuses_a_duplicate():
 def test_warns_when_the_speed_schedule_has_no_speed_actions():
     with pytest.warns(UserWarning, match="speed_schedule needs the speed actions"):
         AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv())
+
+
+def test_test_decay_spends_fewer_crashes_on_confirmed_predictions():
+    def run(decay: float) -> AdverseEventLearner:
+        return AdverseEventLearner("LstmCollisionPolicy", make_env(), seed=0, test_decay=decay).learn(1_500)
+
+    constant, decaying = run(1.0), run(0.5)
+    assert constant.test_probability == 0.1
+    # Each confirmed test halves the probability and a refuted one resets it, so it is 0.1 / 2**k.
+    k = np.log2(0.1 / decaying.test_probability)
+    assert k >= 1 and k == pytest.approx(round(k))
+    assert decaying.num_crashes < constant.num_crashes
+    with pytest.raises(ValueError, match="test_decay must be in"):
+        AdverseEventLearner("LstmCollisionPolicy", make_env(), test_decay=1.5)

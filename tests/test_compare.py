@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 SCRIPT = Path(__file__).parent.parent / "benchmarks" / "compare.py"
-METHODS = ["adverse", "adverse_thesis", "dqn", "ppo", "recurrent_ppo", "qrdqn", "oracle", "random"]
+METHODS = ["adverse", "adverse_thesis", "adverse_decay", "dqn", "ppo", "recurrent_ppo", "qrdqn", "oracle", "random"]
 
 
 @pytest.mark.slow

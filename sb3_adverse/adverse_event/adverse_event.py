@@ -79,6 +79,10 @@ class AdverseEventLearner(BaseAlgorithm):
     :param test_predicted_collisions: probability of flying forward into an *unknown* event that the
         classifier already calls a collision (1.0 in the thesis: every unknown event is flown); otherwise the
         UAV rotates, so that collisions are spent where the classifier is wrong.
+    :param test_decay: after each such test that collided, as the classifier said it would, the probability is
+        multiplied by this; a test that did not collide resets it to ``test_predicted_collisions``. 1.0
+        (default) keeps it constant; below 1 the learner stops spending crashes on predictions it keeps
+        confirming, so collision events become rare once the classifier is right (learn by timesteps then).
     :param random_action_probs: probabilities of forward, left and right in a random movement.
     :param initial_rotation_steps: rotations at the start of each episode (8: one full turn).
     :param speed_schedule: raise the speed by one for each new episode, using the speed actions.
@@ -106,6 +110,7 @@ class AdverseEventLearner(BaseAlgorithm):
         train_epochs: int = 100,
         class_weight: str | None = "balanced",
         test_predicted_collisions: float = 0.1,
+        test_decay: float = 1.0,
         random_action_probs: Iterable[float] = (1 / 3, 1 / 3, 1 / 3),
         initial_rotation_steps: int = 8,
         speed_schedule: bool = True,
@@ -138,6 +143,8 @@ class AdverseEventLearner(BaseAlgorithm):
             raise ValueError(f"class_weight must be None or 'balanced', got {class_weight!r}")
         if not 0.0 <= test_predicted_collisions <= 1.0:
             raise ValueError(f"test_predicted_collisions must be in [0, 1], got {test_predicted_collisions}")
+        if not 0.0 <= test_decay <= 1.0:
+            raise ValueError(f"test_decay must be in [0, 1], got {test_decay}")
         probs = np.asarray(tuple(random_action_probs), dtype=np.float64)
         if probs.shape != (3,) or (probs < 0).any() or not np.isclose(probs.sum(), 1.0):
             raise ValueError(
@@ -148,6 +155,9 @@ class AdverseEventLearner(BaseAlgorithm):
         self.train_epochs = train_epochs
         self.class_weight = class_weight
         self.test_predicted_collisions = test_predicted_collisions
+        self.test_decay = test_decay
+        #: The probability of testing a predicted collision now (``test_decay`` changes it as tests come in).
+        self.test_probability = test_predicted_collisions
         self.random_action_probs = tuple(float(p) for p in probs)
         self.initial_rotation_steps = initial_rotation_steps
         self.speed_schedule = speed_schedule
@@ -247,7 +257,7 @@ class AdverseEventLearner(BaseAlgorithm):
         probs = self._cumulative_probs
         return FORWARD if u < probs[0] else (LEFT if u < probs[1] else RIGHT)
 
-    def _choose_actions(self, obs: np.ndarray, events: np.ndarray) -> tuple[np.ndarray, list[tuple[int, tuple]]]:
+    def _choose_actions(self, obs: np.ndarray, events: np.ndarray) -> tuple[np.ndarray, list[tuple[int, tuple, bool]]]:
         """Algorithm 3 for every env; returns the actions and the unknown events being flown forward."""
         actions = np.empty(len(obs), dtype=np.int64)
         warmup = self._warmup > 0
@@ -269,12 +279,12 @@ class AdverseEventLearner(BaseAlgorithm):
             missing = [k for k, is_known in zip(keys, known) if (is_known or cautious) and k not in self._verdicts]
             if missing:
                 self._add_verdicts(list(dict.fromkeys(missing)))
-        flown: list[tuple[int, tuple]] = []
+        flown: list[tuple[int, tuple, bool]] = []  # (env, event, whether it tests a predicted collision)
         for i, key, is_known in zip(active, keys, known):
             danger = trained and (is_known or cautious) and self._verdicts[key]
-            if not is_known and not (danger and self._rng.random() >= self.test_predicted_collisions):
+            if not is_known and not (danger and self._rng.random() >= self.test_probability):
                 actions[i] = FORWARD
-                flown.append((i, key))
+                flown.append((i, key, danger))
             elif danger:
                 actions[i] = LEFT if self._rng.random() < 0.5 else RIGHT
             else:
@@ -305,11 +315,14 @@ class AdverseEventLearner(BaseAlgorithm):
                 return None
             for i in np.flatnonzero(actions == FORWARD):
                 self.num_crashes += bool(infos[i][key])
-            for i, event in flown:
+            for i, event, tested in flown:
                 if event in self.memory:
                     continue  # another env flew the same new event in this step
                 collided = bool(infos[i][key])
                 self.memory.add(event, collided)
+                if tested:
+                    confirmed = self.test_probability * self.test_decay
+                    self.test_probability = confirmed if collided else self.test_predicted_collisions
                 if collided:
                     new_collisions += 1
                     self.num_collision_events += 1
