@@ -131,11 +131,17 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
 
     ppo, ppo_crashes, ppo_wall = train_ppo(shielded=False)
     shielded, shielded_crashes, shielded_wall = train_ppo(shielded=True)
+    # (agent, its own training crashes, the learner's crashes where it uses the learner, wall time of both)
     agents = {
         "ppo": (ppo, ppo_crashes, 0, ppo_wall),
-        "shielded_ppo": (AdverseEventShield(shielded, learner), shielded_crashes, learner_crashes, shielded_wall),
-        "ppo_shield_at_test": (AdverseEventShield(ppo, learner), ppo_crashes, learner_crashes, ppo_wall),
-        "goal_seeker": (GoalSeeker(learner), 0, learner_crashes, 0.0),
+        "shielded_ppo": (
+            AdverseEventShield(shielded, learner),
+            shielded_crashes,
+            learner_crashes,
+            shielded_wall + learner_wall,
+        ),
+        "ppo_shield_at_test": (AdverseEventShield(ppo, learner), ppo_crashes, learner_crashes, ppo_wall + learner_wall),
+        "goal_seeker": (GoalSeeker(learner), 0, learner_crashes, learner_wall),
     }
 
     def record(method: str, stats, crashes: int, learner_crashes: int, wall: float) -> dict[str, Any]:
@@ -149,7 +155,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
             "path_length": stats.mean_path_length,
             "steps_to_goal": stats.mean_steps_to_goal,
             "interventions": stats.interventions,
-            "wall_s": wall + (learner_wall if learner_crashes else 0.0),
+            "wall_s": wall,
         }
 
     eval_env = envs.UavGridEnv(**goal_env_kwargs(config))
@@ -165,14 +171,14 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
         # The thesis's test: GoalSeeker on the simple maps, from many starts.
         for name, grid in envs.GOAL_MAPS.items():
             env = envs.UavGridEnv(grid=grid, speed_control=True, max_episode_steps=config["max_steps"])
-            goal = env.reset()[1]["goal"]
+            goal, cells = env.reset()[1]["goal"], parse_grid(grid)[0]
             rng = np.random.default_rng(seed)
             starts = [
-                {"start": random_reachable_cell(rng, parse_grid(grid)[0], goal, 10), "heading": int(rng.integers(8))}
+                {"start": random_reachable_cell(rng, cells, goal, 10), "heading": int(rng.integers(8))}
                 for _ in range(config["simple_starts"])
             ]
             stats = fly_to_goals(agents["goal_seeker"][0], env, len(starts), options=starts, keep_flights=True)
-            records.append(record(f"goal_seeker_{name}", stats, 0, learner_crashes, 0.0))
+            records.append(record(f"goal_seeker_{name}", stats, 0, learner_crashes, learner_wall))
             if drawn:
                 pictures[f"GoalSeeker on {name}"] = stats.flights[0]
         for r in records:
