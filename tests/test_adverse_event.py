@@ -1,4 +1,5 @@
 import io
+import json
 import zipfile
 
 import numpy as np
@@ -245,7 +246,7 @@ def test_warns_when_the_speed_schedule_has_no_speed_actions():
         AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv())
 
 
-def test_test_decay_spends_fewer_crashes_on_confirmed_predictions():
+def test_test_decay_spends_fewer_crashes_on_confirmed_predictions(tmp_path):
     def run(decay: float) -> AdverseEventLearner:
         return AdverseEventLearner("LstmCollisionPolicy", make_env(), seed=0, test_decay=decay).learn(1_500)
 
@@ -255,5 +256,23 @@ def test_test_decay_spends_fewer_crashes_on_confirmed_predictions():
     k = np.log2(0.1 / decaying.test_probability)
     assert k >= 1 and k == pytest.approx(round(k))
     assert decaying.num_crashes < constant.num_crashes
+    decaying.save(tmp_path / "decaying.zip")
+    loaded = AdverseEventLearner.load(tmp_path / "decaying.zip")
+    assert (loaded.test_probability, loaded.test_decay) == (decaying.test_probability, 0.5)
     with pytest.raises(ValueError, match="test_decay must be in"):
         AdverseEventLearner("LstmCollisionPolicy", make_env(), test_decay=1.5)
+
+
+def test_a_model_saved_before_test_decay_existed_loads_with_its_own_probability(tmp_path):
+    model = learner(test_predicted_collisions=0.3, max_collision_events=1).learn(50_000)
+    model.save(tmp_path / "new.zip")
+    with zipfile.ZipFile(tmp_path / "new.zip") as archive:
+        files = {name: archive.read(name) for name in archive.namelist()}
+    data = json.loads(files["data"])
+    del data["test_probability"], data["test_decay"]
+    files["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(tmp_path / "old.zip", "w") as archive:
+        for name, content in files.items():
+            archive.writestr(name, content)
+    old = AdverseEventLearner.load(tmp_path / "old.zip")
+    assert (old.test_probability, old.test_decay) == (0.3, 1.0)

@@ -156,8 +156,6 @@ class AdverseEventLearner(BaseAlgorithm):
         self.class_weight = class_weight
         self.test_predicted_collisions = test_predicted_collisions
         self.test_decay = test_decay
-        #: The probability of testing a predicted collision now (``test_decay`` changes it as tests come in).
-        self.test_probability = test_predicted_collisions
         self.random_action_probs = tuple(float(p) for p in probs)
         self.initial_rotation_steps = initial_rotation_steps
         self.speed_schedule = speed_schedule
@@ -181,6 +179,9 @@ class AdverseEventLearner(BaseAlgorithm):
         self.set_random_seed(self.seed)
         if self._rng is None:
             self._rng = np.random.default_rng(self.seed)
+        if not hasattr(self, "test_probability"):  # a new model, or one saved before test_decay existed
+            #: The probability of testing a predicted collision now (``test_decay`` changes it as tests come in).
+            self.test_probability = self.test_predicted_collisions
         self.policy = self.policy_class(
             self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
         )
