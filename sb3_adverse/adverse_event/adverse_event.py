@@ -24,10 +24,9 @@ from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as F
 
+from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER
 from sb3_adverse.adverse_event.memory import EventMemory
-from sb3_adverse.adverse_event.policies import FORWARD, LEFT, RIGHT, LstmCollisionPolicy
-
-FASTER, SLOWER = 3, 4
+from sb3_adverse.adverse_event.policies import LstmCollisionPolicy
 
 SelfAdverseEventLearner = TypeVar("SelfAdverseEventLearner", bound="AdverseEventLearner")
 

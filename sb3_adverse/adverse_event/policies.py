@@ -12,7 +12,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-FORWARD, LEFT, RIGHT = 0, 1, 2
+from envs.config import FORWARD, LEFT, RIGHT
 
 
 def encode_thesis(events: th.Tensor) -> th.Tensor:
