@@ -63,12 +63,6 @@ class UavGridConfig:
             raise ValueError(
                 "map_seed fixes one map and randomize_map draws a new one at every reset: pass only one of them"
             )
-        if isinstance(self.grid, str) and self.goal is None:
-            self.goal = marked_goal(self.grid)
-        if not (self.goal is None or self.goal == RANDOM_GOAL):
-            self.goal = self.check_goal_cell(self.goal)
-        if self.forward_reward is None:
-            self.forward_reward = 0.0 if self.goal_mode else 1.0
         if self.grid is not None:
             if self.randomize_map:
                 raise ValueError("randomize_map cannot be used with a fixed grid: pass only one of them")
@@ -76,6 +70,12 @@ class UavGridConfig:
         elif self.start is not None:
             if not (0 <= int(self.start[0]) < self.height and 0 <= int(self.start[1]) < self.width):
                 raise ValueError(f"start must be inside the {self.height} x {self.width} grid, got {self.start}")
+        if isinstance(self.grid, str) and self.goal is None:
+            self.goal = marked_goal(self.grid)
+        if not (self.goal is None or self.goal == RANDOM_GOAL):
+            self.goal = self.check_goal_cell(self.goal)
+        if self.forward_reward is None:
+            self.forward_reward = 0.0 if self.goal_mode else 1.0
         if self.map_seed is not None:
             self.fixed_grid, self.start = self.draw_map(np.random.default_rng(self.map_seed))
         if isinstance(self.goal, tuple) and self.fixed_grid is not None:
@@ -89,8 +89,8 @@ class UavGridConfig:
     def check_goal_cell(self, goal: Any) -> Cell:
         if isinstance(goal, str):
             raise ValueError(f"goal must be a (row, col) cell, {RANDOM_GOAL!r} or None, got {goal!r}")
-        height, width = (self.height, self.width) if self.grid is None else parse_grid(self.grid)[0].shape
-        return check_start(np.zeros((height, width), dtype=bool), goal, "goal")  # bounds; freedom per map
+        shape = self.fixed_grid.shape if self.fixed_grid is not None else (self.height, self.width)
+        return check_start(np.zeros(shape, dtype=bool), goal, "goal")  # bounds; freedom is checked per map
 
     @property
     def n_actions(self) -> int:
