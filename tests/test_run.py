@@ -89,12 +89,12 @@ def test_every_thesis_setting_is_honoured(monkeypatch):
     ids=["balanced", "sqrt"],
 )
 def test_the_class_weights(monkeypatch, class_weight, expected):
-    """The counterparts of the thesis's class_weight None: the default weights collisions by n_safe /
-    n_collisions, "sqrt" by its square root."""
+    """The counterparts of the thesis's class_weight None: the default ("sqrt") weights collisions by the square
+    root of n_safe / n_collisions, "balanced" by the ratio itself."""
     model = AdverseEventLearner(
         "LstmCollisionPolicy", make_env(), seed=0, **FAST, class_weight=class_weight, max_collision_events=2
     )
-    assert AdverseEventLearner("LstmCollisionPolicy", make_env()).class_weight == "balanced"  # the default
+    assert AdverseEventLearner("LstmCollisionPolicy", make_env()).class_weight == "sqrt"  # the default
     seen = []
     bce = adverse_event.F.binary_cross_entropy_with_logits
 

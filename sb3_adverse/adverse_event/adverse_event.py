@@ -76,7 +76,7 @@ class AdverseEventLearner(BaseAlgorithm):
     ``AdverseEventLearner("LstmCollisionPolicy", env, **THESIS_HYPERPARAMS)`` is the thesis exactly. The defaults
     differ in five places, each measured (``benchmarks/learner_accuracy.py``, figures in the README): the input
     is the ``"pair"`` encoding in cells times 2 instead of four scalar time steps in raw cells; the learning
-    rate is 0.01 instead of 0.001; the loss weights collision events by ``n_safe / n_collisions``; an
+    rate is 0.01 instead of 0.001; the loss weights collision events by ``sqrt(n_safe / n_collisions)``; an
     unknown event the classifier already calls a collision is flown with probability 0.1 instead of always;
     and that probability falls tenfold each time such a test collides as predicted (``test_decay=0.1``).
     Together they take the cube from about 98.9 % to 100 % within 30 collision events, and spend about 9
@@ -89,10 +89,11 @@ class AdverseEventLearner(BaseAlgorithm):
         remaining (1 at the start of ``learn``, 0 at ``total_timesteps``), evaluated before each training phase
         and logged as ``train/learning_rate``.
     :param train_epochs: full-batch optimisation steps per training phase (the thesis's ``t_max_iter``).
-    :param class_weight: ``"balanced"`` weights collision events by ``n_safe / n_collisions`` in the loss;
-        ``"sqrt"`` by its square root, a milder push toward calling events collisions (fewer safe events
-        called collisions where the memory has no example of them); ``None`` is the thesis's plain binary
-        cross-entropy. Both weights are counted on the memory, the learner's own outcomes.
+    :param class_weight: ``"sqrt"`` weights collision events by ``sqrt(n_safe / n_collisions)`` in the loss;
+        ``"balanced"`` by ``n_safe / n_collisions`` itself, a stronger push toward calling events collisions
+        (it leaves more safe events called collisions where the memory has no example of them, and the
+        decayed tests then never try them); ``None`` is the thesis's plain binary cross-entropy. Both weights
+        are counted on the memory, the learner's own outcomes.
     :param test_predicted_collisions: probability of flying forward into an *unknown* event that the
         classifier already calls a collision (1.0 in the thesis: every unknown event is flown); otherwise the
         UAV rotates, so that collisions are spent where the classifier is wrong.
@@ -128,7 +129,7 @@ class AdverseEventLearner(BaseAlgorithm):
         env: GymEnv | str | None,
         learning_rate: float | Schedule = 1e-2,
         train_epochs: int = 100,
-        class_weight: str | None = "balanced",
+        class_weight: str | None = "sqrt",
         test_predicted_collisions: float = 0.1,
         test_decay: float = 0.1,
         random_action_probs: Iterable[float] = (1 / 3, 1 / 3, 1 / 3),
