@@ -29,11 +29,12 @@ def constant_agent() -> type[ConstantAgent]:
 
 @pytest.fixture(scope="session")
 def trained_learner():
-    """Project defaults, seed 0, 8 collision events: its classifier is right on all 24,000 events."""
+    """Project defaults, seed 0, 10 collision events (4,000 env steps): its classifier is right on all 24,000
+    events."""
     import envs
     from sb3_adverse import AdverseEventLearner, evaluate_event_classifier
 
     env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True)
-    model = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, max_collision_events=8).learn(100_000)
+    model = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, max_collision_events=10).learn(100_000)
     assert evaluate_event_classifier(model).misclassified == 0  # the precondition of the tests that use it
     return model

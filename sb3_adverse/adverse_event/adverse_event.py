@@ -74,9 +74,10 @@ class AdverseEventLearner(BaseAlgorithm):
     One env step of one env is one timestep (a movement, in the thesis's words).
 
     ``AdverseEventLearner("LstmCollisionPolicy", env, **THESIS_HYPERPARAMS)`` is the thesis exactly. The defaults
-    differ in five places, each measured (``benchmarks/learner_accuracy.py``, figures in the README): the input
+    differ in six places, each measured (``benchmarks/learner_accuracy.py``, figures in the README): the input
     is the ``"pair"`` encoding in cells times 2 instead of four scalar time steps in raw cells; the learning
-    rate is 0.01 instead of 0.001; the loss weights collision events by ``sqrt(n_safe / n_collisions)``; an
+    rate is 0.01 instead of 0.001; each training phase takes 200 full-batch steps instead of 100; the loss
+    weights collision events by ``sqrt(n_safe / n_collisions)``; an
     unknown event the classifier already calls a collision is flown with probability 0.1 instead of always;
     and that probability falls tenfold each time such a test collides as predicted (``test_decay=0.1``).
     Together they take the cube from about 98.9 % to 100 % within 30 collision events, and spend about 9
@@ -88,7 +89,7 @@ class AdverseEventLearner(BaseAlgorithm):
     :param learning_rate: learning rate of the classifier's optimizer; a constant or a schedule of the progress
         remaining (1 at the start of ``learn``, 0 at ``total_timesteps``), evaluated before each training phase
         and logged as ``train/learning_rate``.
-    :param train_epochs: full-batch optimisation steps per training phase (the thesis's ``t_max_iter``).
+    :param train_epochs: full-batch optimisation steps per training phase (the thesis's ``t_max_iter``, 100 there).
     :param class_weight: ``"sqrt"`` weights collision events by ``sqrt(n_safe / n_collisions)`` in the loss;
         ``"balanced"`` by ``n_safe / n_collisions`` itself, a stronger push toward calling events collisions
         (it leaves more safe events called collisions where the memory has no example of them, and the
@@ -128,7 +129,7 @@ class AdverseEventLearner(BaseAlgorithm):
         policy: str | type[LstmCollisionPolicy],
         env: GymEnv | str | None,
         learning_rate: float | Schedule = 1e-2,
-        train_epochs: int = 100,
+        train_epochs: int = 200,
         class_weight: str | None = "sqrt",
         test_predicted_collisions: float = 0.1,
         test_decay: float = 0.1,
