@@ -1,7 +1,7 @@
 """How fast the adverse-event learner gets the whole event cube right, per seed: default vs thesis settings.
 
     python benchmarks/learner_accuracy.py [--seeds 0 1 2 ...] [--settings default thesis] [--map default|seed]
-    python benchmarks/learner_accuracy.py --settings default --map seed --seeds 100 101 ... 109   # held-out maps
+    python benchmarks/learner_accuracy.py --settings default --map seed --seeds 400 401 ... 409   # held-out maps
 
 Two protocols. ``events`` (the thesis's, and the thesis preset's by default): learn ``--events`` collision
 events with a cube audit (all 24,000 events) after every one, and print the first event with 0
@@ -13,8 +13,9 @@ audit with 0 misclassified, and the misclassified at the end. The audits only re
 from the cube's labels reaches the learner, and no run stops on them.
 
 Both print the learner's wall time without the audits, its training time, and the data-gathering rate (env
-steps per second outside training and audits). ``--map default`` trains on the embedded default map (where the
-defaults were chosen, seeds 0-9); ``--map seed`` on the random map drawn from each seed (``map_seed=seed``).
+steps per second outside training and audits). ``--map default`` trains on the embedded default map; ``--map seed`` on
+the random map drawn from each seed (``map_seed=seed``). The defaults were chosen on the default map with
+seeds 0-9 and on the maps of seeds 100-109, 200-209 and 300-319; maps 400 and up were used for no choice.
 The process is pinned to one core with one torch thread. Everything goes to ``--out`` (JSON, with every
 audit) and to TensorBoard under ``--tensorboard-log``.
 """
@@ -56,10 +57,10 @@ SETTINGS = {
     "default-unscaled_pair": {"policy_kwargs": {"input_scale": 1.0}},
     "default-lr_1e-3": {"learning_rate": 1e-3},
     "default-no_class_weight": {"class_weight": None},
+    "default-balanced_class_weight": {"class_weight": "balanced"},
+    "default-100_epochs": {"train_epochs": 100},
     "default-fly_every_unknown": {"test_predicted_collisions": 1.0},
     "default-no_decay": {"test_decay": 1.0},
-    # A candidate for the next default (chosen on the default map 0-9 and the maps of seeds 100-109).
-    "default+sqrt_class_weight": {"class_weight": "sqrt"},
 }
 
 #: The events protocol's budget: enough env steps for any settings to find its events.
