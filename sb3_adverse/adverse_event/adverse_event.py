@@ -31,7 +31,7 @@ from envs.checks import check_bool, check_integer, check_number, check_seed, is_
 from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, has_speed_actions
 from envs.physics import N_HEADINGS
 from sb3_adverse.adverse_event.memory import EventMemory
-from sb3_adverse.adverse_event.policies import LstmCollisionPolicy
+from sb3_adverse.adverse_event.policies import LstmCollisionPolicy, escape_actions
 from sb3_adverse.files import publish
 
 SelfAdverseEventLearner = TypeVar("SelfAdverseEventLearner", bound="AdverseEventLearner")
@@ -242,11 +242,21 @@ class AdverseEventLearner(BaseAlgorithm):
             self.test_probability = self.test_predicted_collisions
         if "random_action_probs" in self.policy_kwargs:
             raise ValueError("policy_kwargs: give random_action_probs to the learner, which passes it to the policy")
+        if "risky_actions" in self.policy_kwargs:
+            raise ValueError("policy_kwargs: risky_actions are learned (the actions seen to collide), not given")
+        beams = self._env_beams()
+        if beams > 1 and "beams" not in self.policy_kwargs:
+            self.policy_kwargs["beams"] = beams  # saved with the model, so load needs no env to rebuild it
+        if not hasattr(self, "risky_actions"):  # a new model, or one saved before other actions were modelled
+            #: Actions other than forward seen to collide (a mover can hit a UAV that rotates in place); the
+            #: classifier models each one's collision probability from then on.
+            self.risky_actions: list[int] = []
         self.policy = self.policy_class(
             self.observation_space,
             self.action_space,
             self.lr_schedule,
             random_action_probs=self.random_action_probs,
+            risky_actions=self.risky_actions,
             **self.policy_kwargs,
         )
         self.policy = self.policy.to(self.device)
@@ -269,11 +279,22 @@ class AdverseEventLearner(BaseAlgorithm):
         if not hasattr(self, "_episodes"):  # a loaded model keeps its episodes (speed schedule, warm-up, window)
             self._episodes: np.ndarray | None = None
 
+    def _env_beams(self) -> int:
+        """The beams of a ``UavGridEnv`` (batched or wrapped; 1 for any other env, or without one)."""
+        if self.env is None:
+            return 1
+        try:
+            return int(getattr(self.env.get_attr("config")[0], "beams", 1))
+        except (AttributeError, IndexError, TypeError):
+            return 1
+
     def _excluded_save_params(self) -> list[str]:
         return [
             *super()._excluded_save_params(),
             "_verdicts",
+            "_risks",
             "_classify",
+            "_classify_actions",
             "_logs_pending",
             "_trainings_since_dump",
             "_cumulative_probs",
@@ -317,13 +338,30 @@ class AdverseEventLearner(BaseAlgorithm):
     def _reset_prediction_cache(self) -> None:
         # The classifier only changes in training, so each event's verdict is computed once per phase.
         self._classify = self.policy.numpy_classifier()
+        self._classify_actions = self.policy.numpy_classifier(all_actions=True) if self.risky_actions else None
         self._verdicts: dict[tuple[int, ...], bool] = {}
+        #: Every action's collision probability per event, once some action besides forward is modelled.
+        self._risks: dict[tuple[int, ...], np.ndarray] = {}
         if len(self.memory) and self.num_collision_events > 0:
             self._add_verdicts([tuple(event) for event in self.memory.events.tolist()])
 
     def _add_verdicts(self, keys: list[tuple[int, ...]]) -> None:
-        danger = self._classify(np.asarray(keys)) >= self.threshold
+        if self._classify_actions is None:
+            danger = self._classify(np.asarray(keys)) >= self.threshold
+        else:
+            risks = self._classify_actions(np.asarray(keys))
+            self._risks.update(zip(keys, risks))
+            danger = risks[:, FORWARD] >= self.threshold
         self._verdicts.update(zip(keys, danger.tolist()))
+
+    def _escape(self, key: tuple[int, ...]) -> int:
+        """The thesis's random rotation away from a predicted collision; once other actions are modelled, the
+        action of lowest predicted risk, the drawn rotation winning ties."""
+        left = self._rng.random() < 0.5
+        if self._classify_actions is None:
+            return LEFT if left else RIGHT
+        # A rotation (forward only where both are riskier): the speed is the schedule's while learning.
+        return int(escape_actions(self._risks[key][None, : RIGHT + 1], np.array([left]))[0])
 
     @property
     def threshold(self) -> float:
@@ -392,21 +430,31 @@ class AdverseEventLearner(BaseAlgorithm):
         known = [key in self.memory for key in keys]
         cautious = self.test_predicted_collisions < 1.0
         trained = self.num_collision_events > 0  # an untrained classifier has no opinion yet
+        risk_aware = self._classify_actions is not None
         if trained:
             # One batched call for every verdict this step needs (known events, and unknown ones when cautious).
-            missing = [k for k, is_known in zip(keys, known) if (is_known or cautious) and k not in self._verdicts]
+            needed = [is_known or cautious or risk_aware for is_known in known]
+            missing = [k for k, need in zip(keys, needed) if need and k not in self._verdicts]
             if missing:
                 self._add_verdicts(list(dict.fromkeys(missing)))
+        # Once some pair had both outcomes, a known event's label is one sample of a chance: it is tested again
+        # like an unknown one. In a world that is a function of the event this never happens.
+        retest = self.memory.mixed_outcomes
         flown: list[tuple[int, tuple, bool]] = []  # (env, event, whether it tests a predicted collision)
         for i, key, is_known in zip(active, keys, known):
             danger = trained and (is_known or cautious) and self._verdicts[key]
             if not is_known and not (danger and self._rng.random() >= self.test_probability):
                 actions[i] = FORWARD
                 flown.append((i, key, danger))
+            elif danger and retest and self._rng.random() < self.test_probability:
+                actions[i] = FORWARD
+                flown.append((i, key, True))
             elif danger:
-                actions[i] = LEFT if self._rng.random() < 0.5 else RIGHT
+                actions[i] = self._escape(key)
             else:
                 actions[i] = self._random_movement()
+                if risk_aware and self._risks[key][actions[i]] >= self.threshold:
+                    actions[i] = self._escape(key)  # the random movement would be hit: take the safest action
         return actions, flown
 
     def collect_events(self, env: VecEnv, callback: BaseCallback, total_timesteps: int) -> int | None:
@@ -442,23 +490,26 @@ class AdverseEventLearner(BaseAlgorithm):
             new_obs, rewards, dones, infos = env.step(actions)
             self.num_timesteps += env.num_envs
             # Counted before the callbacks, so that what they see (an audit's crashes) includes this step.
-            for i in np.flatnonzero(actions == FORWARD):
-                self.num_crashes += bool(infos[i][key])
+            # Any action can crash once movers fly (one is hit in place); in a static world only forward does.
+            self.num_crashes += sum(bool(info[key]) for info in infos)
             callback.update_locals(locals())
             if not callback.on_step():
                 return None
+            tested_now = set()
             for i, event, tested in flown:
-                if event in self.memory:
-                    continue  # another env flew the same new event in this step
-                collided = bool(infos[i][key])
-                self.memory.add(event, collided)
-                if tested:
+                if tested and event not in tested_now:  # one outcome per event, when several envs flew it
+                    tested_now.add(event)
                     confirmed = self.test_probability * self.test_decay
-                    self.test_probability = confirmed if collided else self.test_predicted_collisions
-                if collided:
+                    self.test_probability = confirmed if infos[i][key] else self.test_predicted_collisions
+            # Every action of every env counts in the memory: a pair's first collision is a new collision event.
+            for i, (event, action) in enumerate(zip(events.astype(np.int64).tolist(), actions.tolist())):
+                if self.memory.record(tuple(event), action, bool(infos[i][key])):
                     new_collisions += 1
                     self.num_collision_events += 1
                     self.collision_event_timesteps.append(self.num_timesteps)
+                    if action != FORWARD and action not in self.risky_actions:
+                        self.risky_actions.append(action)
+                        self.policy.add_risky_action(action)
             done = np.flatnonzero(dones)
             if len(done):
                 self._update_info_buffer([infos[i] for i in done], dones[done])
@@ -475,15 +526,35 @@ class AdverseEventLearner(BaseAlgorithm):
         start = time.perf_counter()
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
-        events = th.as_tensor(self.memory.events, device=self.device)
-        labels = th.as_tensor(self.memory.labels, dtype=th.float32, device=self.device)
+        pair_events, pair_actions, flown, collided = self.memory.pairs()
+        # Each distinct pair once, with its observed collision rate as the target (0 or 1 in a static world).
+        rows = np.isin(pair_actions, [FORWARD, *self.risky_actions])
+        events = th.as_tensor(pair_events[rows], device=self.device)
+        labels = th.as_tensor(collided[rows] / flown[rows], dtype=th.float32, device=self.device)
+        columns = th.as_tensor(pair_actions[rows], device=self.device)
         n_collisions = float(labels.sum())
         pos_weight = None
-        if self.class_weight is not None and 0 < n_collisions < len(labels):
+        if self.class_weight is not None and not self.risky_actions and 0 < n_collisions < len(labels):
             ratio = (len(labels) - n_collisions) / n_collisions
             pos_weight = th.tensor(ratio if self.class_weight == "balanced" else ratio**0.5, device=self.device)
+        elif self.class_weight is not None and self.risky_actions:
+            # Counted per action: rotations are hit far less often than forward moves.
+            weights = th.ones(int(self.action_space.n), device=self.device)
+            for action in [FORWARD, *self.risky_actions]:
+                mine = labels[columns == action]
+                positives = float(mine.sum())
+                if 0 < positives < len(mine):
+                    ratio = (len(mine) - positives) / positives
+                    weights[action] = ratio if self.class_weight == "balanced" else ratio**0.5
+            pos_weight = weights[columns]
+
+        def logits() -> th.Tensor:
+            if not self.risky_actions:
+                return self.policy(events)  # forward alone: the thesis's classifier
+            return self.policy.action_logits(events).gather(1, columns[:, None]).squeeze(1)
+
         for _ in range(self.train_epochs):
-            loss = F.binary_cross_entropy_with_logits(self.policy(events), labels, pos_weight=pos_weight)
+            loss = F.binary_cross_entropy_with_logits(logits(), labels, pos_weight=pos_weight)
             self.policy.optimizer.zero_grad()
             loss.backward()
             self.policy.optimizer.step()
@@ -494,6 +565,7 @@ class AdverseEventLearner(BaseAlgorithm):
         previous = self.collision_event_timesteps[-2] if len(self.collision_event_timesteps) > 1 else 0
         self.logger.record("train/loss", loss.item())
         self.logger.record("train/dataset_size", len(self.memory))
+        self.logger.record("train/dataset_pairs", int(rows.sum()))
         self.logger.record("train/dataset_collisions", int(n_collisions))
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("rollout/collision_events", self.num_collision_events)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -16,35 +17,60 @@ from envs.checks import check_integer, check_number
 from envs.config import FORWARD, LEFT, RIGHT
 
 
-def encode_thesis(events: th.Tensor) -> th.Tensor:
-    """Section 4.3: ``window + 1`` scalar time steps ``(x1, ..., x_window, xs)``."""
+def encode_thesis(events: th.Tensor, beams: int = 1) -> th.Tensor:
+    """Section 4.3: ``window + 1`` scalar time steps ``(x1, ..., x_window, xs)`` (one beam only)."""
     return events[..., None]
 
 
-def encode_channels(events: th.Tensor) -> th.Tensor:
+def encode_channels(events: th.Tensor, beams: int = 1) -> th.Tensor:
     """The thesis's ``window + 1`` time steps with readings and speed in separate input channels, so the LSTM
-    need not tell a reading from a speed by its position in time."""
+    need not tell a reading from a speed by its position in time (one beam only)."""
     x = th.zeros((*events.shape, 2), dtype=events.dtype, device=events.device)
     x[..., :-1, 0] = events[..., :-1]
     x[..., -1, 1] = events[..., -1]
     return x
 
 
-def encode_pair(events: th.Tensor) -> th.Tensor:
-    """``window`` time steps, each ``(reading, speed)``: the speed goes with every reading."""
-    readings = events[..., :-1]
-    return th.stack([readings, events[..., -1:].expand_as(readings)], dim=-1)
+def encode_pair(events: th.Tensor, beams: int = 1) -> th.Tensor:
+    """``window`` time steps, each ``(reading, speed)``: the speed goes with every reading. With several beams
+    an event is ``UavGridEnv``'s observation (the forward window, the speed, then the other beams' windows left
+    to right) and each time step is ``(forward reading, speed, the other beams' readings at that step)``."""
+    window = (events.shape[-1] - 1) // beams
+    forward, speed = events[..., :window], events[..., window : window + 1]
+    steps = [forward, speed.expand_as(forward)]
+    for j in range(beams - 1):
+        start = window + 1 + j * window
+        steps.append(events[..., start : start + window])
+    return th.stack(steps, dim=-1)
 
 
-#: Input encodings by name: each maps raw events ``(batch, window + 1)`` to LSTM input ``(batch, time, features)``
+#: Input encodings by name: each maps raw events ``(batch, event_size)`` to LSTM input ``(batch, time, features)``
 #: in cells, linearly (``LstmCollisionPolicy.numpy_classifier`` relies on it; a test checks it). The policy
-#: multiplies the result by ``input_scale``.
-ENCODINGS: dict[str, Callable[[th.Tensor], th.Tensor]] = {
+#: multiplies the result by ``input_scale``. Only ``"pair"`` reads several beams.
+ENCODINGS: dict[str, Callable[..., th.Tensor]] = {
     "thesis": encode_thesis,
     "channels": encode_channels,
     "pair": encode_pair,
 }
-_FEATURES = {"thesis": 1, "channels": 2, "pair": 2}
+
+
+def _features(encoding: str, beams: int) -> int:
+    return {"thesis": 1, "channels": 2, "pair": beams + 1}[encoding]
+
+
+def escape_actions(risks: np.ndarray, left_on_tie: np.ndarray) -> np.ndarray:
+    """Where flying forward is predicted to collide: the action of lowest predicted risk, rows of ``risks``
+    ``(n, n_actions)``. A rotation wins a tie (left where ``left_on_tie``, else right), then a speed change,
+    and forward only where every other action is riskier. With no risk model but forward's (every other
+    action's risk 0) this is the thesis's rotation."""
+    n_actions = risks.shape[1]
+    # Ties go to the earlier action of this order: the rotation the caller drew, the other, speed, forward.
+    order = np.empty((len(risks), n_actions), dtype=np.int64)
+    order[:, 0] = np.where(left_on_tie, LEFT, RIGHT)
+    order[:, 1] = np.where(left_on_tie, RIGHT, LEFT)
+    order[:, 2:] = [*range(RIGHT + 1, n_actions), FORWARD]
+    ranked = np.take_along_axis(risks, order, axis=1)
+    return order[np.arange(len(risks)), np.argmin(ranked, axis=1)]
 
 
 class LstmCollisionPolicy(BasePolicy):
@@ -54,11 +80,18 @@ class LstmCollisionPolicy(BasePolicy):
     to the probability that flying forward collides. As a policy it flies forward unless that probability is at
     least ``threshold``, and then rotates.
 
+    Beyond the thesis: with ``beams > 1`` the event also holds the other beams' windows (``UavGridEnv(beams=B)``'s
+    observation), and once the learner has seen another action collide (a mover can hit a UAV that rotates in
+    place) a second fully connected layer over the same hidden state gives that action's collision probability
+    (``risky_actions``). Where forward is predicted to collide the policy then takes the action of lowest
+    predicted risk (:func:`escape_actions`); actions never seen to collide have risk 0.
+
     Events are raw cells. With ``event_window=None`` the observation is the event (``UavGridEnv`` with
     ``observation="window"``); with ``event_window=k`` the observation is ``(reading, speed)`` and the policy
     keeps the last ``k`` readings itself, in the ``state`` of ``predict``, reset on ``episode_start``.
 
-    :param observation_space: a 1D ``Box`` whose last entry is the speed and the others sensor readings.
+    :param observation_space: a 1D ``Box``: the forward beam's readings, the speed, then the other beams'
+        readings (none with one beam).
     :param action_space: ``Discrete(n)`` with ``n >= 3``: 0 forward, 1 rotate left, 2 rotate right.
     :param lr_schedule: learning rate schedule of the optimizer.
     :param hidden_size: LSTM hidden units (10 in the thesis).
@@ -67,6 +100,10 @@ class LstmCollisionPolicy(BasePolicy):
     :param threshold: collision probability from which the event counts as a collision (0.5 in the thesis).
     :param event_window: readings per event when the observation is a single reading; ``None`` when the
         observation already is the event.
+    :param beams: sensor beams in the observation (odd; ``UavGridEnv(beams=...)``); more than one needs the
+        ``"pair"`` encoding and ``event_window=None``.
+    :param risky_actions: actions other than forward whose collision probability is modelled (the learner adds
+        each when it first sees it collide).
     :param optimizer_class: the optimizer (Adam in the thesis).
     :param optimizer_kwargs: extra arguments of the optimizer, for example ``weight_decay``.
     :param random_action_probs: probabilities of forward, left and right in the random movement of a safe event
@@ -83,6 +120,8 @@ class LstmCollisionPolicy(BasePolicy):
         input_scale: float = 2.0,
         threshold: float = 0.5,
         event_window: int | None = None,
+        beams: int = 1,
+        risky_actions: Iterable[int] = (),
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         random_action_probs: Iterable[float] = (1 / 3, 1 / 3, 1 / 3),
@@ -93,6 +132,7 @@ class LstmCollisionPolicy(BasePolicy):
             raise ValueError(f"input_scale must be a number > 0, got {input_scale!r}")
         check_number(threshold, "threshold")
         check_integer(event_window, "event_window", 1, none=True)
+        check_integer(beams, "beams", 1)
         if optimizer_kwargs is not None and not isinstance(optimizer_kwargs, dict):
             raise ValueError(f"optimizer_kwargs must be a dict or None, got {optimizer_kwargs!r}")
         super().__init__(
@@ -116,18 +156,49 @@ class LstmCollisionPolicy(BasePolicy):
             raise ValueError(
                 f"event_window={event_window} needs (reading, speed) observations of shape (2,); got {obs_size}"
             )
+        if beams > 1:
+            if beams % 2 == 0 or (obs_size - 1) % beams or event_window is not None:
+                raise ValueError(
+                    f"beams={beams} needs an odd number of beams and observations of beams x window readings "
+                    f"and the speed (UavGridEnv(beams={beams}, observation='window')); got shape ({obs_size},)"
+                    + (" with event_window" if event_window is not None else "")
+                )
+            if input_encoding != "pair":
+                raise ValueError(f"beams={beams} needs input_encoding='pair', got {input_encoding!r}")
+        n_actions = int(action_space.n)
+        risky = tuple(sorted({int(a) for a in risky_actions}))
+        if any(a <= FORWARD or a >= n_actions for a in risky):
+            raise ValueError(f"risky_actions must be actions 1..{n_actions - 1} (not forward), got {risky_actions!r}")
         self.hidden_size = hidden_size
         self.input_encoding = input_encoding
         self.input_scale = float(input_scale)
         self.threshold = threshold
         self.event_window = event_window
+        self.beams = beams
         self.random_action_probs = tuple(float(p) for p in probs)
-        self.window = event_window if event_window is not None else obs_size - 1
-        self.event_size = self.window + 1
-        self._encode = ENCODINGS[input_encoding]
-        self.lstm = nn.LSTM(_FEATURES[input_encoding], hidden_size, batch_first=True)
+        self.window = event_window if event_window is not None else (obs_size - 1) // beams
+        self.event_size = self.window + 1 if event_window is not None else obs_size
+        self._encode = functools.partial(ENCODINGS[input_encoding], beams=beams)
+        self.lstm = nn.LSTM(_features(input_encoding, beams), hidden_size, batch_first=True)
         self.head = nn.Linear(hidden_size, 1)
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        #: The other actions' heads, made when the first of them is seen to collide (None until then).
+        self.action_head: nn.Linear | None = None
+        self.risky_actions: tuple[int, ...] = ()
+        for action in risky:
+            self.add_risky_action(action)
+
+    def add_risky_action(self, action: int) -> None:
+        """Model ``action``'s collision probability from now on. The first call makes the heads of every
+        action but forward and gives the optimizer their parameters as a new group, so that a policy built
+        with the same ``risky_actions`` has the same parameters and optimizer groups (``load`` relies on it)."""
+        if action in self.risky_actions:
+            return
+        if self.action_head is None:
+            self.action_head = nn.Linear(self.hidden_size, int(self.action_space.n) - 1).to(self.device)
+            lr = self.optimizer.param_groups[0]["lr"]
+            self.optimizer.add_param_group({"params": list(self.action_head.parameters()), "lr": lr})
+        self.risky_actions = tuple(sorted({*self.risky_actions, int(action)}))
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -139,6 +210,8 @@ class LstmCollisionPolicy(BasePolicy):
             input_scale=self.input_scale,
             threshold=self.threshold,
             event_window=self.event_window,
+            beams=self.beams,
+            risky_actions=self.risky_actions,
             lr_schedule=self._dummy_schedule,
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
@@ -146,16 +219,30 @@ class LstmCollisionPolicy(BasePolicy):
         )
         return data
 
-    def forward(self, events: th.Tensor) -> th.Tensor:
-        """Collision logits ``(batch,)`` of raw events ``(batch, window + 1)``."""
+    def _hidden(self, events: th.Tensor) -> th.Tensor:
         out, _ = self.lstm(self._encode(events.float()) * self.input_scale)
-        return self.head(out[:, -1]).squeeze(-1)
+        return out[:, -1]
+
+    def forward(self, events: th.Tensor) -> th.Tensor:
+        """Collision logits ``(batch,)`` of a forward move from raw events ``(batch, event_size)``."""
+        return self.head(self._hidden(events)).squeeze(-1)
+
+    def action_logits(self, events: th.Tensor) -> th.Tensor:
+        """Collision logits ``(batch, n_actions)`` of every action; ``-inf`` (probability 0) for an action
+        that is not modelled (not forward, not in ``risky_actions``)."""
+        hidden = self._hidden(events)
+        logits = th.full((len(events), int(self.action_space.n)), -th.inf, device=hidden.device)
+        logits[:, FORWARD] = self.head(hidden).squeeze(-1)
+        if self.action_head is not None:
+            others = self.action_head(hidden)
+            for action in self.risky_actions:
+                logits[:, action] = others[:, action - 1]
+        return logits
 
     def predict_collision(self, events: np.ndarray, batch_size: int = 8192) -> np.ndarray:
-        """Collision probabilities (float32) of an int array ``(N, window + 1)`` of events in raw cells."""
-        events = np.asarray(events)
-        if events.ndim != 2 or events.shape[1] != self.event_size:
-            raise ValueError(f"events must have shape (N, {self.event_size}), got {events.shape}")
+        """Collision probabilities (float32) of a forward move from an int array ``(N, event_size)`` of events
+        in raw cells."""
+        events = self._check_events(events)
         self.set_training_mode(False)
         out = np.empty(len(events), dtype=np.float32)
         with th.no_grad():
@@ -164,10 +251,29 @@ class LstmCollisionPolicy(BasePolicy):
                 out[start : start + batch_size] = th.sigmoid(self(chunk)).cpu().numpy()
         return out
 
-    def numpy_classifier(self) -> Callable[[np.ndarray], np.ndarray]:
+    def predict_action_risks(self, events: np.ndarray, batch_size: int = 8192) -> np.ndarray:
+        """Collision probabilities ``(N, n_actions)`` (float32) of every action from events ``(N, event_size)``;
+        0 for an action never seen to collide."""
+        events = self._check_events(events)
+        self.set_training_mode(False)
+        out = np.empty((len(events), int(self.action_space.n)), dtype=np.float32)
+        with th.no_grad():
+            for start in range(0, len(events), batch_size):
+                chunk = th.as_tensor(events[start : start + batch_size], device=self.device)
+                out[start : start + batch_size] = th.sigmoid(self.action_logits(chunk)).cpu().numpy()
+        return out
+
+    def _check_events(self, events: np.ndarray) -> np.ndarray:
+        events = np.asarray(events)
+        if events.ndim != 2 or events.shape[1] != self.event_size:
+            raise ValueError(f"events must have shape (N, {self.event_size}), got {events.shape}")
+        return events
+
+    def numpy_classifier(self, all_actions: bool = False) -> Callable[[np.ndarray], np.ndarray]:
         """A NumPy copy of the current classifier: ``f(events) -> probabilities``, the same function as
-        :meth:`predict_collision` without torch's per-call cost, for one event at a time while flying.
-        It is a snapshot: take a new one after each training."""
+        :meth:`predict_collision` (or, with ``all_actions``, :meth:`predict_action_risks`) without torch's
+        per-call cost, for one event at a time while flying. It is a snapshot: take a new one after each
+        training."""
 
         def array(t: th.Tensor) -> np.ndarray:
             return t.detach().cpu().double().numpy()
@@ -178,10 +284,17 @@ class LstmCollisionPolicy(BasePolicy):
         w_ih, w_hh = array(self.lstm.weight_ih_l0), array(self.lstm.weight_hh_l0)
         w_in = [encoded[:, t, :] @ w_ih.T for t in range(encoded.shape[1])]
         bias = array(self.lstm.bias_ih_l0 + self.lstm.bias_hh_l0)
-        w_out, b_out = array(self.head.weight)[0], float(array(self.head.bias)[0])
         n = self.hidden_size
-
         w_hh_t = np.ascontiguousarray(w_hh.T)
+        n_actions = int(self.action_space.n)
+        # One output layer for every modelled action; a column of zeros and a bias of -inf for the others.
+        w_out = np.zeros((n, n_actions if all_actions else 1))
+        b_out = np.full(w_out.shape[1], -np.inf)
+        w_out[:, FORWARD], b_out[FORWARD] = array(self.head.weight)[0], float(array(self.head.bias)[0])
+        if all_actions and self.action_head is not None:
+            weights, biases = array(self.action_head.weight), array(self.action_head.bias)
+            for action in self.risky_actions:
+                w_out[:, action], b_out[action] = weights[action - 1], biases[action - 1]
 
         def classify(events: np.ndarray) -> np.ndarray:
             events = np.asarray(events, dtype=np.float64)
@@ -192,31 +305,37 @@ class LstmCollisionPolicy(BasePolicy):
                 sig = 1.0 / (1.0 + np.exp(-gates))
                 c = sig[:, n : 2 * n] * c + sig[:, :n] * np.tanh(gates[:, 2 * n : 3 * n])
                 h = sig[:, 3 * n :] * np.tanh(c)
-            return 1.0 / (1.0 + np.exp(-(h @ w_out + b_out)))
+            with np.errstate(over="ignore"):  # exp(inf) for the actions without a model: probability 0
+                p = 1.0 / (1.0 + np.exp(-(h @ w_out + b_out)))
+            return p if all_actions else p[:, 0]
 
         return classify
 
-    def actions_for(self, danger: th.Tensor, deterministic: bool) -> th.Tensor:
-        """Forward when safe, else rotate; unless deterministic, as the thesis flies: a random rotation when
-        dangerous, else a random movement drawn with ``random_action_probs``."""
+    def actions_for(self, risks: th.Tensor, deterministic: bool) -> th.Tensor:
+        """Actions for collision probabilities ``(batch, n_actions)``: forward while its probability is below
+        ``threshold``, else the action of lowest risk (:func:`escape_actions`: a rotation in the thesis's
+        world). Unless deterministic, as the thesis flies: a random rotation wins ties, and a safe event gets a
+        random movement drawn with ``random_action_probs``."""
+        danger = risks[:, FORWARD] >= self.threshold
         if deterministic:
-            return th.where(
-                danger, th.full_like(danger, RIGHT, dtype=th.long), th.full_like(danger, FORWARD, dtype=th.long)
-            )
-        rotation = th.randint(LEFT, RIGHT + 1, danger.shape, device=danger.device)
+            left = th.zeros_like(danger)
+        else:
+            left = th.randint(LEFT, RIGHT + 1, danger.shape, device=danger.device) == LEFT
+        escape = th.as_tensor(escape_actions(risks.cpu().numpy(), left.cpu().numpy()), device=danger.device)
+        if deterministic:
+            return th.where(danger, escape, th.full_like(escape, FORWARD))
         probs = th.tensor(self.random_action_probs, device=danger.device)
         choice = th.multinomial(probs, danger.numel(), replacement=True).reshape(danger.shape)
         movement = th.tensor((FORWARD, LEFT, RIGHT), device=danger.device)[choice]
-        return th.where(danger, rotation, movement)
+        return th.where(danger, escape, movement)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        danger = th.sigmoid(self(observation)) >= self.threshold
-        return self.actions_for(danger, deterministic)
+        return self.actions_for(th.sigmoid(self.action_logits(observation)), deterministic)
 
     def events_from_observations(
         self, observation: np.ndarray, state: tuple[np.ndarray, ...] | None, episode_start: np.ndarray | None
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """The events ``(n_envs, window + 1)`` behind observations ``(n_envs, obs_size)``, and the next state.
+        """The events ``(n_envs, event_size)`` behind observations ``(n_envs, obs_size)``, and the next state.
 
         With ``event_window`` the state holds each env's last readings; at an episode start (or without a
         state) the window is filled with the current reading, as ``UavGridEnv`` fills its own.
@@ -247,6 +366,6 @@ class LstmCollisionPolicy(BasePolicy):
         events, state = self.events_from_observations(observation.reshape(-1, 2), state, episode_start)
         self.set_training_mode(False)
         with th.no_grad():
-            danger = th.as_tensor(self.predict_collision(events) >= self.threshold, device=self.device)
-            actions = self.actions_for(danger, deterministic).cpu().numpy()
+            risks = th.as_tensor(self.predict_action_risks(events), device=self.device)
+            actions = self.actions_for(risks, deterministic).cpu().numpy()
         return (actions if vectorized else actions[0]), state
