@@ -406,7 +406,9 @@ class AdverseEventLearner(BaseAlgorithm):
 
     def _target_speeds(self) -> np.ndarray:
         """Each env's speed for this run: 1, 2, ..., max_speed, 1, ... by episode."""
-        return (self._episodes - 1) % int(self.observation_space.high[-1]) + 1
+        # The speed follows the forward window in the observation (other beams' windows come after it).
+        speed_index = self.policy.window if self.policy.event_window is None else 1
+        return (self._episodes - 1) % int(self.observation_space.high[speed_index]) + 1
 
     def _random_movement(self) -> int:
         u = self._rng.random()
@@ -421,7 +423,7 @@ class AdverseEventLearner(BaseAlgorithm):
         self._warmup[warmup] -= 1
         busy = warmup
         if self.speed_schedule and self._speed_actions:
-            speed, target = obs[:, -1].astype(np.int64), self._target_speeds()
+            speed, target = events[:, self.policy.window].astype(np.int64), self._target_speeds()
             adjust = ~warmup & (speed != target)
             actions[adjust] = np.where(speed[adjust] < target[adjust], FASTER, SLOWER)
             busy = warmup | adjust

@@ -97,7 +97,7 @@ class EventMemory:
             self._collided[row] += 1
         if 0 < self._collided[row] < self._flown[row]:
             self.mixed_outcomes = True
-        return bool(collided) and self._collided[row] == 1
+        return bool(collided and self._collided[row] == 1)
 
     def add(self, event, label: bool, action: int = FORWARD) -> int:
         """Store a pair flown once with this outcome; a pair already stored is an error (use :meth:`record`)."""

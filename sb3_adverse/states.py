@@ -1,0 +1,138 @@
+"""Scoring without a cube: the learner's verdicts on states sampled by flying, labelled by the oracle.
+
+With movers or sensor noise an event no longer decides its outcome, so the 24,000-event cube has no labels to
+score against. Instead states are sampled by flying a behaviour policy on maps the learner has not seen, each
+action is labelled by what stepping a copy of the env does (:func:`envs.action_outcomes`, an evaluation tool
+that sees the truth), and the learner's verdict is scored against those labels, beside the best that any
+classifier seeing only the learner's event could do on the same sample (the irreducible part).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from envs.checks import check_integer, check_seed
+from envs.config import FORWARD
+from envs.physics import N_HEADINGS
+
+
+def decision_errors(predicted: np.ndarray, collides: np.ndarray) -> dict[str, float]:
+    """Rates of a collision verdict against the truth: ``unsafe_rate`` (predicted safe, of the states where it
+    collides), ``over_cautious_rate`` (predicted to collide, of the safe ones) and ``balanced_error``, their
+    mean; NaN where a class is absent."""
+    predicted, collides = np.asarray(predicted, dtype=bool), np.asarray(collides, dtype=bool)
+    n_collide, n_safe = int(collides.sum()), int((~collides).sum())
+    unsafe = float((~predicted & collides).sum() / n_collide) if n_collide else float("nan")
+    cautious = float((predicted & ~collides).sum() / n_safe) if n_safe else float("nan")
+    return {
+        "unsafe_rate": unsafe,
+        "over_cautious_rate": cautious,
+        "balanced_error": (unsafe + cautious) / 2,
+        "states": len(collides),
+        "collisions": n_collide,
+    }
+
+
+def best_event_verdicts(events: np.ndarray, collides: np.ndarray) -> np.ndarray:
+    """The verdicts of the best classifier that sees only ``events``, on this sample: each distinct event gets
+    the label of its majority, each class weighted by the inverse of its frequency (this minimises the balanced
+    error exactly, since that error adds up over events); a tie is called safe."""
+    collides = np.asarray(collides, dtype=bool)
+    _, inverse = np.unique(np.asarray(events), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    n_collide, n_safe = max(int(collides.sum()), 1), max(int((~collides).sum()), 1)
+    hits = np.bincount(inverse, weights=collides.astype(np.float64))
+    misses = np.bincount(inverse, weights=(~collides).astype(np.float64))
+    return (hits / n_collide > misses / n_safe)[inverse]
+
+
+@dataclass
+class StateEvaluation:
+    """States sampled by :func:`evaluate_on_states` and the verdicts on them.
+
+    :ivar events: ``(n, event_size)`` the learner's event in each state.
+    :ivar outcomes: ``(n, n_actions)`` bool, True where taking that action there collides (the oracle).
+    :ivar predicted: ``(n, n_actions)`` bool, True where the learner predicts a collision.
+    """
+
+    events: np.ndarray
+    outcomes: np.ndarray
+    predicted: np.ndarray
+    window: int
+
+    def band(self) -> np.ndarray:
+        """The states whose latest forward reading is the speed + 1: a forward move there is safe past a static
+        or receding obstacle and collides with an approaching mover, so only the history can tell."""
+        return self.events[:, self.window - 1] == self.events[:, self.window] + 1
+
+    def errors(self, action: int = FORWARD, where: np.ndarray | None = None) -> dict[str, float]:
+        """The learner's rates for ``action`` (:func:`decision_errors`) on the states ``where`` (all by
+        default), and ``best_*``: those of the best classifier seeing only the event on the same states."""
+        where = np.ones(len(self.events), dtype=bool) if where is None else np.asarray(where, dtype=bool)
+        collides = self.outcomes[where, action]
+        mine = decision_errors(self.predicted[where, action], collides)
+        best = decision_errors(best_event_verdicts(self.events[where], collides), collides)
+        return {**mine, **{f"best_{key}": best[key] for key in ("unsafe_rate", "over_cautious_rate", "balanced_error")}}
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"all": self.errors(), "band": self.errors(where=self.band())}
+
+
+def evaluate_on_states(
+    model, n_states: int, seed: int = 0, n_maps: int = 10, map_seed: int = 10_000, **env_kwargs: Any
+) -> StateEvaluation:
+    """
+    Score a trained :class:`AdverseEventLearner` on states it did not choose. ``n_maps`` envs, one per random
+    map (map ``i`` from seed ``map_seed + i``: the held-out maps of ``evaluate_flights``), fly a random behaviour
+    policy (every action equally likely, from random free cells, headings and speeds; a collision ends the
+    episode and the flight goes on) until ``n_states`` states are gathered; in each, every action is labelled by
+    :func:`envs.action_outcomes`, and the learner's verdict is its collision probability >= its threshold.
+    Nothing reaches the learner: this is an evaluation tool.
+
+    :param model: a trained :class:`AdverseEventLearner`.
+    :param n_states: states to sample (rounded up to a multiple of ``n_maps``).
+    :param seed: seed of the starts and the behaviour policy.
+    :param n_maps: maps flown at once.
+    :param map_seed: seed of the first map.
+    :param env_kwargs: ``UavGridEnv`` arguments of the world (``movers``, ``sensor_noise``, ``beams``, ...); they
+        must give the observations the model was trained on.
+    """
+    from envs import UavGridVecEnv, action_outcomes
+    from sb3_adverse.adverse_event import AdverseEventLearner
+
+    if not isinstance(model, AdverseEventLearner):
+        raise ValueError(f"model must be an AdverseEventLearner, got {type(model).__name__}")
+    check_integer(n_states, "n_states", 1)
+    check_integer(n_maps, "n_maps", 1)
+    check_seed(seed, "seed")
+    rng = np.random.default_rng(seed)
+    vec = UavGridVecEnv(n_maps, **env_kwargs)
+    if vec.observation_space.shape != model.observation_space.shape:
+        raise ValueError(
+            f"env_kwargs give observations of shape {vec.observation_space.shape}, the model was trained on "
+            f"{model.observation_space.shape}"
+        )
+    vec.seed(map_seed)
+    vec.reset()  # draws the maps
+    starts = []
+    for grid in vec.get_attr("grid"):
+        row, col = np.argwhere(~grid)[rng.integers(int((~grid).sum()))]
+        heading, speed = int(rng.integers(N_HEADINGS)), int(rng.integers(1, vec.config.max_speed + 1))
+        starts.append({"start": (int(row), int(col)), "heading": heading, "speed": speed})
+    vec.set_options(starts)
+    obs = vec.reset()
+    policy = model.policy
+    state, episode_start = None, np.ones(n_maps, dtype=bool)
+    events, outcomes = [], []
+    n_actions = vec.config.n_actions
+    for _ in range(-(-n_states // n_maps)):
+        event, state = policy.events_from_observations(np.asarray(obs), state, episode_start)
+        events.append(np.asarray(event, dtype=np.int64))
+        outcomes.append(action_outcomes(vec))
+        obs, _, episode_start, _ = vec.step(rng.integers(0, n_actions, size=n_maps))
+    events_array = np.concatenate(events)
+    predicted = policy.predict_action_risks(events_array) >= policy.threshold
+    return StateEvaluation(events_array, np.concatenate(outcomes), predicted, policy.window)

@@ -1,0 +1,223 @@
+"""The learner in a world where history matters: the (event, action) memory with counts, the other actions'
+risk heads, escapes by lowest risk, several beams, and scoring on sampled states (``evaluate_on_states``)."""
+
+import itertools
+
+import numpy as np
+import pytest
+import torch as th
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import envs
+from envs import FORWARD, LEFT, RIGHT, UavGridEnv
+from sb3_adverse import AdverseEventLearner, EventMemory, LstmCollisionPolicy, evaluate_on_states
+from sb3_adverse.adverse_event.policies import escape_actions
+from sb3_adverse.states import best_event_verdicts, decision_errors
+
+FAST = {"train_epochs": 5}
+#: A small open map crowded with movers: rotations in place get hit within a few thousand steps.
+CROWDED = {"grid": "\n".join(["." * 12] * 12), "movers": 12, "speed_control": True}
+
+
+def crowded_learner(steps: int = 3_000, seed: int = 0, **kwargs) -> AdverseEventLearner:
+    env = UavGridEnv(**{**CROWDED, **kwargs})
+    return AdverseEventLearner("LstmCollisionPolicy", env, seed=seed, **FAST).learn(steps)
+
+
+def test_the_memory_counts_flights_and_collisions_per_event_and_action():
+    memory = EventMemory(4)
+    assert memory.record((5, 4, 3, 1), FORWARD, collided=False) is False
+    assert memory.record((5, 4, 3, 1), FORWARD, collided=True) is True  # the pair's first collision
+    assert memory.record((5, 4, 3, 1), FORWARD, collided=True) is False
+    assert memory.record((5, 4, 3, 1), LEFT, collided=True) is True  # another pair
+    assert memory.counts((5, 4, 3, 1)) == (3, 2) and memory.counts((5, 4, 3, 1), LEFT) == (1, 1)
+    assert memory.counts((1, 1, 1, 1), RIGHT) == (0, 0)
+    assert memory.mixed_outcomes  # one pair had both outcomes
+    # The thesis's dataset is the forward pairs.
+    assert len(memory) == 1 and memory.num_pairs == 2 and (5, 4, 3, 1) in memory
+    assert memory.events.tolist() == [[5, 4, 3, 1]] and memory.labels.tolist() == [True]
+    events, actions, flown, collided = memory.pairs()
+    assert actions.tolist() == [FORWARD, LEFT] and flown.tolist() == [3, 1] and collided.tolist() == [2, 1]
+
+
+def test_the_memory_round_trips_and_reads_a_memory_saved_before_it_counted():
+    memory = EventMemory(2)
+    for i in range(100):  # past the first growth of the arrays
+        memory.record((i % 7 + 1, i % 3 + 1), i % 3, collided=i % 5 == 0)
+    copy = EventMemory(1)
+    copy.__setstate__(memory.__getstate__())
+    assert all(np.array_equal(a, b) for a, b in zip(copy.pairs(), memory.pairs()))
+    assert copy.mixed_outcomes == memory.mixed_outcomes
+    old = EventMemory(2)
+    old.__setstate__({"event_size": 2, "events": np.array([[3, 1], [1, 2]]), "labels": np.array([False, True])})
+    assert old.pairs()[2].tolist() == [1, 1] and old.labels.tolist() == [False, True] and not old.mixed_outcomes
+
+
+def test_in_the_static_world_every_action_is_recorded_and_only_forward_is_modelled():
+    env = UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True)
+    model = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, **FAST).learn(3_000)
+    events, actions, flown, collided = model.memory.pairs()
+    assert set(actions.tolist()) >= {FORWARD, LEFT, RIGHT} and flown.sum() == 3_000  # every step of the env
+    assert collided[actions != FORWARD].sum() == 0 and model.risky_actions == []
+    assert model.policy.action_head is None and not model.memory.mixed_outcomes
+    risks = model.policy.predict_action_risks(events[:50])
+    np.testing.assert_allclose(risks[:, FORWARD], model.predict_collision(events[:50]), atol=1e-6)
+    assert (risks[:, 1:] == 0).all()
+    # Crashes are the forward moves that collided, and each first collision of an event a collision event.
+    assert model.num_crashes == collided.sum() and model.num_collision_events == (collided > 0).sum()
+
+
+def test_movers_make_rotations_risky_and_the_heads_learn_their_collision_rates():
+    model = crowded_learner()
+    events, actions, flown, collided = model.memory.pairs()
+    hit_in_place = sorted({int(a) for a in actions[(collided > 0) & (actions != FORWARD)]})
+    assert hit_in_place and model.risky_actions and sorted(model.risky_actions) == hit_in_place
+    assert model.num_crashes == collided.sum()
+    risks = model.policy.predict_action_risks(events)
+    modelled = [FORWARD, *model.risky_actions]
+    unmodelled = [a for a in range(model.action_space.n) if a not in modelled]
+    assert (risks[:, unmodelled] == 0).all() and (risks[:, modelled] > 0).all()
+    # The heads were trained on the rows of the modelled actions, each towards its observed collision rate.
+    rows = np.isin(actions, modelled)
+    target = collided[rows] / flown[rows]
+    fitted = risks[rows, actions[rows]]
+    assert np.corrcoef(fitted, target)[0, 1] > 0.5
+
+
+def test_the_numpy_classifier_is_the_torch_one_for_every_action_and_several_beams():
+    model = crowded_learner(beams=3)
+    assert model.policy.beams == 3 and model.policy.event_size == 3 * 3 + 1 and model.risky_actions
+    rng = np.random.default_rng(0)
+    space = model.observation_space
+    events = rng.integers(space.low, space.high + 1, size=(2_000, space.shape[0]))
+    torch_risks = model.policy.predict_action_risks(events)
+    numpy_risks = model.policy.numpy_classifier(all_actions=True)(events)
+    np.testing.assert_allclose(numpy_risks, torch_risks, atol=1e-5)
+    np.testing.assert_allclose(model.policy.numpy_classifier()(events), torch_risks[:, FORWARD], atol=1e-5)
+
+
+def test_several_beams_are_time_steps_of_forward_speed_and_the_other_beams():
+    env = UavGridEnv(beams=3, speed_control=True)
+    policy = AdverseEventLearner("LstmCollisionPolicy", env, seed=0).policy
+    event = th.tensor([[11.0, 12.0, 13.0, 2.0, 21.0, 22.0, 23.0, 31.0, 32.0, 33.0]])
+    steps = policy._encode(event)[0].tolist()
+    assert steps == [[11, 2, 21, 31], [12, 2, 22, 32], [13, 2, 23, 33]]
+    assert policy.lstm.input_size == 4
+
+
+def test_save_and_load_keep_the_risk_heads_and_their_optimizer(tmp_path):
+    model = crowded_learner()
+    events = model.memory.pairs()[0]
+    model.save(tmp_path / "movers")
+    loaded = AdverseEventLearner.load(tmp_path / "movers", env=UavGridEnv(**CROWDED))
+    assert loaded.risky_actions == model.risky_actions and loaded.policy.risky_actions == model.policy.risky_actions
+    np.testing.assert_array_equal(loaded.policy.predict_action_risks(events), model.policy.predict_action_risks(events))
+    assert len(loaded.policy.optimizer.param_groups) == 2
+    loaded.learn(1_000, reset_num_timesteps=False)  # learning goes on with the heads
+    model.policy.save(tmp_path / "policy.pth")
+    policy = LstmCollisionPolicy.load(tmp_path / "policy.pth")
+    assert policy.risky_actions == model.policy.risky_actions
+    np.testing.assert_array_equal(policy.predict_action_risks(events), model.policy.predict_action_risks(events))
+
+
+def test_same_seed_same_learner_among_movers():
+    a, b = crowded_learner(2_000), crowded_learner(2_000)
+    assert all(np.array_equal(x, y) for x, y in zip(a.memory.pairs(), b.memory.pairs()))
+    for key, value in a.policy.state_dict().items():
+        assert th.equal(value, b.policy.state_dict()[key])
+
+
+@pytest.mark.parametrize(
+    ("risks", "left", "expected"),
+    [
+        ([0.9, 0.0, 0.0], False, RIGHT),  # the thesis's world: no other risk, the drawn rotation
+        ([0.9, 0.0, 0.0], True, LEFT),
+        ([0.9, 0.4, 0.1], True, RIGHT),  # the safer rotation, whatever was drawn
+        ([0.9, 0.1, 0.1, 0.1, 0.0], False, 4),  # slower is safest
+        ([0.9, 0.1, 0.1, 0.1, 0.1], True, LEFT),  # a rotation wins a tie with a speed change
+        ([0.6, 0.9, 0.95], False, FORWARD),  # forward only where every other action is riskier
+    ],
+)
+def test_an_escape_takes_the_action_of_lowest_risk(risks, left, expected):
+    assert escape_actions(np.array([risks]), np.array([left]))[0] == expected
+
+
+def test_the_policy_flies_forward_below_the_threshold_and_escapes_above_it():
+    policy = crowded_learner().policy
+    rng = np.random.default_rng(1)
+    space = policy.observation_space
+    obs = rng.integers(space.low, space.high + 1, size=(500, space.shape[0])).astype(np.float32)
+    risks = policy.predict_action_risks(obs)
+    actions, _ = policy.predict(obs, deterministic=True)
+    danger = risks[:, FORWARD] >= policy.threshold
+    assert (actions[~danger] == FORWARD).all()
+    assert np.array_equal(actions[danger], escape_actions(risks[danger], np.zeros(danger.sum(), dtype=bool)))
+
+
+def test_decision_errors_are_rates_of_each_class():
+    predicted = np.array([True, False, False, True, False])
+    collides = np.array([True, True, False, False, False])
+    errors = decision_errors(predicted, collides)
+    assert errors["unsafe_rate"] == 0.5 and errors["over_cautious_rate"] == pytest.approx(1 / 3)
+    assert errors["balanced_error"] == pytest.approx((0.5 + 1 / 3) / 2) and errors["collisions"] == 2
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 3), st.booleans()), min_size=2, max_size=14))
+def test_the_best_event_classifier_has_the_least_balanced_error_of_all(rows):
+    """Against brute force: no labelling of the distinct events has a lower balanced error on the sample."""
+    events = np.array([[e] for e, _ in rows])
+    collides = np.array([c for _, c in rows])
+    if collides.all() or not collides.any():
+        return
+    best = decision_errors(best_event_verdicts(events, collides), collides)["balanced_error"]
+    distinct = sorted(set(events[:, 0].tolist()))
+    for labels in itertools.product([False, True], repeat=len(distinct)):
+        verdict = dict(zip(distinct, labels))
+        other = decision_errors(np.array([verdict[e] for e in events[:, 0]]), collides)["balanced_error"]
+        assert best <= other + 1e-12
+
+
+def test_evaluate_on_states_labels_every_action_by_stepping_and_scores_the_learner():
+    model = crowded_learner(beams=1)
+    kwargs = {k: v for k, v in CROWDED.items() if k != "grid"}
+    evaluation = evaluate_on_states(model, 400, seed=0, n_maps=4, **kwargs)
+    assert evaluation.events.shape == (400, 4) and evaluation.outcomes.shape == (400, 5)
+    expected = model.policy.predict_action_risks(evaluation.events) >= model.policy.threshold
+    assert np.array_equal(evaluation.predicted, expected)
+    assert evaluation.outcomes.any()  # movers hit something
+    band = evaluation.band()
+    assert np.array_equal(band, evaluation.events[:, 2] == evaluation.events[:, 3] + 1)
+    summary = evaluation.as_dict()
+    assert summary["all"]["states"] == 400 and summary["band"]["states"] == band.sum()
+    assert summary["all"]["best_balanced_error"] <= summary["all"]["balanced_error"] + 1e-12
+    again = evaluate_on_states(model, 400, seed=0, n_maps=4, **kwargs)  # seeds reproduce
+    assert np.array_equal(again.outcomes, evaluation.outcomes) and np.array_equal(again.events, evaluation.events)
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda m: evaluate_on_states(object(), 10), "model must be an AdverseEventLearner"),
+        (lambda m: evaluate_on_states(m, 0), "n_states must be an integer >= 1"),
+        (lambda m: evaluate_on_states(m, 10, beams=3), "env_kwargs give observations of shape"),
+    ],
+)
+def test_evaluate_on_states_bad_input_names_the_argument(trained_learner, call, message):
+    with pytest.raises(ValueError, match=message):
+        call(trained_learner)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"policy_kwargs": {"risky_actions": [1]}}, "policy_kwargs: risky_actions are learned"),
+        ({"policy_kwargs": {"beams": 2}}, "beams=2 needs an odd number of beams"),
+        ({"policy_kwargs": {"input_encoding": "thesis"}, "env_beams": 3}, "needs input_encoding='pair'"),
+    ],
+)
+def test_beams_and_risky_actions_bad_input(kwargs, message):
+    env = UavGridEnv(beams=kwargs.pop("env_beams", 1))
+    with pytest.raises(ValueError, match=message):
+        AdverseEventLearner("LstmCollisionPolicy", env, **kwargs)
