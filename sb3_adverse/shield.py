@@ -9,15 +9,17 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.checks import check_number
-from envs.config import ACTION_NAMES, FORWARD, LEFT, RIGHT
+from envs.config import ACTION_NAMES, LEFT, RIGHT
 from sb3_adverse.adverse_event import AdverseEventLearner
+from sb3_adverse.adverse_event.policies import escape_actions
 
 
 class CollisionModel:
     """A trained learner's verdict on the event at the head of an observation.
 
-    Observations of ``UavGridEnv`` begin with the event (``window`` readings, then the speed), in goal mode
-    too; the model reads those entries and ignores the rest. It works on a NumPy snapshot of the classifier
+    Observations of ``UavGridEnv`` begin with the event (``window`` readings, then the speed, then the other
+    beams' windows when the learner was trained with several beams), in goal mode too; the model reads those
+    entries and ignores the rest. It works on a NumPy snapshot of the classifier
     (:meth:`LstmCollisionPolicy.numpy_classifier`), so call :meth:`refresh` after the learner trains again.
 
     :param learner: a trained :class:`AdverseEventLearner` on ``observation="window"``.
@@ -31,12 +33,14 @@ class CollisionModel:
         self.learner = learner
         self.event_space = learner.observation_space
         self.event_size = int(self.event_space.shape[0])
-        self.max_speed = int(self.event_space.high[-1])
+        self.window = learner.policy.window
+        self.max_speed = int(self.event_space.high[self.window])
         self.refresh()
 
     def refresh(self) -> None:
         """Take a new snapshot of the learner's classifier."""
         self._classify = self.learner.policy.numpy_classifier()
+        self._classify_actions = self.learner.policy.numpy_classifier(all_actions=True)
         self.threshold = self.learner.threshold
 
     def check_observation_space(self, observation_space: spaces.Space, name: str) -> None:
@@ -63,8 +67,25 @@ class CollisionModel:
         """
         events = np.asarray(observations, dtype=np.float64)[:, : self.event_size].copy()
         if speed is not None:
-            events[:, -1] = speed
+            events[:, self.window] = speed
         return self._classify(events) >= self.threshold
+
+    def risks(self, observations: np.ndarray) -> np.ndarray:
+        """Every action's predicted collision probability, ``(n, n_actions)``; 0 for an action the learner never
+        saw collide (in the thesis's static world, every action but forward)."""
+        return self._classify_actions(np.asarray(observations, dtype=np.float64)[:, : self.event_size])
+
+    def veto(self, observations: np.ndarray, actions: np.ndarray, rotation: int) -> tuple[np.ndarray, np.ndarray]:
+        """The actions to fly instead of ``actions``: each one predicted to collide is replaced by the action
+        of lowest predicted risk, ``rotation`` first among equals (:func:`escape_actions`; in the static world
+        forward becomes ``rotation``). Returns the actions and where they were replaced."""
+        actions = np.asarray(actions).reshape(-1)
+        risks = self.risks(np.asarray(observations).reshape(len(actions), -1))
+        vetoed = risks[np.arange(len(actions)), actions] >= self.threshold
+        chosen = actions.copy()
+        if vetoed.any():
+            chosen[vetoed] = escape_actions(risks[vetoed], np.full(int(vetoed.sum()), rotation == LEFT))
+        return chosen, vetoed
 
     def beam_danger(self, observations: np.ndarray, beams: int, speeds: np.ndarray | None = None) -> np.ndarray:
         """Whether a forward move would collide if the UAV faced each beam, for observations of an env with
@@ -75,6 +96,8 @@ class CollisionModel:
         others after the speed) with the speed asked about: the learner, trained on the forward beam alone,
         judges it "as if the UAV were facing it". One beam is :meth:`danger` at each speed.
         """
+        if self.learner.policy.beams > 1:
+            raise ValueError("beam_danger needs a learner trained on one beam (it judges each beam's own window)")
         obs = np.asarray(observations, dtype=np.float64)
         window = self.event_size - 1
         if obs.ndim != 2 or obs.shape[1] < self.event_size + (beams - 1) * window:
@@ -106,14 +129,16 @@ class AdverseEventShield:
     """A trained adverse-event learner guarding any SB3 model or policy while it flies.
 
     ``predict`` has SB3's signature (so ``evaluate_policy`` and the agent's own callers work unchanged): it
-    asks the wrapped agent for its action and, where that action is forward and the learner predicts a
-    collision for the current event, returns ``rotation`` instead. Recurrent state passes through untouched.
+    asks the wrapped agent for its action and, where the learner predicts that action collides, returns the
+    action of lowest predicted risk instead (:meth:`CollisionModel.veto`). In the thesis's static world only
+    forward moves collide, and a vetoed one becomes ``rotation``; once the learner has seen rotations or speed
+    changes hit by movers, those are vetoed too. Recurrent state passes through untouched.
 
     :param agent: anything with SB3's ``predict(observation, state, episode_start, deterministic)``, whose
         observations begin with the learner's event (``UavGridEnv(observation="window")``, with or without a
         goal).
-    :param learner: the trained :class:`AdverseEventLearner` that judges forward moves.
-    :param rotation: the action that replaces a forward move: 1 (left) or 2 (right).
+    :param learner: the trained :class:`AdverseEventLearner` that judges the actions.
+    :param rotation: the action that replaces a vetoed one among equally safe ones: 1 (left) or 2 (right).
     """
 
     def __init__(self, agent: Any, learner: AdverseEventLearner, rotation: int = RIGHT) -> None:
@@ -126,7 +151,7 @@ class AdverseEventShield:
         self.rotation = check_rotation(rotation)
         self.observation_space = getattr(agent, "observation_space", None)
         self.action_space = getattr(agent, "action_space", None)
-        #: Forward moves replaced so far, over every call.
+        #: Actions replaced so far, over every call.
         self.interventions = 0
         #: Which envs the last call intervened in.
         self.intervened = np.zeros(0, dtype=bool)
@@ -141,12 +166,7 @@ class AdverseEventShield:
         actions, state = self.agent.predict(observation, state, episode_start, deterministic)
         observation = np.asarray(observation)
         vectorized = observation.ndim == 2
-        chosen = np.array(actions, copy=True).reshape(-1)
-        forward = chosen == FORWARD
-        self.intervened = np.zeros_like(forward)
-        if forward.any():
-            self.intervened[forward] = self.model.danger(observation.reshape(len(chosen), -1)[forward])
-        chosen[self.intervened] = self.rotation
+        chosen, self.intervened = self.model.veto(observation, np.asarray(actions), self.rotation)
         self.interventions += int(self.intervened.sum())
         return (chosen.reshape(np.shape(actions)) if vectorized else chosen[0]), state
 
@@ -154,17 +174,18 @@ class AdverseEventShield:
 class AdverseEventShieldWrapper(gym.Wrapper):
     """The shield as a Gymnasium wrapper, so that an agent trains behind it.
 
-    When the agent's action is forward and the learner predicts a collision for the current event, the env
-    is stepped with ``rotation`` instead; ``info["shield_intervened"]`` says so and ``interventions`` counts
-    it. The agent is not told: SB3's rollout and replay buffers store the action the policy chose (forward),
+    When the learner predicts that the agent's action collides, the env is stepped with the action of lowest
+    predicted risk instead (``rotation`` for a forward move in the static world, :meth:`CollisionModel.veto`);
+    ``info["shield_intervened"]`` says so and ``interventions`` counts it. The agent is not told: SB3's rollout
+    and replay buffers store the action the policy chose (forward),
     with the reward and next observation of the rotation that was flown. A PPO or DQN agent behind the
     shield therefore learns that forward toward an obstacle is harmless, and needs the shield at deployment
     too (wrap the trained model in :class:`AdverseEventShield`); ``intervention_penalty`` makes such
     requests cost reward if the agent should learn to avoid them itself.
 
     :param env: a ``UavGridEnv`` (or a wrapper of one) whose observations begin with the learner's event.
-    :param learner: the trained :class:`AdverseEventLearner` that judges forward moves.
-    :param rotation: the action that replaces a forward move: 1 (left) or 2 (right).
+    :param learner: the trained :class:`AdverseEventLearner` that judges the actions.
+    :param rotation: the action that replaces a vetoed one among equally safe ones: 1 (left) or 2 (right).
     :param intervention_penalty: subtracted from the reward of every step the shield intervened in.
     """
 
@@ -178,7 +199,7 @@ class AdverseEventShieldWrapper(gym.Wrapper):
         self.model.check_observation_space(env.observation_space, "env")
         self.rotation = check_rotation(rotation)
         self.intervention_penalty = float(check_number(intervention_penalty, "intervention_penalty"))
-        #: Forward moves replaced since the wrapper was made.
+        #: Actions replaced since the wrapper was made.
         self.interventions = 0
         self._obs: np.ndarray | None = None
 
@@ -190,8 +211,14 @@ class AdverseEventShieldWrapper(gym.Wrapper):
     def step(self, action):
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
-        intervened = bool(action == FORWARD and self.model.danger(self._obs[None])[0])
-        obs, reward, terminated, truncated, info = self.env.step(self.rotation if intervened else action)
+        config = getattr(self.env.unwrapped, "config", None)
+        if config is not None:
+            action = config.check_action(action)  # the env's own message for a bad action
+        elif isinstance(action, bool) or not self.action_space.contains(action):
+            raise ValueError(f"action must be in {self.action_space}, got {action!r}")
+        chosen, vetoed = self.model.veto(self._obs[None], np.array([action]), self.rotation)
+        intervened = bool(vetoed[0])
+        obs, reward, terminated, truncated, info = self.env.step(int(chosen[0]))
         self._obs = obs
         if intervened:
             self.interventions += 1

@@ -1,6 +1,7 @@
 """The learner in a world where history matters: the (event, action) memory with counts, the other actions'
 risk heads, escapes by lowest risk, several beams, and scoring on sampled states (``evaluate_on_states``)."""
 
+import copy
 import itertools
 
 import numpy as np
@@ -221,3 +222,42 @@ def test_beams_and_risky_actions_bad_input(kwargs, message):
     env = UavGridEnv(beams=kwargs.pop("env_beams", 1))
     with pytest.raises(ValueError, match=message):
         AdverseEventLearner("LstmCollisionPolicy", env, **kwargs)
+
+
+class Always:
+    """An agent that always asks for the same action."""
+
+    def __init__(self, action: int) -> None:
+        self.action = action
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        return np.full(len(np.atleast_2d(observation)), self.action), state
+
+
+def test_the_shield_vetoes_every_action_predicted_to_collide():
+    from sb3_adverse import AdverseEventShield, AdverseEventShieldWrapper
+
+    learner = crowded_learner()
+    rng = np.random.default_rng(2)
+    space = learner.observation_space
+    obs = rng.integers(space.low, space.high + 1, size=(400, space.shape[0])).astype(np.float32)
+    risks = learner.policy.predict_action_risks(obs)
+    for action in [FORWARD, *learner.risky_actions]:
+        shield = AdverseEventShield(Always(action), learner)
+        chosen, _ = shield.predict(obs)
+        vetoed = risks[:, action] >= learner.threshold
+        assert np.array_equal(shield.intervened, vetoed) and vetoed.any()
+        assert (chosen[~vetoed] == action).all()
+        assert np.array_equal(chosen[vetoed], escape_actions(risks[vetoed], np.zeros(vetoed.sum(), dtype=bool)))
+    # The wrapper steps the env with the same replacement and says so.
+    env = AdverseEventShieldWrapper(UavGridEnv(**CROWDED), learner)
+    observation, _ = env.reset(seed=0)
+    for _ in range(200):
+        action = learner.risky_actions[0]
+        expected, vetoed = env.model.veto(observation[None], np.array([action]), RIGHT)
+        twin = copy.deepcopy(env.env)  # the env stepped with the replacement, by hand
+        observation, _, terminated, truncated, info = env.step(action)
+        assert info["shield_intervened"] == bool(vetoed[0])
+        assert np.array_equal(observation, twin.step(int(expected[0]))[0])
+        if terminated or truncated:
+            observation, _ = env.reset()
