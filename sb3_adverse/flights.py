@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -186,6 +187,7 @@ def evaluate_flights(
     seed: int = 0,
     deterministic: bool = True,
     env_kwargs: dict[str, Any] | None = None,
+    on_env: Callable[[Any], None] | None = None,
 ) -> FlightStats:
     """
     Fly a model on random maps it has not seen, all at once in a :class:`envs.UavGridVecEnv`: one flight of
@@ -199,6 +201,8 @@ def evaluate_flights(
     :param seed: seed of the random starts.
     :param deterministic: passed to ``predict``.
     :param env_kwargs: further ``UavGridEnv`` arguments; they must give the spaces the model was trained on.
+    :param on_env: called with the batched env before the flights start (an oracle that looks ahead reads the
+        env through it).
     """
     from envs import UavGridVecEnv
 
@@ -213,6 +217,8 @@ def evaluate_flights(
         starts.append({"start": (int(row), int(col)), "heading": heading, "speed": speed})
     vec.set_options(starts)
     obs = vec.reset()  # the maps are kept; the UAVs go to their starts
+    if on_env is not None:
+        on_env(vec)
     state, episode_start = None, np.ones(n_maps, dtype=bool)
     collisions = forward = 0
     for _ in range(steps):

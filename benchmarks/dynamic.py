@@ -1,0 +1,405 @@
+"""A world where history matters: the adverse-event learner among moving obstacles, with noisy and
+multi-beam sensors, against pure RL, between a one-step-lookahead oracle (the ceiling) and random flight.
+
+    python benchmarks/dynamic.py [--seeds 0 1 2 3 4] [--configs b1 b1_noise b3 b3_noise] [--jobs 2]
+    python benchmarks/dynamic.py --methods adverse adverse_window1 ppo --configs b1   # a part of the grid
+    python benchmarks/dynamic.py --quick            # every method and config, tiny budget
+    python benchmarks/dynamic.py --ray ADDRESS      # the same grid as Ray tasks on an existing cluster
+
+Every method trains for ``--steps`` env steps on the random map of its seed (``map_seed=seed``) with
+``--movers`` moving obstacles, speed control and episodes of at most 1000 steps, in each world of
+``--configs``: ``b1`` one forward beam, ``b3`` three beams (left-diagonal, ahead, right-diagonal), ``_noise``
+with ``sensor_noise=0.05``. The learner sees 3 readings per beam (its default window), ``adverse_window1`` the
+same learner with a window of 1 (no history); RecurrentPPO gets ``observation="reading"`` (its LSTM keeps
+the history); PPO and DQN see the 3-reading window. Training crashes are counted from the training env's
+``info["collision"]``.
+
+At the end each method flies greedily on ``--eval-maps`` held-out random maps (map seeds 10,000 and up) from
+random starts for ``--eval-steps`` steps: collisions per 1000 steps and the fraction of forward steps. The
+oracle flies the same maps with a one-step lookahead on ``envs.action_outcomes`` (forward when it does not
+collide, else the first action that does not), so its collisions are the unavoidable ones; each method's
+*excess* is its rate minus the oracle's on the same seed and world. The learners are also scored on
+``--states`` states sampled by random flight on the held-out maps (``sb3_adverse.evaluate_on_states``): the
+unsafe and over-cautious rates of the forward decision, in all states and in the band where the latest
+reading is the speed + 1 (there a forward move is safe past a static or receding obstacle and collides with
+an approaching mover), beside the best any classifier seeing only the learner's event reaches on the same
+sample. The oracle, the held-out flights and the sampled states are evaluation only: nothing from them reaches
+a learner. Hyperparameters: ``HYPERPARAMS`` below (the package's and SB3's defaults, as in compare.py).
+
+Writes to ``--out``: ``summary.md`` and ``summary.csv`` (mean +- std over seeds, one row per world and method),
+``runs.csv`` (one row per run), ``excess_collisions.png``, ``band_error.png``, and TensorBoard runs (one per
+world and method, its final figures; ``tensorboard --logdir results/dynamic/tensorboard``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Methods by the names their users know them by (also the TensorBoard run names).
+LABELS = {
+    "adverse": "AdverseEventLearner",
+    "adverse_window1": "AdverseEventLearner-window1",
+    "ppo": "PPO",
+    "recurrent_ppo": "RecurrentPPO",
+    "dqn": "DQN",
+    "oracle": "oracle",
+    "random": "random",
+}
+METHODS = tuple(LABELS)
+LEARNERS = ("adverse", "adverse_window1")
+RL_BASELINES = ("ppo", "recurrent_ppo", "dqn")
+#: The worlds: beams and sensor noise (the movers and speed control are common to all).
+CONFIGS: dict[str, dict[str, Any]] = {
+    "b1": {"beams": 1, "sensor_noise": 0.0},
+    "b1_noise": {"beams": 1, "sensor_noise": 0.05},
+    "b3": {"beams": 3, "sensor_noise": 0.0},
+    "b3_noise": {"beams": 3, "sensor_noise": 0.05},
+}
+HYPERPARAMS: dict[str, dict[str, Any]] = {
+    "adverse": {},  # the package's defaults
+    "adverse_window1": {},  # the same, on a window of one reading
+    "ppo": {"n_steps": 1024, "batch_size": 64},
+    "recurrent_ppo": {"n_steps": 1024, "batch_size": 64},
+    "dqn": {"learning_starts": 1000, "buffer_size": 50_000, "target_update_interval": 500, "exploration_fraction": 0.2},
+}
+COLOURS = dict(zip(METHODS, ("C0", "C9", "C2", "C3", "C1", "C7", "C8")))
+
+parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
+parser.add_argument("--configs", nargs="+", choices=tuple(CONFIGS), default=list(CONFIGS))
+parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+parser.add_argument("--movers", type=int, default=4, help="moving obstacles in every world")
+parser.add_argument("--steps", type=int, default=50_000, help="env-step budget per run")
+parser.add_argument("--eval-maps", type=int, default=10, help="held-out maps flown at the end")
+parser.add_argument("--eval-steps", type=int, default=1_000, help="steps per held-out flight")
+parser.add_argument("--states", type=int, default=50_000, help="sampled states the learners are scored on")
+parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
+parser.add_argument("--ray", metavar="ADDRESS", help="run the grid as Ray tasks on this cluster (extra [ray])")
+parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budget, every method and config")
+parser.add_argument("--out", type=Path, default=Path("results/dynamic"))
+parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
+
+
+def world(method: str, config: str, movers: int) -> dict[str, Any]:
+    """The env arguments of a method in a world (without the map)."""
+    kwargs: dict[str, Any] = {"speed_control": True, "movers": movers, **CONFIGS[config]}
+    if method == "adverse_window1":
+        kwargs["window"] = 1
+    if method == "recurrent_ppo":
+        kwargs["observation"] = "reading"
+    return kwargs
+
+
+class LookaheadOracle:
+    """The ceiling: forward where ``envs.action_outcomes`` says it does not collide, else the first action that
+    does not (forward when every action collides). It reads the true env, so it is an evaluation tool only."""
+
+    def __init__(self) -> None:
+        self.env = None
+
+    def bind(self, env) -> None:
+        self.env = env
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        from envs import action_outcomes
+
+        outcomes = np.atleast_2d(action_outcomes(self.env))
+        safe = ~outcomes
+        first_safe = np.where(safe.any(axis=1), np.argmax(safe, axis=1), 0)
+        return np.where(safe[:, 0], 0, first_safe), state
+
+
+class RandomFlight:
+    """The floor: every action equally likely."""
+
+    def __init__(self, seed: int, n_actions: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.n_actions = n_actions
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.rng.integers(0, self.n_actions, size=len(np.atleast_2d(obs))), state
+
+
+def make_model(method: str, env, seed: int, quick: bool):
+    from sb3_contrib import RecurrentPPO
+    from stable_baselines3 import DQN, PPO
+
+    from sb3_adverse import AdverseEventLearner
+
+    kwargs = dict(HYPERPARAMS[method])
+    if quick and "n_steps" in kwargs:
+        kwargs["n_steps"] = 128
+    if quick and "learning_starts" in kwargs:
+        kwargs["learning_starts"] = 200
+    classes = {
+        "adverse": (AdverseEventLearner, "LstmCollisionPolicy"),
+        "adverse_window1": (AdverseEventLearner, "LstmCollisionPolicy"),
+        "ppo": (PPO, "MlpPolicy"),
+        "recurrent_ppo": (RecurrentPPO, "MlpLstmPolicy"),
+        "dqn": (DQN, "MlpPolicy"),
+    }
+    cls, policy = classes[method]
+    return cls(policy, env, seed=seed, **kwargs)
+
+
+def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[str, Any]:
+    """Train one method in one world on one seed; returns the run's record."""
+    import torch as th
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.monitor import Monitor
+    from torch.utils.tensorboard import SummaryWriter
+
+    import envs
+    from sb3_adverse import evaluate_on_states
+    from sb3_adverse.flights import evaluate_flights
+
+    th.set_num_threads(1)
+    kwargs = world(method, config, settings["movers"])
+    crashes = 0
+    start = time.perf_counter()
+    if method in ("oracle", "random"):
+        # They do not learn: they fly the training map for the budget, so their training crashes compare.
+        vec = envs.UavGridVecEnv(1, map_seed=seed, max_episode_steps=1000, **kwargs)
+        vec.seed(seed)
+        agent = LookaheadOracle() if method == "oracle" else RandomFlight(seed, vec.action_space.n)
+        if method == "oracle":
+            agent.bind(vec)
+        obs = vec.reset()
+        for _ in range(settings["steps"]):
+            obs, _, dones, infos = vec.step(agent.predict(obs)[0])
+            crashes += sum(bool(infos[i]["collision"]) for i in np.flatnonzero(dones))
+        model = agent
+    else:
+
+        class CountCrashes(BaseCallback):
+            def _on_step(self) -> bool:
+                nonlocal crashes
+                infos, dones = self.locals["infos"], self.locals["dones"]
+                crashes += sum(bool(infos[i].get("collision")) for i in np.flatnonzero(dones))
+                return True
+
+        env = Monitor(envs.UavGridEnv(map_seed=seed, max_episode_steps=1000, **kwargs))
+        model = make_model(method, env, seed, settings["quick"])
+        model.learn(settings["steps"], callback=CountCrashes())
+    train_s = time.perf_counter() - start
+    flights = evaluate_flights(
+        model,
+        n_maps=settings["eval_maps"],
+        steps=settings["eval_steps"],
+        seed=seed,
+        env_kwargs=kwargs,
+        on_env=model.bind if method == "oracle" else None,
+    )
+    record: dict[str, Any] = {
+        "method": method,
+        "config": config,
+        "seed": seed,
+        "train_crashes": crashes,
+        "collisions_per_1000_steps": flights.collisions_per_1000_steps,
+        "forward_fraction": flights.forward_fraction,
+        "train_s": train_s,
+    }
+    if method in LEARNERS:
+        evaluation = evaluate_on_states(model, settings["states"], seed=seed, n_maps=settings["eval_maps"], **kwargs)
+        for name, where in (("all", None), ("band", evaluation.band())):
+            for key, value in evaluation.errors(where=where).items():
+                record[f"{name}_{key}"] = value
+        record["risky_actions"] = " ".join(str(a) for a in sorted(model.risky_actions))
+    record["wall_s"] = time.perf_counter() - start
+    with SummaryWriter(str(Path(settings["out"]) / "tensorboard" / f"{config}_{LABELS[method]}_seed{seed}")) as w:
+        for key, value in record.items():
+            if isinstance(value, (int, float)) and key != "seed":
+                w.add_scalar(f"eval/{key}", value, settings["steps"])
+    return record
+
+
+def run_grid(args: argparse.Namespace, settings: dict[str, Any]) -> list[dict[str, Any]]:
+    grid = [(m, c, s) for c in args.configs for m in args.methods for s in args.seeds]
+    if args.ray:
+        import ray
+
+        ray.init(address=args.ray, ignore_reinit_error=True)
+        remote = ray.remote(run)
+        return ray.get([remote.remote(m, c, s, settings) for m, c, s in grid])
+    if args.jobs <= 1:
+        return [run(m, c, s, settings) for m, c, s in grid]
+    with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(run, *zip(*grid), [settings] * len(grid)))
+
+
+def add_excess(runs: list[dict[str, Any]]) -> None:
+    """Each run's collisions per 1000 held-out steps above the oracle's on the same world and seed."""
+    oracle = {(r["config"], r["seed"]): r["collisions_per_1000_steps"] for r in runs if r["method"] == "oracle"}
+    for r in runs:
+        ceiling = oracle.get((r["config"], r["seed"]))
+        r["excess_collisions_per_1000_steps"] = None if ceiling is None else r["collisions_per_1000_steps"] - ceiling
+
+
+#: Summary columns and the decimals each is printed with.
+SUMMARY_COLUMNS = {
+    "train_crashes": 1,
+    "collisions_per_1000_steps": 2,
+    "excess_collisions_per_1000_steps": 2,
+    "forward_fraction": 3,
+    "band_balanced_error": 3,
+    "band_best_balanced_error": 3,
+    "all_balanced_error": 3,
+    "wall_s": 0,
+}
+
+
+def target_check(runs: list[dict[str, Any]], configs: list[str]) -> list[str]:
+    """The issue's targets in words, per world: history (the learner's band error against the window-1
+    learner's and the best event-only classifier's) and against pure RL (excess collisions, forward fraction,
+    training crashes)."""
+
+    def mean(method: str, config: str, key: str) -> float | None:
+        values = [r[key] for r in runs if r["method"] == method and r["config"] == config and r.get(key) is not None]
+        return float(np.mean(values)) if values else None
+
+    lines = []
+    for config in configs:
+        parts = [f"**{config}**:"]
+        mine, window1 = (
+            mean("adverse", config, "band_balanced_error"),
+            mean("adverse_window1", config, "band_balanced_error"),
+        )
+        best = mean("adverse", config, "band_best_balanced_error")
+        if mine is not None and window1 is not None:
+            parts.append(
+                f"band balanced error {mine:.3f} vs window 1's {window1:.3f} "
+                f"({window1 / max(mine, 1e-12):.2f}x lower; target >= 1.6x)"
+            )
+        if mine is not None and best is not None:
+            parts.append(
+                f"vs the best event-only classifier's {best:.3f} ({mine / max(best, 1e-12):.2f}x; target <= 1.25x)"
+            )
+        rl = {m: mean(m, config, "excess_collisions_per_1000_steps") for m in RL_BASELINES}
+        rl = {m: v for m, v in rl.items() if v is not None}
+        excess = mean("adverse", config, "excess_collisions_per_1000_steps")
+        if rl and excess is not None:
+            best_rl = min(rl, key=rl.get)
+            parts.append(
+                f"excess collisions per 1000 steps {excess:.2f} vs {LABELS[best_rl]}'s {rl[best_rl]:.2f} "
+                "(target <= 1/5)"
+            )
+        forward = mean("adverse", config, "forward_fraction")
+        if forward is not None:
+            parts.append(f"forward fraction {forward:.3f} (target >= 0.5)")
+        crashes = {m: mean(m, config, "train_crashes") for m in RL_BASELINES}
+        crashes = {m: v for m, v in crashes.items() if v is not None}
+        learner = mean("adverse", config, "train_crashes")
+        if crashes and learner is not None:
+            best_rl = min(crashes, key=crashes.get)
+            parts.append(
+                f"training crashes {learner:.1f} vs {LABELS[best_rl]}'s {crashes[best_rl]:.1f} (target <= 1/5)"
+            )
+        lines.append(" ".join(parts[:1]) + " " + "; ".join(parts[1:]) + ".")
+    return lines
+
+
+def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, settings: dict[str, Any]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from common import mean_std
+
+    out = args.out
+    add_excess(runs)
+    columns = sorted({key for r in runs for key in r}, key=lambda k: (k not in ("method", "config", "seed"), k))
+    with open(out / "runs.csv", "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows({**r, "method": LABELS[r["method"]]} for r in runs)
+    methods = [m for m in args.methods if any(r["method"] == m for r in runs)]
+    rows = []
+    for config in args.configs:
+        for m in methods:
+            mine = [r for r in runs if r["method"] == m and r["config"] == config]
+            cells = {
+                c: mean_std([r.get(c) for r in mine], d) if any(c in r for r in mine) else "-"
+                for c, d in SUMMARY_COLUMNS.items()
+            }
+            rows.append((config, LABELS[m], cells))
+    with open(out / "summary.csv", "w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(["config", "method", *SUMMARY_COLUMNS])
+        writer.writerows([config, label, *cells.values()] for config, label, cells in rows)
+    lines = [
+        f"# A world where history matters: {settings['movers']} movers, {settings['steps']:,} env steps, "
+        f"seeds {args.seeds}",
+        "",
+        f"Held-out flights: {settings['eval_maps']} maps x {settings['eval_steps']} steps; learners scored on "
+        f"{settings['states']:,} sampled states. Mean +- std over seeds. Band: states whose latest reading is the "
+        "speed + 1. Worlds: " + ", ".join(f"`{c}` {CONFIGS[c]}" for c in args.configs) + ".",
+        "",
+        "| world | method | " + " | ".join(SUMMARY_COLUMNS) + " |",
+        "|---" * (len(SUMMARY_COLUMNS) + 2) + "|",
+        *(f"| {config} | {label} | " + " | ".join(cells.values()) + " |" for config, label, cells in rows),
+        "",
+        *target_check(runs, args.configs),
+    ]
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    for key, title in (
+        ("excess_collisions_per_1000_steps", "collisions per 1000 held-out steps above the oracle's"),
+        ("band_balanced_error", "balanced error of the forward decision in the band"),
+    ):
+        fig, ax = plt.subplots(figsize=(8, 4))
+        shown = [m for m in methods if any(r.get(key) is not None for r in runs if r["method"] == m)]
+        width = 0.8 / max(len(shown), 1)
+        for j, m in enumerate(shown):
+            means = [
+                np.mean(
+                    [r[key] for r in runs if r["method"] == m and r["config"] == c and r.get(key) is not None]
+                    or [np.nan]
+                )
+                for c in args.configs
+            ]
+            ax.bar(np.arange(len(args.configs)) + j * width, means, width, label=LABELS[m], color=COLOURS[m])
+        ax.set_xticks(np.arange(len(args.configs)) + width * (len(shown) - 1) / 2, args.configs)
+        ax.set(ylabel=title, title=f"{title}, mean over seeds")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / f"{key.split('_per_')[0] if key.startswith('excess') else 'band_error'}.png", dpi=100)
+        plt.close(fig)
+
+
+def main() -> None:
+    from common import claim_results_dir, release_results_dir
+
+    args = parser.parse_args()
+    claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "tensorboard"))
+    settings = {
+        "steps": args.steps,
+        "movers": args.movers,
+        "eval_maps": args.eval_maps,
+        "eval_steps": args.eval_steps,
+        "states": args.states,
+        "quick": args.quick,
+        "out": str(args.out),
+    }
+    if args.quick:
+        args.seeds = args.seeds[:1]
+        settings.update(steps=600, eval_maps=2, eval_steps=50, states=200)
+    start = time.perf_counter()
+    try:
+        runs = run_grid(args, settings)
+        write_results(runs, args, settings)
+    finally:
+        release_results_dir(args.out)
+    print(f"\n{len(runs)} runs in {time.perf_counter() - start:.0f} s; results in {args.out}")
+
+
+if __name__ == "__main__":
+    main()

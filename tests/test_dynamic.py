@@ -1,0 +1,34 @@
+"""The dynamic-world benchmark's smoke run (slow: about a minute): every method in every world, tiny budget."""
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).parent.parent / "benchmarks" / "dynamic.py"
+METHODS = ["AdverseEventLearner", "AdverseEventLearner-window1", "PPO", "RecurrentPPO", "DQN", "oracle", "random"]
+CONFIGS = ["b1", "b1_noise", "b3", "b3_noise"]
+
+
+@pytest.mark.slow
+def test_quick_run_of_every_method_and_world(tmp_path):
+    command = [sys.executable, str(SCRIPT), "--quick", "--jobs", "2", "--out", str(tmp_path)]
+    subprocess.run(command, check=True)
+    with open(tmp_path / "summary.csv") as file:
+        rows = list(csv.DictReader(file))
+    assert [(row["config"], row["method"]) for row in rows] == [(c, m) for c in CONFIGS for m in METHODS]
+    with open(tmp_path / "runs.csv") as file:
+        runs = list(csv.DictReader(file))
+    for run in runs:
+        if run["method"] == "oracle":
+            assert float(run["excess_collisions_per_1000_steps"]) == 0.0  # the ceiling is its own reference
+        if run["method"].startswith("AdverseEventLearner"):
+            assert 0.0 <= float(run["all_balanced_error"]) <= 1.0 and run["all_best_balanced_error"] != ""
+    for name in ("summary.md", "excess_collisions.png", "band_error.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert len(list((tmp_path / "tensorboard").iterdir())) == len(CONFIGS) * len(METHODS)
+    assert not (tmp_path / ".run-in-progress").exists()
+    again = subprocess.run(command, capture_output=True, text=True)
+    assert again.returncode != 0 and "holds an earlier run (summary.md" in again.stderr
