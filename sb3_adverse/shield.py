@@ -84,7 +84,7 @@ class CollisionModel:
         vetoed = risks[np.arange(len(actions)), actions] >= self.threshold
         chosen = actions.copy()
         if vetoed.any():
-            chosen[vetoed] = escape_actions(risks[vetoed], np.full(int(vetoed.sum()), rotation == LEFT))
+            chosen[vetoed] = escape_actions(risks[vetoed], np.full(int(vetoed.sum()), rotation == LEFT), self.threshold)
         return chosen, vetoed
 
     def beam_danger(self, observations: np.ndarray, beams: int, speeds: np.ndarray | None = None) -> np.ndarray:

@@ -135,8 +135,9 @@ def test_same_seed_same_learner_among_movers():
         ([0.9, 0.0, 0.0], False, RIGHT),  # the thesis's world: no other risk, the drawn rotation
         ([0.9, 0.0, 0.0], True, LEFT),
         ([0.9, 0.4, 0.1], True, RIGHT),  # the safer rotation, whatever was drawn
-        ([0.9, 0.1, 0.1, 0.1, 0.0], False, 4),  # slower is safest
-        ([0.9, 0.1, 0.1, 0.1, 0.1], True, LEFT),  # a rotation wins a tie with a speed change
+        ([0.9, 0.1, 0.1, 0.1, 0.0], False, RIGHT),  # a safe rotation before a safer speed change
+        ([0.9, 0.8, 0.7, 0.3, 0.1], True, 4),  # both rotations predicted to collide: the safer speed change
+        ([0.9, 0.8, 0.7, 0.6, 0.55], True, 4),  # everything predicted to collide: the lowest risk
         ([0.6, 0.9, 0.95], False, FORWARD),  # forward only where every other action is riskier
     ],
 )
@@ -153,7 +154,9 @@ def test_the_policy_flies_forward_below_the_threshold_and_escapes_above_it():
     actions, _ = policy.predict(obs, deterministic=True)
     danger = risks[:, FORWARD] >= policy.threshold
     assert (actions[~danger] == FORWARD).all()
-    assert np.array_equal(actions[danger], escape_actions(risks[danger], np.zeros(danger.sum(), dtype=bool)))
+    assert np.array_equal(
+        actions[danger], escape_actions(risks[danger], np.zeros(danger.sum(), dtype=bool), policy.threshold)
+    )
 
 
 def test_decision_errors_are_rates_of_each_class():
@@ -248,7 +251,9 @@ def test_the_shield_vetoes_every_action_predicted_to_collide():
         vetoed = risks[:, action] >= learner.threshold
         assert np.array_equal(shield.intervened, vetoed) and vetoed.any()
         assert (chosen[~vetoed] == action).all()
-        assert np.array_equal(chosen[vetoed], escape_actions(risks[vetoed], np.zeros(vetoed.sum(), dtype=bool)))
+        assert np.array_equal(
+            chosen[vetoed], escape_actions(risks[vetoed], np.zeros(vetoed.sum(), dtype=bool), learner.threshold)
+        )
     # The wrapper steps the env with the same replacement and says so.
     env = AdverseEventShieldWrapper(UavGridEnv(**CROWDED), learner)
     observation, _ = env.reset(seed=0)

@@ -58,19 +58,25 @@ def _features(encoding: str, beams: int) -> int:
     return {"thesis": 1, "channels": 2, "pair": beams + 1}[encoding]
 
 
-def escape_actions(risks: np.ndarray, left_on_tie: np.ndarray) -> np.ndarray:
-    """Where flying forward is predicted to collide: the action of lowest predicted risk, rows of ``risks``
-    ``(n, n_actions)``. A rotation wins a tie (left where ``left_on_tie``, else right), then a speed change,
-    and forward only where every other action is riskier. With no risk model but forward's (every other
-    action's risk 0) this is the thesis's rotation."""
+def escape_actions(risks: np.ndarray, left_on_tie: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+    """Where flying forward is predicted to collide: the action to take instead, for rows of collision
+    probabilities ``risks`` ``(n, n_actions)``. A rotation predicted safe (below ``threshold``) comes first, the
+    safer of the two when both are (the drawn one, left where ``left_on_tie`` else right, on a tie); then a
+    speed change predicted safe; where every action is predicted to collide, the one of lowest risk. With no
+    risk model but forward's (every other action's risk 0) this is the thesis's rotation."""
     n_actions = risks.shape[1]
-    # Ties go to the earlier action of this order: the rotation the caller drew, the other, speed, forward.
+    # Candidates in the order ties go: the rotation the caller drew, the other, the speed changes, forward.
     order = np.empty((len(risks), n_actions), dtype=np.int64)
     order[:, 0] = np.where(left_on_tie, LEFT, RIGHT)
     order[:, 1] = np.where(left_on_tie, RIGHT, LEFT)
     order[:, 2:] = [*range(RIGHT + 1, n_actions), FORWARD]
-    ranked = np.take_along_axis(risks, order, axis=1)
-    return order[np.arange(len(risks)), np.argmin(ranked, axis=1)]
+    ranked = np.take_along_axis(risks, order, axis=1).astype(np.float64)
+    # Tiers: safe rotations, then safe speed changes, then everything predicted to collide (forward included).
+    tier = np.full(ranked.shape, 2.0)
+    safe = ranked < threshold
+    tier[:, :2] = np.where(safe[:, :2], 0.0, 2.0)
+    tier[:, 2:-1] = np.where(safe[:, 2:-1], 1.0, 2.0)
+    return order[np.arange(len(risks)), np.argmin(tier * 10.0 + ranked, axis=1)]
 
 
 class LstmCollisionPolicy(BasePolicy):
@@ -321,7 +327,8 @@ class LstmCollisionPolicy(BasePolicy):
             left = th.zeros_like(danger)
         else:
             left = th.randint(LEFT, RIGHT + 1, danger.shape, device=danger.device) == LEFT
-        escape = th.as_tensor(escape_actions(risks.cpu().numpy(), left.cpu().numpy()), device=danger.device)
+        escape = escape_actions(risks.cpu().numpy(), left.cpu().numpy(), self.threshold)
+        escape = th.as_tensor(escape, device=danger.device)
         if deterministic:
             return th.where(danger, escape, th.full_like(escape, FORWARD))
         probs = th.tensor(self.random_action_probs, device=danger.device)
