@@ -77,9 +77,13 @@ def env_kwargs_for(model) -> dict[str, Any]:
     """``UavGridEnv`` arguments that give the observation space a model was trained on."""
     policy = model.policy if hasattr(model, "policy") else model
     space = policy.observation_space
-    kwargs = {"max_range": int(space.high[0]), "max_speed": int(space.high[-1]), "window": policy.window}
-    if getattr(policy, "event_window", None) is not None:
+    reading = getattr(policy, "event_window", None) is not None
+    speed_index = 1 if reading else policy.window  # the speed follows the forward beam's window
+    kwargs = {"max_range": int(space.high[0]), "max_speed": int(space.high[speed_index]), "window": policy.window}
+    if reading:
         kwargs["observation"] = "reading"
+    if getattr(policy, "beams", 1) > 1:
+        kwargs["beams"] = policy.beams
     if has_speed_actions(policy.action_space):
         kwargs["speed_control"] = True
     return kwargs
@@ -281,6 +285,10 @@ def render(args: argparse.Namespace) -> int:
         kwargs["start"] = tuple(args.start)
     if args.beams != 1:
         kwargs["beams"] = args.beams
+    if args.movers:
+        kwargs["movers"] = args.movers
+    if args.sensor_noise:
+        kwargs["sensor_noise"] = args.sensor_noise
     if args.algo == "adverse" and goal is not None:
         raise CliError("--goal: the learner alone flies the collision task; use --algo goal_seeker to reach a goal")
     try:
@@ -328,7 +336,15 @@ def render(args: argparse.Namespace) -> int:
 
 def render_option(message: str) -> str:
     """The option behind an env's error in ``render``: the error names the env's argument."""
-    for argument, option in (("goal", "--goal"), ("start", "--start"), ("grid", "--map"), ("movers", "--map")):
+    options = (
+        ("goal", "--goal"),
+        ("start", "--start"),
+        ("grid", "--map"),
+        ("movers", "--movers"),
+        ("sensor_noise", "--sensor-noise"),
+        ("beams", "--beams"),
+    )
+    for argument, option in options:
         if message.startswith(argument):
             return option
     return "--map" if "grid" in message else "MODEL"
@@ -441,6 +457,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--beams", type=int, default=1, choices=(1, 3, 5, 7), help="beams of the env's sensor (bug_seeker uses them)"
     )
+    p.add_argument(
+        "--movers", type=integer(0), default=0, help="moving obstacles placed at random (besides the map's ^ > v <)"
+    )
+    p.add_argument("--sensor-noise", type=float, default=0.0, help="probability that a reading is off by one cell")
     p.add_argument("--shield", metavar="LEARNER", help="fly MODEL behind the shield of this learner zip")
     p.add_argument("--steps", type=integer(1), default=300, help="most steps to fly")
     p.add_argument("--seed", type=seed, default=0, help="seed of the episode (random goal, the agent's sampling)")

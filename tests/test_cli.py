@@ -129,3 +129,13 @@ def test_train_checks_that_out_is_writable_before_learning(tmp_path):
     blocker.write_text("")
     with pytest.raises(SystemExit, match="--out: cannot write to"):
         main(["train", "--out", str(blocker / "sub" / "model.zip"), "--tensorboard-log", ""])
+
+
+def test_render_draws_a_flight_among_random_movers(tmp_path, trained_learner, capsys):
+    trained_learner.save(tmp_path / "learner.zip")
+    out = tmp_path / "movers.png"
+    assert main(["render", str(tmp_path / "learner.zip"), "--movers", "3", "--steps", "20", "--out", str(out)]) == 0
+    assert out.stat().st_size > 0
+    with pytest.raises(SystemExit) as error:
+        main(["render", str(tmp_path / "learner.zip"), "--movers", "10000", "--out", str(tmp_path / "x.png")])
+    assert error.value.code == 2 and "--movers: movers must be at most" in capsys.readouterr().err
