@@ -2,7 +2,7 @@
 oracle shield (the ceiling) and random flight (the floor).
 
     python benchmarks/compare.py [--seeds 0 1 2 3 4] [--steps 50000] [--eval-every 2000] [--jobs 2]
-    python benchmarks/compare.py --train-map seed --seeds 100 101 102 103 104   # each seed's own random map
+    python benchmarks/compare.py --train-map seed --seeds 400 401 402 403 404   # each seed's own random map
     python benchmarks/compare.py --quick            # every method, tiny budget, under a minute
     python benchmarks/compare.py --ray ADDRESS      # the same grid as Ray tasks on an existing cluster
 
