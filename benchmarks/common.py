@@ -1,12 +1,15 @@
-"""What the benchmark scripts share: claiming a results folder without replacing anyone's run, and the
-"mean +- std over seeds" cells of their tables."""
+"""What the benchmark scripts share: claiming a results folder without replacing anyone's run, running a grid
+of runs in worker processes or as Ray tasks, and the "mean +- std over seeds" cells of their tables."""
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import shutil
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -50,3 +53,20 @@ def mean_std(values: Sequence[float | None], digits: int = 1) -> str:
         return "never"
     text = f"{np.mean(known):,.{digits}f} +- {np.std(known):,.{digits}f}"
     return text if len(known) == len(values) else f"{text} ({len(known)} of {len(values)} seeds)"
+
+
+def run_grid(
+    run: Callable[..., dict[str, Any]], grid: list[tuple], settings: dict[str, Any], jobs: int, ray: str | None
+) -> list[dict[str, Any]]:
+    """``run(*cell, settings)`` for every cell of ``grid``, in order: as Ray tasks on the cluster at ``ray``, in
+    ``jobs`` spawned worker processes, or in this process when ``jobs <= 1``."""
+    if ray:
+        import ray as ray_module
+
+        ray_module.init(address=ray, ignore_reinit_error=True)
+        remote = ray_module.remote(run)
+        return ray_module.get([remote.remote(*cell, settings) for cell in grid])
+    if jobs <= 1:
+        return [run(*cell, settings) for cell in grid]
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(run, *zip(*grid), [settings] * len(grid)))

@@ -28,10 +28,8 @@ from __future__ import annotations
 
 import argparse
 import csv
-import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -266,20 +264,6 @@ def run(method: str, seed: int, config: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def run_grid(args: argparse.Namespace, config: dict[str, Any]) -> list[dict[str, Any]]:
-    grid = [(method, seed) for method in args.methods for seed in args.seeds]
-    if args.ray:
-        import ray
-
-        ray.init(address=args.ray, ignore_reinit_error=True)
-        remote = ray.remote(run)
-        return ray.get([remote.remote(method, seed, config) for method, seed in grid])
-    if args.jobs <= 1:
-        return [run(method, seed, config) for method, seed in grid]
-    with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(run, *zip(*grid), [config] * len(grid)))
-
-
 #: Summary columns and the decimals each is printed with (rates per 1000 steps and fractions need more).
 SUMMARY_COLUMNS = {
     "train_crashes": 1,
@@ -442,7 +426,7 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, config: 
 
 
 def main() -> None:
-    from common import claim_results_dir, release_results_dir
+    from common import claim_results_dir, release_results_dir, run_grid
 
     args = parser.parse_args()
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "tensorboard", "tensorboard_seeds"))
@@ -460,7 +444,8 @@ def main() -> None:
         config.update(steps=600, eval_every=300, eval_maps=2, eval_steps=50)
     start = time.perf_counter()
     try:
-        runs = run_grid(args, config)
+        grid = [(method, seed) for method in args.methods for seed in args.seeds]
+        runs = run_grid(run, grid, config, args.jobs, args.ray)
         write_results(runs, args, config)
     finally:
         release_results_dir(args.out)

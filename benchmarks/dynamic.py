@@ -35,10 +35,8 @@ from __future__ import annotations
 
 import argparse
 import csv
-import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -222,20 +220,6 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
     return record
 
 
-def run_grid(args: argparse.Namespace, settings: dict[str, Any]) -> list[dict[str, Any]]:
-    grid = [(m, c, s) for c in args.configs for m in args.methods for s in args.seeds]
-    if args.ray:
-        import ray
-
-        ray.init(address=args.ray, ignore_reinit_error=True)
-        remote = ray.remote(run)
-        return ray.get([remote.remote(m, c, s, settings) for m, c, s in grid])
-    if args.jobs <= 1:
-        return [run(m, c, s, settings) for m, c, s in grid]
-    with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(run, *zip(*grid), [settings] * len(grid)))
-
-
 def add_excess(runs: list[dict[str, Any]]) -> None:
     """Each run's collisions per 1000 held-out steps above the oracle's on the same world and seed."""
     oracle = {(r["config"], r["seed"]): r["collisions_per_1000_steps"] for r in runs if r["method"] == "oracle"}
@@ -376,7 +360,7 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, settings
 
 
 def main() -> None:
-    from common import claim_results_dir, release_results_dir
+    from common import claim_results_dir, release_results_dir, run_grid
 
     args = parser.parse_args()
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "tensorboard"))
@@ -394,7 +378,8 @@ def main() -> None:
         settings.update(steps=600, eval_maps=2, eval_steps=50, states=200)
     start = time.perf_counter()
     try:
-        runs = run_grid(args, settings)
+        grid = [(m, c, s) for c in args.configs for m in args.methods for s in args.seeds]
+        runs = run_grid(run, grid, settings, args.jobs, args.ray)
         write_results(runs, args, settings)
     finally:
         release_results_dir(args.out)

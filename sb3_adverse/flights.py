@@ -179,6 +179,23 @@ class FlightStats:
         }
 
 
+def held_out_maps(n_maps: int, map_seed: int, rng: np.random.Generator, env_kwargs: dict[str, Any]):
+    """A :class:`envs.UavGridVecEnv` of ``n_maps`` random maps (map ``i`` from seed ``map_seed + i``), each UAV
+    at a random free cell, heading and speed drawn from ``rng``; returns the env and its first observations."""
+    from envs import UavGridVecEnv
+
+    vec = UavGridVecEnv(n_maps, **env_kwargs)
+    vec.seed(map_seed)
+    vec.reset()  # draws the maps
+    starts = []
+    for grid in vec.get_attr("grid"):
+        row, col = np.argwhere(~grid)[rng.integers(int((~grid).sum()))]
+        heading, speed = int(rng.integers(N_HEADINGS)), int(rng.integers(1, vec.config.max_speed + 1))
+        starts.append({"start": (int(row), int(col)), "heading": heading, "speed": speed})
+    vec.set_options(starts)
+    return vec, vec.reset()  # the maps are kept; the UAVs go to their starts
+
+
 def evaluate_flights(
     model,
     n_maps: int = 10,
@@ -204,19 +221,7 @@ def evaluate_flights(
     :param on_env: called with the batched env before the flights start (an oracle that looks ahead reads the
         env through it).
     """
-    from envs import UavGridVecEnv
-
-    rng = np.random.default_rng(seed)
-    vec = UavGridVecEnv(n_maps, **(env_kwargs or {}))
-    vec.seed(map_seed)
-    vec.reset()  # draws the maps
-    starts = []
-    for grid in vec.get_attr("grid"):
-        row, col = np.argwhere(~grid)[rng.integers(int((~grid).sum()))]
-        heading, speed = int(rng.integers(N_HEADINGS)), int(rng.integers(1, vec.config.max_speed + 1))
-        starts.append({"start": (int(row), int(col)), "heading": heading, "speed": speed})
-    vec.set_options(starts)
-    obs = vec.reset()  # the maps are kept; the UAVs go to their starts
+    vec, obs = held_out_maps(n_maps, map_seed, np.random.default_rng(seed), env_kwargs or {})
     if on_env is not None:
         on_env(vec)
     state, episode_start = None, np.ones(n_maps, dtype=bool)

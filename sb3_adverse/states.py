@@ -16,7 +16,6 @@ import numpy as np
 
 from envs.checks import check_integer, check_seed
 from envs.config import FORWARD
-from envs.physics import N_HEADINGS
 
 
 def decision_errors(predicted: np.ndarray, collides: np.ndarray) -> dict[str, float]:
@@ -102,6 +101,7 @@ def evaluate_on_states(
     """
     from envs import UavGridVecEnv, action_outcomes
     from sb3_adverse.adverse_event import AdverseEventLearner
+    from sb3_adverse.flights import held_out_maps
 
     if not isinstance(model, AdverseEventLearner):
         raise ValueError(f"model must be an AdverseEventLearner, got {type(model).__name__}")
@@ -109,21 +109,12 @@ def evaluate_on_states(
     check_integer(n_maps, "n_maps", 1)
     check_seed(seed, "seed")
     rng = np.random.default_rng(seed)
-    vec = UavGridVecEnv(n_maps, **env_kwargs)
-    if vec.observation_space.shape != model.observation_space.shape:
+    shape = UavGridVecEnv(1, **env_kwargs).observation_space.shape
+    if shape != model.observation_space.shape:
         raise ValueError(
-            f"env_kwargs give observations of shape {vec.observation_space.shape}, the model was trained on "
-            f"{model.observation_space.shape}"
+            f"env_kwargs give observations of shape {shape}, the model was trained on {model.observation_space.shape}"
         )
-    vec.seed(map_seed)
-    vec.reset()  # draws the maps
-    starts = []
-    for grid in vec.get_attr("grid"):
-        row, col = np.argwhere(~grid)[rng.integers(int((~grid).sum()))]
-        heading, speed = int(rng.integers(N_HEADINGS)), int(rng.integers(1, vec.config.max_speed + 1))
-        starts.append({"start": (int(row), int(col)), "heading": heading, "speed": speed})
-    vec.set_options(starts)
-    obs = vec.reset()
+    vec, obs = held_out_maps(n_maps, map_seed, rng, env_kwargs)
     policy = model.policy
     state, episode_start = None, np.ones(n_maps, dtype=bool)
     events, outcomes = [], []
