@@ -24,7 +24,8 @@ unsafe and over-cautious rates of the forward decision, in all states and in the
 reading is the speed + 1 (there a forward move is safe past a static or receding obstacle and collides with
 an approaching mover), beside the best any classifier seeing only the learner's event reaches on the same
 sample. The oracle, the held-out flights and the sampled states are evaluation only: nothing from them reaches
-a learner. Hyperparameters: ``HYPERPARAMS`` below (the package's and SB3's defaults, as in compare.py).
+a learner. Hyperparameters: ``HYPERPARAMS`` below (SB3's defaults with compare.py's rollout and buffer sizes;
+the learner's defaults but for its random movements, chosen on seed 0's map).
 
 Writes to ``--out``: ``summary.md`` and ``summary.csv`` (mean +- std over seeds, one row per world and method),
 ``runs.csv`` (one row per run), ``excess_collisions.png``, ``band_error.png``, and TensorBoard runs (one per
@@ -62,9 +63,13 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "b3": {"beams": 3, "sensor_noise": 0.0},
     "b3_noise": {"beams": 3, "sensor_noise": 0.05},
 }
+#: Among movers the learner explores with forward-biased random movements (chosen on the map of seed 0, 1 beam,
+#: among (1/3, 1/3, 1/3), (0.6, 0.2, 0.2) and (0.8, 0.1, 0.1): a UAV rotating in place is hit by movers it
+#: cannot see); everything else is the package's defaults.
+_MOVING_LEARNER = {"random_action_probs": (0.8, 0.1, 0.1)}
 HYPERPARAMS: dict[str, dict[str, Any]] = {
-    "adverse": {},  # the package's defaults
-    "adverse_window1": {},  # the same, on a window of one reading
+    "adverse": _MOVING_LEARNER,
+    "adverse_window1": _MOVING_LEARNER,  # the same, on a window of one reading
     "ppo": {"n_steps": 1024, "batch_size": 64},
     "recurrent_ppo": {"n_steps": 1024, "batch_size": 64},
     "dqn": {"learning_starts": 1000, "buffer_size": 50_000, "target_update_interval": 500, "exploration_fraction": 0.2},
