@@ -66,6 +66,7 @@ class GoalSeeker:
         check_integer(detour_steps, "detour_steps", 0, what="forward moves after an avoiding rotation")
         check_bool(speed_control, "speed_control", none=True)
         self.model = CollisionModel(learner)
+        self.model.check_one_beam("learner")
         self.detour_steps = detour_steps
         self.rotation = check_rotation(rotation)
         speed_actions = has_speed_actions(learner.action_space)
@@ -89,7 +90,7 @@ class GoalSeeker:
         detour = np.zeros(len(obs), dtype=np.int64) if state is None else state[0].copy()
         if episode_start is not None:
             detour[np.asarray(episode_start, dtype=bool)] = 0
-        bearing, distance, speed = obs[:, -2].astype(np.int64), obs[:, -1], obs[:, self.model.event_size - 1]
+        bearing, distance, speed = obs[:, -2].astype(np.int64), obs[:, -1], obs[:, self.model.window]
         danger = self.model.danger(obs)
         actions = np.where(bearing < 0, LEFT, RIGHT)  # rule 2, overridden below where rule 1 applies
         go = (detour > 0) | (bearing == 0)
@@ -180,6 +181,7 @@ class BugSeeker:
         if keep_side < 0:
             raise ValueError(f"keep_side must be >= 0, got {keep_side}")
         self.model = CollisionModel(learner)
+        self.model.check_one_beam("learner")
         self.rotation = check_rotation(rotation)
         self.leave_margin = float(leave_margin)
         self.keep_side = int(keep_side)
@@ -243,7 +245,7 @@ class BugSeeker:
     def _act(self, o: np.ndarray, beam: dict, verdicts: np.ndarray, readings: dict, state: tuple, i: int) -> int:
         mode, side, hit, looked, since, moves, budget = state
         bearing, distance = int(o[-2]), float(o[-1])
-        speed = int(o[self.model.event_size - 1])
+        speed = int(o[self.model.window])
         max_speed = self.model.max_speed
 
         def safe(offset: int, at: int) -> bool:

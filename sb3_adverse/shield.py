@@ -37,6 +37,14 @@ class CollisionModel:
         self.max_speed = int(self.event_space.high[self.window])
         self.refresh()
 
+    def check_one_beam(self, name: str) -> None:
+        """Refuse a learner trained on several beams where each beam's window is judged on its own."""
+        if self.learner.policy.beams > 1:
+            raise ValueError(
+                f"{name} must be trained on one beam (each beam's window is judged as the forward one), got a "
+                f"learner of {self.learner.policy.beams} beams"
+            )
+
     def refresh(self) -> None:
         """Take a new snapshot of the learner's classifier."""
         self._classify = self.learner.policy.numpy_classifier()
@@ -96,8 +104,7 @@ class CollisionModel:
         others after the speed) with the speed asked about: the learner, trained on the forward beam alone,
         judges it "as if the UAV were facing it". One beam is :meth:`danger` at each speed.
         """
-        if self.learner.policy.beams > 1:
-            raise ValueError("beam_danger needs a learner trained on one beam (it judges each beam's own window)")
+        self.check_one_beam("beam_danger's learner")
         obs = np.asarray(observations, dtype=np.float64)
         window = self.event_size - 1
         if obs.ndim != 2 or obs.shape[1] < self.event_size + (beams - 1) * window:

@@ -266,3 +266,12 @@ def test_the_shield_vetoes_every_action_predicted_to_collide():
         assert np.array_equal(observation, twin.step(int(expected[0]))[0])
         if terminated or truncated:
             observation, _ = env.reset()
+
+
+@pytest.mark.parametrize("agent", ["GoalSeeker", "BugSeeker"])
+def test_the_seekers_refuse_a_learner_of_several_beams(agent):
+    import sb3_adverse
+
+    learner = AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(beams=3), seed=0)
+    with pytest.raises(ValueError, match="learner must be trained on one beam"):
+        getattr(sb3_adverse, agent)(learner)
