@@ -99,7 +99,7 @@ def evaluate_on_states(
     :param env_kwargs: ``UavGridEnv`` arguments of the world (``movers``, ``sensor_noise``, ``beams``, ...); they
         must give the observations the model was trained on.
     """
-    from envs import UavGridVecEnv, action_outcomes
+    from envs import action_outcomes
     from sb3_adverse.adverse_event import AdverseEventLearner
     from sb3_adverse.flights import held_out_maps
 
@@ -109,12 +109,12 @@ def evaluate_on_states(
     check_integer(n_maps, "n_maps", 1)
     check_seed(seed, "seed")
     rng = np.random.default_rng(seed)
-    shape = UavGridVecEnv(1, **env_kwargs).observation_space.shape
+    vec, obs = held_out_maps(n_maps, map_seed, rng, env_kwargs)
+    shape = vec.observation_space.shape
     if shape != model.observation_space.shape:
         raise ValueError(
             f"env_kwargs give observations of shape {shape}, the model was trained on {model.observation_space.shape}"
         )
-    vec, obs = held_out_maps(n_maps, map_seed, rng, env_kwargs)
     policy = model.policy
     state, episode_start = None, np.ones(n_maps, dtype=bool)
     events, outcomes = [], []
