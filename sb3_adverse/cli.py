@@ -77,12 +77,11 @@ def env_kwargs_for(model) -> dict[str, Any]:
     """``UavGridEnv`` arguments that give the observation space a model was trained on."""
     policy = model.policy if hasattr(model, "policy") else model
     space = policy.observation_space
-    reading = getattr(policy, "event_window", None) is not None
-    speed_index = 1 if reading else policy.window  # the speed follows the forward beam's window
-    kwargs = {"max_range": int(space.high[0]), "max_speed": int(space.high[speed_index]), "window": policy.window}
-    if reading:
+    max_speed = int(space.high[policy.speed_index])
+    kwargs = {"max_range": int(space.high[0]), "max_speed": max_speed, "window": policy.window}
+    if policy.event_window is not None:
         kwargs["observation"] = "reading"
-    if getattr(policy, "beams", 1) > 1:
+    if policy.beams > 1:
         kwargs["beams"] = policy.beams
     if has_speed_actions(policy.action_space):
         kwargs["speed_control"] = True

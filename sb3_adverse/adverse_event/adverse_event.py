@@ -247,16 +247,13 @@ class AdverseEventLearner(BaseAlgorithm):
         beams = self._env_beams()
         if beams > 1 and "beams" not in self.policy_kwargs:
             self.policy_kwargs["beams"] = beams  # saved with the model, so load needs no env to rebuild it
-        if not hasattr(self, "risky_actions"):  # a new model, or one saved before other actions were modelled
-            #: Actions other than forward seen to collide (a mover can hit a UAV that rotates in place); the
-            #: classifier models each one's collision probability from then on.
-            self.risky_actions: list[int] = []
         self.policy = self.policy_class(
             self.observation_space,
             self.action_space,
             self.lr_schedule,
             random_action_probs=self.random_action_probs,
-            risky_actions=self.risky_actions,
+            # A loaded model's memory says which actions collided, so its policy gets their heads back.
+            risky_actions=self.memory.risky_actions() if self.memory is not None else (),
             **self.policy_kwargs,
         )
         self.policy = self.policy.to(self.device)
@@ -278,6 +275,12 @@ class AdverseEventLearner(BaseAlgorithm):
         self._reset_prediction_cache()
         if not hasattr(self, "_episodes"):  # a loaded model keeps its episodes (speed schedule, warm-up, window)
             self._episodes: np.ndarray | None = None
+
+    @property
+    def risky_actions(self) -> list[int]:
+        """Actions other than forward seen to collide (a mover can hit a UAV that rotates in place); the
+        classifier models each one's collision probability from its first collision on."""
+        return list(self.policy.risky_actions)
 
     def _env_beams(self) -> int:
         """The beams of a ``UavGridEnv`` (batched or wrapped; 1 for any other env, or without one)."""
@@ -406,17 +409,18 @@ class AdverseEventLearner(BaseAlgorithm):
 
     def _target_speeds(self) -> np.ndarray:
         """Each env's speed for this run: 1, 2, ..., max_speed, 1, ... by episode."""
-        # The speed follows the forward window in the observation (other beams' windows come after it).
-        speed_index = self.policy.window if self.policy.event_window is None else 1
-        return (self._episodes - 1) % int(self.observation_space.high[speed_index]) + 1
+        return (self._episodes - 1) % int(self.observation_space.high[self.policy.speed_index]) + 1
 
     def _random_movement(self) -> int:
         u = self._rng.random()
         probs = self._cumulative_probs
         return FORWARD if u < probs[0] else (LEFT if u < probs[1] else RIGHT)
 
-    def _choose_actions(self, obs: np.ndarray, events: np.ndarray) -> tuple[np.ndarray, list[tuple[int, tuple, bool]]]:
-        """Algorithm 3 for every env; returns the actions and the unknown events being flown forward."""
+    def _choose_actions(
+        self, obs: np.ndarray, events: np.ndarray, event_keys: list[tuple[int, ...]]
+    ) -> tuple[np.ndarray, list[tuple[int, tuple, bool]]]:
+        """Algorithm 3 for every env (``event_keys``: each env's event as a memory key); returns the actions and
+        the events being flown forward."""
         actions = np.empty(len(obs), dtype=np.int64)
         warmup = self._warmup > 0
         actions[warmup] = RIGHT
@@ -428,7 +432,7 @@ class AdverseEventLearner(BaseAlgorithm):
             actions[adjust] = np.where(speed[adjust] < target[adjust], FASTER, SLOWER)
             busy = warmup | adjust
         active = np.flatnonzero(~busy).tolist()
-        keys = [tuple(event) for event in events[active].astype(np.int64).tolist()]
+        keys = [event_keys[i] for i in active]
         known = [key in self.memory for key in keys]
         cautious = self.test_predicted_collisions < 1.0
         trained = self.num_collision_events > 0  # an untrained classifier has no opinion yet
@@ -488,12 +492,14 @@ class AdverseEventLearner(BaseAlgorithm):
                 obs, self._event_state, self._event_state_reset
             )
             self._event_state_reset[:] = False
-            actions, flown = self._choose_actions(obs, events)
+            event_keys = [tuple(event) for event in events.astype(np.int64).tolist()]
+            actions, flown = self._choose_actions(obs, events, event_keys)
             new_obs, rewards, dones, infos = env.step(actions)
             self.num_timesteps += env.num_envs
-            # Counted before the callbacks, so that what they see (an audit's crashes) includes this step.
             # Any action can crash once movers fly (one is hit in place); in a static world only forward does.
-            self.num_crashes += sum(bool(info[key]) for info in infos)
+            collided = [bool(info[key]) for info in infos]
+            # Counted before the callbacks, so that what they see (an audit's crashes) includes this step.
+            self.num_crashes += sum(collided)
             callback.update_locals(locals())
             if not callback.on_step():
                 return None
@@ -502,15 +508,14 @@ class AdverseEventLearner(BaseAlgorithm):
                 if tested and event not in tested_now:  # one outcome per event, when several envs flew it
                     tested_now.add(event)
                     confirmed = self.test_probability * self.test_decay
-                    self.test_probability = confirmed if infos[i][key] else self.test_predicted_collisions
+                    self.test_probability = confirmed if collided[i] else self.test_predicted_collisions
             # Every action of every env counts in the memory: a pair's first collision is a new collision event.
-            for i, (event, action) in enumerate(zip(events.astype(np.int64).tolist(), actions.tolist())):
-                if self.memory.record(tuple(event), action, bool(infos[i][key])):
+            for event, action, hit in zip(event_keys, actions.tolist(), collided):
+                if self.memory.record(event, action, hit):
                     new_collisions += 1
                     self.num_collision_events += 1
                     self.collision_event_timesteps.append(self.num_timesteps)
-                    if action != FORWARD and action not in self.risky_actions:
-                        self.risky_actions.append(action)
+                    if action != FORWARD:
                         self.policy.add_risky_action(action)
             done = np.flatnonzero(dones)
             if len(done):
@@ -536,18 +541,16 @@ class AdverseEventLearner(BaseAlgorithm):
         columns = th.as_tensor(pair_actions[rows], device=self.device)
         n_collisions = float(labels.sum())
         pos_weight = None
-        if self.class_weight is not None and not self.risky_actions and 0 < n_collisions < len(labels):
-            ratio = (len(labels) - n_collisions) / n_collisions
-            pos_weight = th.tensor(ratio if self.class_weight == "balanced" else ratio**0.5, device=self.device)
-        elif self.class_weight is not None and self.risky_actions:
+        if not self.risky_actions:
+            weight = self._collision_weight(labels)
+            pos_weight = None if weight is None else th.tensor(weight, device=self.device)
+        elif self.class_weight is not None:
             # Counted per action: rotations are hit far less often than forward moves.
             weights = th.ones(int(self.action_space.n), device=self.device)
             for action in [FORWARD, *self.risky_actions]:
-                mine = labels[columns == action]
-                positives = float(mine.sum())
-                if 0 < positives < len(mine):
-                    ratio = (len(mine) - positives) / positives
-                    weights[action] = ratio if self.class_weight == "balanced" else ratio**0.5
+                weight = self._collision_weight(labels[columns == action])
+                if weight is not None:
+                    weights[action] = weight
             pos_weight = weights[columns]
 
         def logits() -> th.Tensor:
@@ -574,6 +577,15 @@ class AdverseEventLearner(BaseAlgorithm):
         self.logger.record("rollout/movements_per_event", self.num_timesteps - previous)
         self.logger.record("rollout/total_movements", self.num_timesteps)
         self.logger.record("rollout/crashes", self.num_crashes)
+
+    def _collision_weight(self, labels: th.Tensor) -> float | None:
+        """The loss weight of collisions among ``labels`` (collision rates) by ``class_weight``; None for no
+        weight, or where only one class is present."""
+        n_collisions = float(labels.sum())
+        if self.class_weight is None or not 0 < n_collisions < len(labels):
+            return None
+        ratio = (len(labels) - n_collisions) / n_collisions
+        return ratio if self.class_weight == "balanced" else ratio**0.5
 
     def dump_logs(self) -> None:
         """Write the log: SB3's rollout and time keys beside the thesis's."""

@@ -68,6 +68,11 @@ class EventMemory:
         n = self._size
         return self._events[:n], self._actions[:n], self._flown[:n], self._collided[:n]
 
+    def risky_actions(self) -> tuple[int, ...]:
+        """The actions other than forward that collided at least once, in order."""
+        _, actions, _, collided = self.pairs()
+        return tuple(sorted({int(a) for a in actions[(collided > 0) & (actions != FORWARD)]}))
+
     def key(self, event) -> tuple[int, ...]:
         if type(event) is tuple and len(event) == self.event_size:
             return event  # already a key (the learner's hot path)

@@ -184,6 +184,9 @@ class LstmCollisionPolicy(BasePolicy):
         self.random_action_probs = tuple(float(p) for p in probs)
         self.window = event_window if event_window is not None else (obs_size - 1) // beams
         self.event_size = self.window + 1 if event_window is not None else obs_size
+        #: Where the speed is in an observation: after the forward window (other beams' windows follow it), or
+        #: second in a ``(reading, speed)`` observation. An event has it at ``window`` either way.
+        self.speed_index = 1 if event_window is not None else self.window
         self._encode = functools.partial(ENCODINGS[input_encoding], beams=beams)
         self.lstm = nn.LSTM(_features(input_encoding, beams), hidden_size, batch_first=True)
         self.head = nn.Linear(hidden_size, 1)
@@ -248,32 +251,27 @@ class LstmCollisionPolicy(BasePolicy):
     def predict_collision(self, events: np.ndarray, batch_size: int = 8192) -> np.ndarray:
         """Collision probabilities (float32) of a forward move from an int array ``(N, event_size)`` of events
         in raw cells."""
-        events = self._check_events(events)
-        self.set_training_mode(False)
-        out = np.empty(len(events), dtype=np.float32)
-        with th.no_grad():
-            for start in range(0, len(events), batch_size):
-                chunk = th.as_tensor(events[start : start + batch_size], device=self.device)
-                out[start : start + batch_size] = th.sigmoid(self(chunk)).cpu().numpy()
-        return out
+        return self._probabilities(events, self, (), batch_size)
 
     def predict_action_risks(self, events: np.ndarray, batch_size: int = 8192) -> np.ndarray:
         """Collision probabilities ``(N, n_actions)`` (float32) of every action from events ``(N, event_size)``;
         0 for an action never seen to collide."""
-        events = self._check_events(events)
-        self.set_training_mode(False)
-        out = np.empty((len(events), int(self.action_space.n)), dtype=np.float32)
-        with th.no_grad():
-            for start in range(0, len(events), batch_size):
-                chunk = th.as_tensor(events[start : start + batch_size], device=self.device)
-                out[start : start + batch_size] = th.sigmoid(self.action_logits(chunk)).cpu().numpy()
-        return out
+        return self._probabilities(events, self.action_logits, (int(self.action_space.n),), batch_size)
 
-    def _check_events(self, events: np.ndarray) -> np.ndarray:
+    def _probabilities(
+        self, events: np.ndarray, logits: Callable[[th.Tensor], th.Tensor], shape: tuple[int, ...], batch_size: int
+    ) -> np.ndarray:
+        """``sigmoid(logits(events))`` in batches, without gradients, as float32 ``(N, *shape)``."""
         events = np.asarray(events)
         if events.ndim != 2 or events.shape[1] != self.event_size:
             raise ValueError(f"events must have shape (N, {self.event_size}), got {events.shape}")
-        return events
+        self.set_training_mode(False)
+        out = np.empty((len(events), *shape), dtype=np.float32)
+        with th.no_grad():
+            for start in range(0, len(events), batch_size):
+                chunk = th.as_tensor(events[start : start + batch_size], device=self.device)
+                out[start : start + batch_size] = th.sigmoid(logits(chunk)).cpu().numpy()
+        return out
 
     def numpy_classifier(self, all_actions: bool = False) -> Callable[[np.ndarray], np.ndarray]:
         """A NumPy copy of the current classifier: ``f(events) -> probabilities``, the same function as
