@@ -1,17 +1,67 @@
-"""What the benchmark scripts share: claiming a results folder without replacing anyone's run, running a grid
-of runs in worker processes or as Ray tasks, and the "mean +- std over seeds" cells of their tables."""
+"""What the benchmark scripts share: the SB3 baselines' settings and how every method's model is made, claiming
+a results folder without replacing anyone's run, running a grid of runs in worker processes or as Ray tasks,
+and the "mean +- std over seeds" cells of their tables."""
 
 from __future__ import annotations
 
 import multiprocessing
 import os
 import shutil
+import sys
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+#: The SB3 and sb3-contrib baselines' settings besides ``seed`` (the libraries' defaults where a key is absent),
+#: the same in every benchmark. ``--quick`` shrinks the on-policy rollouts to 128 steps and the off-policy
+#: warm-up to 200 steps.
+_OFF_POLICY = {
+    "learning_starts": 1000,
+    "buffer_size": 50_000,
+    "target_update_interval": 500,
+    "exploration_fraction": 0.2,
+}
+BASELINE_HYPERPARAMS: dict[str, dict[str, Any]] = {
+    "dqn": _OFF_POLICY,
+    "qrdqn": _OFF_POLICY,
+    "ppo": {"n_steps": 1024, "batch_size": 64},
+    "recurrent_ppo": {"n_steps": 1024, "batch_size": 64},
+}
+
+
+def make_model(method: str, env, seed: int, hyperparams: dict[str, Any], quick: bool):
+    """The model of ``method`` (a name beginning with ``adverse`` is an ``AdverseEventLearner``; else one of
+    :data:`BASELINE_HYPERPARAMS`) with ``hyperparams``; ``{"preset": "THESIS_HYPERPARAMS"}`` stands for the
+    thesis's settings."""
+    from sb3_contrib import QRDQN, RecurrentPPO
+    from stable_baselines3 import DQN, PPO
+
+    from sb3_adverse import THESIS_HYPERPARAMS, AdverseEventLearner
+
+    kwargs = dict(hyperparams)
+    if quick and "n_steps" in kwargs:
+        kwargs["n_steps"] = 128
+    if quick and "learning_starts" in kwargs:
+        kwargs["learning_starts"] = 200
+    if kwargs.pop("preset", None) == "THESIS_HYPERPARAMS":
+        kwargs.update(THESIS_HYPERPARAMS)
+    classes = {
+        "dqn": (DQN, "MlpPolicy"),
+        "qrdqn": (QRDQN, "MlpPolicy"),
+        "ppo": (PPO, "MlpPolicy"),
+        "recurrent_ppo": (RecurrentPPO, "MlpLstmPolicy"),
+    }
+    if method.startswith("adverse"):
+        cls, policy = AdverseEventLearner, "LstmCollisionPolicy"
+    elif method in classes:
+        cls, policy = classes[method]
+    else:
+        raise ValueError(f"method must be one of {sorted(classes)} or begin with 'adverse', got {method!r}")
+    return cls(policy, env, seed=seed, **kwargs)
+
 
 #: The marker a run leaves in its results folder from its start to its end: a second run started at the same
 #: time finds it and stops instead of writing into the same folder.
@@ -63,6 +113,9 @@ def run_grid(
     if ray:
         import ray as ray_module
 
+        # The tasks call this module's helpers (make_model): ship it with them, since a Ray worker need not
+        # have benchmarks/ on its path.
+        ray_module.cloudpickle.register_pickle_by_value(sys.modules[__name__])
         ray_module.init(address=ray, ignore_reinit_error=True)
         remote = ray_module.remote(run)
         return ray_module.get([remote.remote(*cell, settings) for cell in grid])

@@ -15,7 +15,8 @@ greedy action is read on all 24,000 events of the cube (collision events it woul
 events it would not fly: over-cautious). The cube and the held-out flights are evaluation only: nothing
 from them reaches a learner. Training crashes are counted from the training env's ``info["collision"]``.
 "Crashes to safety" are the training crashes (and steps) until the first evaluation with 0 collisions while
-flying forward on at least 60 % of steps. Hyperparameters: ``HYPERPARAMS`` below, one row per method.
+flying forward on at least 60 % of steps. Hyperparameters: ``HYPERPARAMS`` below, one row per method (the SB3
+baselines' from ``common.BASELINE_HYPERPARAMS``).
 
 Writes to ``--out``: ``summary.md`` and ``summary.csv`` (mean +- std over seeds, one row per method),
 ``runs.csv`` (one row per method and seed), ``evaluations.csv`` (every evaluation of every run), PNG plots,
@@ -34,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from common import BASELINE_HYPERPARAMS, make_model
 
 #: Methods by the names their users know them by (also the TensorBoard run names).
 LABELS = {
@@ -54,21 +56,12 @@ SAFE_FORWARD_FRACTION = 0.6
 #: Colours in TensorBoard's default run palette (more runs than this share colours).
 TENSORBOARD_PALETTE = 7
 
-#: Every method's settings besides ``seed`` (the SB3 defaults where a key is absent). ``--quick`` shrinks the
-#: on-policy rollouts to 128 steps and the off-policy warm-up to 200 steps.
-_OFF_POLICY = {
-    "learning_starts": 1000,
-    "buffer_size": 50_000,
-    "target_update_interval": 500,
-    "exploration_fraction": 0.2,
-}
+#: Every method's settings besides ``seed``: the learner's here, the SB3 baselines' in
+#: ``common.BASELINE_HYPERPARAMS`` (the same for every benchmark; the libraries' defaults where a key is absent).
 HYPERPARAMS: dict[str, dict[str, Any]] = {
     "adverse": {},  # the package's defaults
     "adverse_thesis": {"preset": "THESIS_HYPERPARAMS"},  # with the thesis's s_max_iter of 100 collision events
-    "dqn": _OFF_POLICY,
-    "qrdqn": _OFF_POLICY,
-    "ppo": {"n_steps": 1024, "batch_size": 64},
-    "recurrent_ppo": {"n_steps": 1024, "batch_size": 64},
+    **BASELINE_HYPERPARAMS,
 }
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -112,33 +105,6 @@ class RandomFlight:
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         return self.rng.integers(0, 3, size=len(np.asarray(obs).reshape(-1, 4))), state
-
-
-def make_model(method: str, env, seed: int, quick: bool):
-    from sb3_contrib import QRDQN, RecurrentPPO
-    from stable_baselines3 import DQN, PPO
-
-    from sb3_adverse import THESIS_HYPERPARAMS, AdverseEventLearner
-
-    kwargs = dict(HYPERPARAMS[method])
-    if quick and "n_steps" in kwargs:
-        kwargs["n_steps"] = 128
-    if quick and "learning_starts" in kwargs:
-        kwargs["learning_starts"] = 200
-    if kwargs.pop("preset", None) == "THESIS_HYPERPARAMS":
-        kwargs.update(THESIS_HYPERPARAMS)
-    classes = {
-        "adverse": (AdverseEventLearner, "LstmCollisionPolicy"),
-        "adverse_thesis": (AdverseEventLearner, "LstmCollisionPolicy"),
-        "dqn": (DQN, "MlpPolicy"),
-        "qrdqn": (QRDQN, "MlpPolicy"),
-        "ppo": (PPO, "MlpPolicy"),
-        "recurrent_ppo": (RecurrentPPO, "MlpLstmPolicy"),
-    }
-    if method not in classes:
-        raise ValueError(f"method must be one of {sorted(classes)}, got {method!r}")
-    cls, policy = classes[method]
-    return cls(policy, env, seed=seed, **kwargs)
 
 
 def train_env_kwargs(method: str, seed: int, train_map: str) -> dict[str, Any]:
@@ -235,7 +201,7 @@ def run(method: str, seed: int, config: dict[str, Any]) -> dict[str, Any]:
                 return True
 
         env = Monitor(envs.UavGridEnv(**train_env_kwargs(method, seed, config["train_map"])))
-        model = make_model(method, env, seed, config["quick"])
+        model = make_model(method, env, seed, HYPERPARAMS[method], config["quick"])
         evaluate(model, 0)
         model.learn(config["steps"], callback=Evaluation())
         # The thesis stops learning after s_max_iter collision events; it flies on (its own random flight

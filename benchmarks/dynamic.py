@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from common import BASELINE_HYPERPARAMS, make_model
 
 #: Methods by the names their users know them by (also the TensorBoard run names).
 LABELS = {
@@ -70,9 +71,7 @@ _MOVING_LEARNER = {"random_action_probs": (0.8, 0.1, 0.1)}
 HYPERPARAMS: dict[str, dict[str, Any]] = {
     "adverse": _MOVING_LEARNER,
     "adverse_window1": _MOVING_LEARNER,  # the same, on a window of one reading
-    "ppo": {"n_steps": 1024, "batch_size": 64},
-    "recurrent_ppo": {"n_steps": 1024, "batch_size": 64},
-    "dqn": {"learning_starts": 1000, "buffer_size": 50_000, "target_update_interval": 500, "exploration_fraction": 0.2},
+    **{m: BASELINE_HYPERPARAMS[m] for m in RL_BASELINES},  # as in compare.py
 }
 COLOURS = dict(zip(METHODS, ("C0", "C9", "C2", "C3", "C1", "C7", "C8")))
 
@@ -132,28 +131,6 @@ class RandomFlight:
         return self.rng.integers(0, self.n_actions, size=len(np.atleast_2d(obs))), state
 
 
-def make_model(method: str, env, seed: int, quick: bool):
-    from sb3_contrib import RecurrentPPO
-    from stable_baselines3 import DQN, PPO
-
-    from sb3_adverse import AdverseEventLearner
-
-    kwargs = dict(HYPERPARAMS[method])
-    if quick and "n_steps" in kwargs:
-        kwargs["n_steps"] = 128
-    if quick and "learning_starts" in kwargs:
-        kwargs["learning_starts"] = 200
-    classes = {
-        "adverse": (AdverseEventLearner, "LstmCollisionPolicy"),
-        "adverse_window1": (AdverseEventLearner, "LstmCollisionPolicy"),
-        "ppo": (PPO, "MlpPolicy"),
-        "recurrent_ppo": (RecurrentPPO, "MlpLstmPolicy"),
-        "dqn": (DQN, "MlpPolicy"),
-    }
-    cls, policy = classes[method]
-    return cls(policy, env, seed=seed, **kwargs)
-
-
 def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[str, Any]:
     """Train one method in one world on one seed; returns the run's record."""
     import torch as th
@@ -191,7 +168,7 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
                 return True
 
         env = Monitor(envs.UavGridEnv(map_seed=seed, max_episode_steps=1000, **kwargs))
-        model = make_model(method, env, seed, settings["quick"])
+        model = make_model(method, env, seed, HYPERPARAMS[method], settings["quick"])
         model.learn(settings["steps"], callback=CountCrashes())
     train_s = time.perf_counter() - start
     flights = evaluate_flights(
@@ -255,6 +232,16 @@ def target_check(runs: list[dict[str, Any]], configs: list[str]) -> list[str]:
         values = [r[key] for r in runs if r["method"] == method and r["config"] == config and r.get(key) is not None]
         return float(np.mean(values)) if values else None
 
+    def against_rl(config: str, key: str, text: str, digits: int) -> str | None:
+        """The learner's mean ``key`` beside the best (lowest) RL baseline's, in words."""
+        means = {m: mean(m, config, key) for m in RL_BASELINES}
+        means = {m: v for m, v in means.items() if v is not None}
+        learner = mean("adverse", config, key)
+        if not means or learner is None:
+            return None
+        best = min(means, key=means.get)
+        return f"{text} {learner:.{digits}f} vs {LABELS[best]}'s {means[best]:.{digits}f} (target <= 1/5)"
+
     lines = []
     for config in configs:
         parts = [f"**{config}**:"]
@@ -262,36 +249,24 @@ def target_check(runs: list[dict[str, Any]], configs: list[str]) -> list[str]:
             mean("adverse", config, "band_balanced_error"),
             mean("adverse_window1", config, "band_balanced_error"),
         )
-        best = mean("adverse", config, "band_best_balanced_error")
+        irreducible = mean("adverse", config, "band_best_balanced_error")
         if mine is not None and window1 is not None:
             parts.append(
                 f"band balanced error {mine:.3f} vs window 1's {window1:.3f} "
                 f"({window1 / max(mine, 1e-12):.2f}x lower; target >= 1.6x)"
             )
-        if mine is not None and best is not None:
+        if mine is not None and irreducible is not None:
             parts.append(
-                f"vs the best event-only classifier's {best:.3f} ({mine / max(best, 1e-12):.2f}x; target <= 1.25x)"
-            )
-        rl = {m: mean(m, config, "excess_collisions_per_1000_steps") for m in RL_BASELINES}
-        rl = {m: v for m, v in rl.items() if v is not None}
-        excess = mean("adverse", config, "excess_collisions_per_1000_steps")
-        if rl and excess is not None:
-            best_rl = min(rl, key=rl.get)
-            parts.append(
-                f"excess collisions per 1000 steps {excess:.2f} vs {LABELS[best_rl]}'s {rl[best_rl]:.2f} "
-                "(target <= 1/5)"
+                f"vs the best event-only classifier's {irreducible:.3f} "
+                f"({mine / max(irreducible, 1e-12):.2f}x; target <= 1.25x)"
             )
         forward = mean("adverse", config, "forward_fraction")
-        if forward is not None:
-            parts.append(f"forward fraction {forward:.3f} (target >= 0.5)")
-        crashes = {m: mean(m, config, "train_crashes") for m in RL_BASELINES}
-        crashes = {m: v for m, v in crashes.items() if v is not None}
-        learner = mean("adverse", config, "train_crashes")
-        if crashes and learner is not None:
-            best_rl = min(crashes, key=crashes.get)
-            parts.append(
-                f"training crashes {learner:.1f} vs {LABELS[best_rl]}'s {crashes[best_rl]:.1f} (target <= 1/5)"
-            )
+        parts += [
+            against_rl(config, "excess_collisions_per_1000_steps", "excess collisions per 1000 steps", 2),
+            None if forward is None else f"forward fraction {forward:.3f} (target >= 0.5)",
+            against_rl(config, "train_crashes", "training crashes", 1),
+        ]
+        parts = [part for part in parts if part is not None]
         lines.append(" ".join(parts[:1]) + " " + "; ".join(parts[1:]) + ".")
     return lines
 
