@@ -63,6 +63,17 @@ def make_model(method: str, env, seed: int, hyperparams: dict[str, Any], quick: 
     return cls(policy, env, seed=seed, **kwargs)
 
 
+class RandomFlight:
+    """The floor of the comparisons: each of the first ``n_actions`` actions equally likely, from its own seed."""
+
+    def __init__(self, seed: int, n_actions: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.n_actions = n_actions
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.rng.integers(0, self.n_actions, size=len(np.atleast_2d(obs))), state
+
+
 #: The marker a run leaves in its results folder from its start to its end: a second run started at the same
 #: time finds it and stops instead of writing into the same folder.
 CLAIM = ".run-in-progress"

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import BASELINE_HYPERPARAMS, make_model
+from common import BASELINE_HYPERPARAMS, RandomFlight, make_model
 
 #: Methods by the names their users know them by (also the TensorBoard run names).
 LABELS = {
@@ -95,16 +95,6 @@ class Oracle:
         obs = np.asarray(obs).reshape(-1, 4)
         danger = envs.collides(obs[:, -2], obs[:, -1])
         return np.where(danger, envs.RIGHT, envs.FORWARD), state
-
-
-class RandomFlight:
-    """The floor: forward, left or right at random."""
-
-    def __init__(self, seed: int) -> None:
-        self.rng = np.random.default_rng(seed)
-
-    def predict(self, obs, state=None, episode_start=None, deterministic=True):
-        return self.rng.integers(0, 3, size=len(np.asarray(obs).reshape(-1, 4))), state
 
 
 def train_env_kwargs(method: str, seed: int, train_map: str) -> dict[str, Any]:
@@ -186,7 +176,7 @@ def run(method: str, seed: int, config: dict[str, Any]) -> dict[str, Any]:
         return t
 
     if method in ("oracle", "random"):
-        policy = Oracle() if method == "oracle" else RandomFlight(seed)
+        policy = Oracle() if method == "oracle" else RandomFlight(seed, 3)  # forward, left, right
         env = envs.UavGridVecEnv(1, **train_env_kwargs(method, seed, config["train_map"]))
         env.seed(seed)
         evaluate(policy, 0)

@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import BASELINE_HYPERPARAMS, make_model
+from common import BASELINE_HYPERPARAMS, RandomFlight, make_model
 
 #: Methods by the names their users know them by (also the TensorBoard run names).
 LABELS = {
@@ -118,17 +118,6 @@ class LookaheadOracle:
         safe = ~outcomes
         first_safe = np.where(safe.any(axis=1), np.argmax(safe, axis=1), 0)
         return np.where(safe[:, 0], 0, first_safe), state
-
-
-class RandomFlight:
-    """The floor: every action equally likely."""
-
-    def __init__(self, seed: int, n_actions: int) -> None:
-        self.rng = np.random.default_rng(seed)
-        self.n_actions = n_actions
-
-    def predict(self, obs, state=None, episode_start=None, deterministic=True):
-        return self.rng.integers(0, self.n_actions, size=len(np.atleast_2d(obs))), state
 
 
 def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[str, Any]:
