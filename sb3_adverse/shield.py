@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.checks import check_number
-from envs.config import ACTION_NAMES, LEFT, RIGHT
+from envs.config import ACTION_NAMES, FORWARD, LEFT, RIGHT
 from sb3_adverse.adverse_event import AdverseEventLearner
 from sb3_adverse.adverse_event.policies import escape_actions
 
@@ -88,11 +88,15 @@ class CollisionModel:
         of lowest predicted risk, ``rotation`` first among equals (:func:`escape_actions`; in the static world
         forward becomes ``rotation``). Returns the actions and where they were replaced."""
         actions = np.asarray(actions).reshape(-1)
-        risks = self.risks(np.asarray(observations).reshape(len(actions), -1))
-        vetoed = risks[np.arange(len(actions)), actions] >= self.threshold
-        chosen = actions.copy()
-        if vetoed.any():
-            chosen[vetoed] = escape_actions(risks[vetoed], np.full(int(vetoed.sum()), rotation == LEFT), self.threshold)
+        chosen, vetoed = actions.copy(), np.zeros(len(actions), dtype=bool)
+        # Only an action with a risk model can be vetoed (forward, and those seen to collide): ask no more.
+        asked = np.flatnonzero(np.isin(actions, [FORWARD, *self.learner.policy.risky_actions]))
+        if len(asked):
+            risks = self.risks(np.asarray(observations).reshape(len(actions), -1)[asked])
+            hit = risks[np.arange(len(asked)), actions[asked]] >= self.threshold
+            vetoed[asked[hit]] = True
+            left = np.full(int(hit.sum()), rotation == LEFT)
+            chosen[asked[hit]] = escape_actions(risks[hit], left, self.threshold)
         return chosen, vetoed
 
     def beam_danger(self, observations: np.ndarray, beams: int, speeds: np.ndarray | None = None) -> np.ndarray:
