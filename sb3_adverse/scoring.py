@@ -61,10 +61,17 @@ def confusion(predicted: np.ndarray, labels: np.ndarray) -> ClassifierMetrics:
 
 
 def cube_for(model) -> tuple[np.ndarray, np.ndarray]:
-    """The event cube matching a model's observation space (its sensor range, top speed and window)."""
+    """The event cube matching a model's observation space (its sensor range, top speed and window); one beam
+    only: a learner of several beams is scored on sampled states (:func:`sb3_adverse.evaluate_on_states`)."""
     policy = model.policy if hasattr(model, "policy") else model
+    if getattr(policy, "beams", 1) > 1:
+        raise ValueError(
+            f"model: the event cube holds one beam's events; this learner reads {policy.beams} beams "
+            "(score it with sb3_adverse.evaluate_on_states)"
+        )
     space = policy.observation_space
-    return event_space(int(space.high[0]), int(space.high[-1]), policy.window)
+    speed = int(space.high[getattr(policy, "speed_index", -1)])  # a stand-in classifier: the speed comes last
+    return event_space(int(space.high[0]), speed, policy.window)
 
 
 def evaluate_event_classifier(

@@ -275,3 +275,11 @@ def test_the_seekers_refuse_a_learner_of_several_beams(agent):
     learner = AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(beams=3), seed=0)
     with pytest.raises(ValueError, match="learner must be trained on one beam"):
         getattr(sb3_adverse, agent)(learner)
+
+
+def test_the_cube_refuses_a_learner_of_several_beams():
+    from sb3_adverse import evaluate_event_classifier
+
+    learner = AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(beams=3), seed=0)
+    with pytest.raises(ValueError, match="model: the event cube holds one beam's events"):
+        evaluate_event_classifier(learner)
