@@ -5,6 +5,7 @@ multi-beam sensors, against pure RL, between a one-step-lookahead oracle (the ce
     python benchmarks/dynamic.py --methods adverse adverse_window1 ppo --configs b1   # a part of the grid
     python benchmarks/dynamic.py --quick            # every method and config, tiny budget
     python benchmarks/dynamic.py --ray ADDRESS      # the same grid as Ray tasks on an existing cluster
+    python benchmarks/dynamic.py --methods adverse --runs-from results/dynamic_rl   # add runs to earlier ones
 
 Every method trains for ``--steps`` env steps on the random map of its seed (``map_seed=seed``) with
 ``--movers`` moving obstacles, speed control and episodes of at most 1000 steps, in each world of
@@ -29,7 +30,9 @@ the learner's defaults but for its random movements, chosen on seed 0's map).
 
 Writes to ``--out``: ``summary.md`` and ``summary.csv`` (mean +- std over seeds, one row per world and method),
 ``runs.csv`` (one row per run), ``excess_collisions.png``, ``band_error.png``, and TensorBoard runs (one per
-world and method, its final figures; ``tensorboard --logdir results/dynamic/tensorboard``).
+world and method, its final figures; ``tensorboard --logdir results/dynamic/tensorboard``). With
+``--runs-from`` the runs an earlier invocation measured (its ``runs.csv``) are summarised with this one's, and
+a method, world and seed found there is not run again.
 """
 
 from __future__ import annotations
@@ -89,6 +92,14 @@ parser.add_argument("--ray", metavar="ADDRESS", help="run the grid as Ray tasks 
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budget, every method and config")
 parser.add_argument("--out", type=Path, default=Path("results/dynamic"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
+parser.add_argument(
+    "--runs-from",
+    nargs="+",
+    type=Path,
+    default=[],
+    metavar="DIR",
+    help="also summarise the runs.csv of earlier runs of this script (other methods, worlds or seeds)",
+)
 
 
 def world(method: str, config: str, movers: int) -> dict[str, Any]:
@@ -189,6 +200,32 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
             if isinstance(value, (int, float)) and key != "seed":
                 w.add_scalar(f"eval/{key}", value, settings["steps"])
     return record
+
+
+def read_runs(directory: Path) -> list[dict[str, Any]]:
+    """The runs an earlier run of this script wrote to ``directory/runs.csv``, as ``run`` returns them."""
+    path = directory / "runs.csv"
+    if not path.is_file():
+        raise SystemExit(f"--runs-from: {path} does not exist (give a directory this script wrote)")
+    methods = {label: method for method, label in LABELS.items()}
+    runs = []
+    with open(path, newline="") as file:
+        for row in csv.DictReader(file):
+            if row.get("method") not in methods:
+                raise SystemExit(f"--runs-from: {path} has method {row.get('method')!r}, not one of {sorted(methods)}")
+            run: dict[str, Any] = {"method": methods[row["method"]], "config": row["config"], "seed": int(row["seed"])}
+            for key, value in row.items():
+                if key in run or value == "" or key == "excess_collisions_per_1000_steps":
+                    continue  # the excess is computed again over every run
+                if key == "risky_actions":
+                    run[key] = value
+                    continue
+                try:
+                    run[key] = float(value)
+                except ValueError:
+                    run[key] = value
+            runs.append(run)
+    return runs
 
 
 def add_excess(runs: list[dict[str, Any]]) -> None:
@@ -347,8 +384,14 @@ def main() -> None:
         settings.update(steps=600, eval_maps=2, eval_steps=50, states=200)
     start = time.perf_counter()
     try:
-        grid = [(m, c, s) for c in args.configs for m in args.methods for s in args.seeds]
-        runs = run_grid(run, grid, settings, args.jobs, args.ray)
+        earlier = [r for directory in args.runs_from for r in read_runs(directory)]
+        done = {(r["method"], r["config"], r["seed"]) for r in earlier}
+        grid = [(m, c, s) for c in args.configs for m in args.methods for s in args.seeds if (m, c, s) not in done]
+        runs = earlier + (run_grid(run, grid, settings, args.jobs, args.ray) if grid else [])
+        # The summary shows every method, world and seed measured, in this run or the earlier ones.
+        args.methods = [m for m in METHODS if any(r["method"] == m for r in runs)]
+        args.configs = [c for c in CONFIGS if any(r["config"] == c for r in runs)]
+        args.seeds = sorted({r["seed"] for r in runs})
         write_results(runs, args, settings)
     finally:
         release_results_dir(args.out)

@@ -32,3 +32,26 @@ def test_quick_run_of_every_method_and_world(tmp_path):
     assert not (tmp_path / ".run-in-progress").exists()
     again = subprocess.run(command, capture_output=True, text=True)
     assert again.returncode != 0 and "holds an earlier run (summary.md" in again.stderr
+
+
+@pytest.mark.slow
+def test_runs_from_an_earlier_run_are_summarised_and_not_run_again(tmp_path):
+    first, second = tmp_path / "first", tmp_path / "second"
+    base = [sys.executable, str(SCRIPT), "--quick", "--jobs", "1", "--configs", "b1"]
+    subprocess.run([*base, "--methods", "oracle", "random", "--out", str(first)], check=True)
+    with open(first / "runs.csv") as file:
+        earlier = {row["method"]: row for row in csv.DictReader(file)}
+    subprocess.run([*base, "--methods", "oracle", "dqn", "--out", str(second), "--runs-from", str(first)], check=True)
+    with open(second / "runs.csv") as file:
+        runs = {row["method"]: row for row in csv.DictReader(file)}
+    assert sorted(runs) == ["DQN", "oracle", "random"]
+    # The oracle's run was read, not flown again; the excess is computed over every run.
+    assert runs["oracle"]["wall_s"] == earlier["oracle"]["wall_s"]
+    assert float(runs["random"]["excess_collisions_per_1000_steps"]) == float(
+        earlier["random"]["excess_collisions_per_1000_steps"]
+    )
+    assert "| b1 | DQN |" in (second / "summary.md").read_text()
+    missing = subprocess.run(
+        [*base, "--out", str(tmp_path / "third"), "--runs-from", str(tmp_path / "none")], capture_output=True, text=True
+    )
+    assert missing.returncode != 0 and "--runs-from" in missing.stderr

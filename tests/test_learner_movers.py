@@ -134,15 +134,42 @@ def test_same_seed_same_learner_among_movers():
     [
         ([0.9, 0.0, 0.0], False, RIGHT),  # the thesis's world: no other risk, the drawn rotation
         ([0.9, 0.0, 0.0], True, LEFT),
-        ([0.9, 0.4, 0.1], True, RIGHT),  # the safer rotation, whatever was drawn
+        ([0.9, 0.4, 0.1], True, LEFT),  # the drawn rotation while it is predicted safe: a steady sweep
+        ([0.9, 0.6, 0.1], True, RIGHT),  # the other one where the drawn one is predicted to collide
         ([0.9, 0.1, 0.1, 0.1, 0.0], False, RIGHT),  # a safe rotation before a safer speed change
         ([0.9, 0.8, 0.7, 0.3, 0.1], True, 4),  # both rotations predicted to collide: the safer speed change
+        ([0.9, 0.8, 0.7, 0.3, 0.1], False, 4),
         ([0.9, 0.8, 0.7, 0.6, 0.55], True, 4),  # everything predicted to collide: the lowest risk
         ([0.6, 0.9, 0.95], False, FORWARD),  # forward only where every other action is riskier
     ],
 )
 def test_an_escape_takes_the_action_of_lowest_risk(risks, left, expected):
     assert escape_actions(np.array([risks]), np.array([left]))[0] == expected
+
+
+@pytest.mark.parametrize(
+    ("risks", "left", "steady", "expected"),
+    [
+        ([0.9, 0.4, 0.1], True, True, LEFT),  # steady: the drawn rotation while it is predicted safe
+        ([0.9, 0.4, 0.1], True, False, RIGHT),  # not steady: the safer rotation, whatever was drawn
+        ([0.9, 0.1, 0.1], True, False, LEFT),  # the drawn one on a tie
+        ([0.9, 0.1, 0.6], False, False, LEFT),  # only the other one is predicted safe
+    ],
+)
+def test_a_steady_escape_keeps_the_drawn_rotation(risks, left, steady, expected):
+    assert escape_actions(np.array([risks]), np.array([left]), steady=steady)[0] == expected
+
+
+def test_a_deterministic_policy_sweeps_every_heading_in_front_of_a_wall():
+    # Every heading of a cell between walls is blocked ahead: the old rule, the safer of two small risks of
+    # being hit in place, turned the UAV back and forth between two of them; a steady rotation visits all 8.
+    risks = np.array([[0.99, 0.02, 0.03], [0.99, 0.03, 0.02]] * 4)
+    headings, heading = [], 0
+    for step in range(8):
+        action = escape_actions(risks[[step % 2]], np.array([False]))[0]
+        heading = (heading + (1 if action == RIGHT else -1)) % 8
+        headings.append(heading)
+    assert sorted(headings) == list(range(8))
 
 
 def test_the_policy_flies_forward_below_the_threshold_and_escapes_above_it():
@@ -245,15 +272,19 @@ def test_the_shield_vetoes_every_action_predicted_to_collide():
     space = learner.observation_space
     obs = rng.integers(space.low, space.high + 1, size=(400, space.shape[0])).astype(np.float32)
     risks = learner.policy.predict_action_risks(obs)
+    vetoed_somewhere = []
     for action in [FORWARD, *learner.risky_actions]:
         shield = AdverseEventShield(Always(action), learner)
         chosen, _ = shield.predict(obs)
         vetoed = risks[:, action] >= learner.threshold
-        assert np.array_equal(shield.intervened, vetoed) and vetoed.any()
+        assert np.array_equal(shield.intervened, vetoed)
+        if vetoed.any():
+            vetoed_somewhere.append(action)
         assert (chosen[~vetoed] == action).all()
         assert np.array_equal(
             chosen[vetoed], escape_actions(risks[vetoed], np.zeros(vetoed.sum(), dtype=bool), learner.threshold)
         )
+    assert FORWARD in vetoed_somewhere and {LEFT, RIGHT} & set(vetoed_somewhere)  # rotations are vetoed too
     # The wrapper steps the env with the same replacement and says so.
     env = AdverseEventShieldWrapper(UavGridEnv(**CROWDED), learner)
     observation, _ = env.reset(seed=0)

@@ -364,7 +364,8 @@ class AdverseEventLearner(BaseAlgorithm):
         if self._classify_actions is None:
             return LEFT if left else RIGHT
         # A rotation (forward only where both are riskier): the speed is the schedule's while learning.
-        return int(escape_actions(self._risks[key][None, : RIGHT + 1], np.array([left]), self.threshold)[0])
+        risks = self._risks[key][None, : RIGHT + 1]
+        return int(escape_actions(risks, np.array([left]), self.threshold, steady=False)[0])
 
     @property
     def threshold(self) -> float:

@@ -58,12 +58,20 @@ def _features(encoding: str, beams: int) -> int:
     return {"thesis": 1, "channels": 2, "pair": beams + 1}[encoding]
 
 
-def escape_actions(risks: np.ndarray, left_on_tie: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+def escape_actions(
+    risks: np.ndarray, left_on_tie: np.ndarray, threshold: float = 0.5, steady: bool = True
+) -> np.ndarray:
     """Where flying forward is predicted to collide: the action to take instead, for rows of collision
-    probabilities ``risks`` ``(n, n_actions)``. A rotation predicted safe (below ``threshold``) comes first, the
-    safer of the two when both are (the drawn one, left where ``left_on_tie`` else right, on a tie); then a
-    speed change predicted safe; where every action is predicted to collide, the one of lowest risk. With no
-    risk model but forward's (every other action's risk 0) this is the thesis's rotation."""
+    probabilities ``risks`` ``(n, n_actions)``. A rotation predicted safe (below ``threshold``) first; then the
+    speed change predicted safest, if any is predicted safe; where every action is predicted to collide, the
+    one of lowest risk. With no risk model but forward's (every other action's risk 0) this is the thesis's
+    rotation, the drawn one (left where ``left_on_tie``, else right).
+
+    :param steady: between two rotations predicted safe, the drawn one, even when the other is a little
+        safer: a fixed rotation (a deterministic policy's) then sweeps every heading, where comparing two small
+        risks of being hit in place would turn the UAV left, right, left again in front of a wall. False takes
+        the safer of the two (the drawn one on a tie), for a caller that draws the rotation at random anyway.
+    """
     n_actions = risks.shape[1]
     # Candidates in the order ties go: the rotation the caller drew, the other, the speed changes, forward.
     order = np.empty((len(risks), n_actions), dtype=np.int64)
@@ -71,12 +79,14 @@ def escape_actions(risks: np.ndarray, left_on_tie: np.ndarray, threshold: float 
     order[:, 1] = np.where(left_on_tie, RIGHT, LEFT)
     order[:, 2:] = [*range(RIGHT + 1, n_actions), FORWARD]
     ranked = np.take_along_axis(risks, order, axis=1).astype(np.float64)
-    # Tiers: safe rotations, then safe speed changes, then everything predicted to collide (forward included).
-    tier = np.full(ranked.shape, 2.0)
+    # Scores: a safe rotation (below 1), a safe speed change (2 + its risk), then everything predicted to
+    # collide, forward included (4 + its risk); argmin takes the first of equal scores.
     safe = ranked < threshold
-    tier[:, :2] = np.where(safe[:, :2], 0.0, 2.0)
-    tier[:, 2:-1] = np.where(safe[:, 2:-1], 1.0, 2.0)
-    return order[np.arange(len(risks)), np.argmin(tier * 10.0 + ranked, axis=1)]
+    score = 4.0 + ranked
+    rotations = np.array([0.0, 0.5]) if steady else ranked[:, :2]
+    score[:, :2] = np.where(safe[:, :2], rotations, score[:, :2])
+    score[:, 2:-1] = np.where(safe[:, 2:-1], 2.0 + ranked[:, 2:-1], score[:, 2:-1])
+    return order[np.arange(len(risks)), np.argmin(score, axis=1)]
 
 
 class LstmCollisionPolicy(BasePolicy):
@@ -325,7 +335,8 @@ class LstmCollisionPolicy(BasePolicy):
             left = th.zeros_like(danger)
         else:
             left = th.randint(LEFT, RIGHT + 1, danger.shape, device=danger.device) == LEFT
-        escape = escape_actions(risks.cpu().numpy(), left.cpu().numpy(), self.threshold)
+        # A deterministic policy turns one way, so that it sweeps every heading; a random one draws the way.
+        escape = escape_actions(risks.cpu().numpy(), left.cpu().numpy(), self.threshold, steady=deterministic)
         escape = th.as_tensor(escape, device=danger.device)
         if deterministic:
             return th.where(danger, escape, th.full_like(escape, FORWARD))
