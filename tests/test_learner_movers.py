@@ -314,3 +314,31 @@ def test_the_cube_refuses_a_learner_of_several_beams():
     learner = AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(beams=3), seed=0)
     with pytest.raises(ValueError, match="model: the event cube holds one beam's events"):
         evaluate_event_classifier(learner)
+
+
+def test_pair_weight_flight_counts_every_flight_of_a_pair(monkeypatch):
+    from sb3_adverse.adverse_event import adverse_event
+
+    with pytest.raises(ValueError, match="pair_weight must be 'pair' or 'flight', got 'event'"):
+        AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(**CROWDED), pair_weight="event")
+    env = UavGridEnv(**CROWDED)
+    model = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, pair_weight="flight", **FAST)
+    seen = []
+    bce = adverse_event.F.binary_cross_entropy_with_logits
+
+    def spy(logits, labels, weight=None, pos_weight=None):
+        seen.append((labels, weight, pos_weight, model.memory.pairs(), model.risky_actions))
+        return bce(logits, labels, weight=weight, pos_weight=pos_weight)
+
+    monkeypatch.setattr(adverse_event.F, "binary_cross_entropy_with_logits", spy)
+    model.learn(2_000)
+    assert seen and model.risky_actions
+    labels, weight, pos_weight, (events, actions, flown, collided), risky = seen[-1]
+    rows = np.isin(actions, [FORWARD, *risky])
+    # One example per flight: the weights are the flights per pair (scaled to mean 1), the targets the rates.
+    assert np.allclose(weight.numpy(), flown[rows] / flown[rows].mean())
+    assert np.allclose(labels.numpy(), collided[rows] / flown[rows])
+    # The class weight counts flights too: sqrt(safe flights / collided flights) of forward's pairs.
+    forward = actions[rows] == FORWARD
+    n_hit, n = collided[rows][forward].sum(), flown[rows][forward].sum()
+    assert float(pos_weight[np.flatnonzero(forward)[0]]) == pytest.approx(((n - n_hit) / n_hit) ** 0.5, rel=1e-5)

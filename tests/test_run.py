@@ -59,9 +59,10 @@ def test_every_thesis_setting_is_honoured(monkeypatch):
     pos_weights = []
     bce = adverse_event.F.binary_cross_entropy_with_logits
 
-    def spy(logits, labels, pos_weight=None):
+    def spy(logits, labels, weight=None, pos_weight=None):
+        assert weight is None  # each distinct event is one example, as in the thesis
         pos_weights.append(pos_weight)
-        return bce(logits, labels, pos_weight=pos_weight)
+        return bce(logits, labels, weight=weight, pos_weight=pos_weight)
 
     monkeypatch.setattr(adverse_event.F, "binary_cross_entropy_with_logits", spy)
     model = AdverseEventLearner("LstmCollisionPolicy", make_env(), seed=0, **THESIS_HYPERPARAMS)
@@ -98,9 +99,10 @@ def test_the_class_weights(monkeypatch, class_weight, expected):
     seen = []
     bce = adverse_event.F.binary_cross_entropy_with_logits
 
-    def spy(logits, labels, pos_weight=None):
+    def spy(logits, labels, weight=None, pos_weight=None):
+        assert weight is None  # pair_weight "pair": each distinct pair is one example
         seen.append((pos_weight, labels))
-        return bce(logits, labels, pos_weight=pos_weight)
+        return bce(logits, labels, weight=weight, pos_weight=pos_weight)
 
     monkeypatch.setattr(adverse_event.F, "binary_cross_entropy_with_logits", spy)
     model.learn(50_000)

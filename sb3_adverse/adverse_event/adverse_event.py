@@ -95,6 +95,12 @@ class AdverseEventLearner(BaseAlgorithm):
         (it leaves more safe events called collisions where the memory has no example of them, and the
         decayed tests then never try them); ``None`` is the thesis's plain binary cross-entropy. Both weights
         are counted on the memory, the learner's own outcomes.
+    :param pair_weight: what one example of the loss is. ``"pair"``: each distinct (event, action) pair once,
+        towards its observed collision rate (the thesis's dataset, where each event is one example);
+        ``"flight"``: each flight of a pair once, so that a pair flown 500 times weighs 500 times one flown
+        once and the classifier is the maximum-likelihood estimate of the collision probability per flight
+        (the class weight then counts flights too). In a world where the event decides the outcome the two
+        differ only in how often an event was flown.
     :param test_predicted_collisions: probability of flying forward into an *unknown* event that the
         classifier already calls a collision (1.0 in the thesis: every unknown event is flown); otherwise the
         UAV rotates, so that collisions are spent where the classifier is wrong.
@@ -131,6 +137,7 @@ class AdverseEventLearner(BaseAlgorithm):
         learning_rate: float | Schedule = 1e-2,
         train_epochs: int = 200,
         class_weight: str | None = "sqrt",
+        pair_weight: str = "pair",
         test_predicted_collisions: float = 0.1,
         test_decay: float = 0.1,
         random_action_probs: Iterable[float] = (1 / 3, 1 / 3, 1 / 3),
@@ -201,12 +208,15 @@ class AdverseEventLearner(BaseAlgorithm):
             raise ValueError(f"env: {error}") from None
         if class_weight not in (None, "balanced", "sqrt"):
             raise ValueError(f"class_weight must be None, 'balanced' or 'sqrt', got {class_weight!r}")
+        if pair_weight not in ("pair", "flight"):
+            raise ValueError(f"pair_weight must be 'pair' or 'flight', got {pair_weight!r}")
         if not 0.0 <= test_predicted_collisions <= 1.0:
             raise ValueError(f"test_predicted_collisions must be in [0, 1], got {test_predicted_collisions}")
         if not 0.0 <= test_decay <= 1.0:
             raise ValueError(f"test_decay must be in [0, 1], got {test_decay}")
         self.train_epochs = train_epochs
         self.class_weight = class_weight
+        self.pair_weight = pair_weight
         self.test_predicted_collisions = test_predicted_collisions
         self.test_decay = test_decay
         self.random_action_probs = tuple(float(p) for p in probs)
@@ -540,19 +550,26 @@ class AdverseEventLearner(BaseAlgorithm):
         events = th.as_tensor(pair_events[rows], device=self.device)
         labels = th.as_tensor(collided[rows] / flown[rows], dtype=th.float32, device=self.device)
         columns = th.as_tensor(pair_actions[rows], device=self.device)
-        n_collisions = float(labels.sum())
+        # Examples per pair: one, or one per flight (the likelihood of every flight's outcome).
+        counts = th.as_tensor(
+            flown[rows] if self.pair_weight == "flight" else np.ones(int(rows.sum())),
+            dtype=th.float32,
+            device=self.device,
+        )
+        n_collisions = float((labels * counts).sum())
         pos_weight = None
         if not self.risky_actions:
-            weight = self._collision_weight(labels)
+            weight = self._collision_weight(labels, counts)
             pos_weight = None if weight is None else th.tensor(weight, device=self.device)
         elif self.class_weight is not None:
             # Counted per action: rotations are hit far less often than forward moves.
             weights = th.ones(int(self.action_space.n), device=self.device)
             for action in [FORWARD, *self.risky_actions]:
-                weight = self._collision_weight(labels[columns == action])
+                weight = self._collision_weight(labels[columns == action], counts[columns == action])
                 if weight is not None:
                     weights[action] = weight
             pos_weight = weights[columns]
+        example_weight = None if self.pair_weight == "pair" else counts / counts.mean()
 
         def logits() -> th.Tensor:
             if not self.risky_actions:
@@ -560,7 +577,7 @@ class AdverseEventLearner(BaseAlgorithm):
             return self.policy.action_logits(events).gather(1, columns[:, None]).squeeze(1)
 
         for _ in range(self.train_epochs):
-            loss = F.binary_cross_entropy_with_logits(logits(), labels, pos_weight=pos_weight)
+            loss = F.binary_cross_entropy_with_logits(logits(), labels, weight=example_weight, pos_weight=pos_weight)
             self.policy.optimizer.zero_grad()
             loss.backward()
             self.policy.optimizer.step()
@@ -579,13 +596,13 @@ class AdverseEventLearner(BaseAlgorithm):
         self.logger.record("rollout/total_movements", self.num_timesteps)
         self.logger.record("rollout/crashes", self.num_crashes)
 
-    def _collision_weight(self, labels: th.Tensor) -> float | None:
-        """The loss weight of collisions among ``labels`` (collision rates) by ``class_weight``; None for no
-        weight, or where only one class is present."""
-        n_collisions = float(labels.sum())
-        if self.class_weight is None or not 0 < n_collisions < len(labels):
+    def _collision_weight(self, labels: th.Tensor, counts: th.Tensor) -> float | None:
+        """The loss weight of collisions among pairs of collision rates ``labels``, each counted ``counts``
+        times, by ``class_weight``; None for no weight, or where only one class is present."""
+        n_collisions, n = float((labels * counts).sum()), float(counts.sum())
+        if self.class_weight is None or not 0 < n_collisions < n:
             return None
-        ratio = (len(labels) - n_collisions) / n_collisions
+        ratio = (n - n_collisions) / n_collisions
         return ratio if self.class_weight == "balanced" else ratio**0.5
 
     def dump_logs(self) -> None:

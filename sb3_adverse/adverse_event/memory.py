@@ -64,9 +64,10 @@ class EventMemory:
         return self._size
 
     def pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Every row, in the order met: events ``(n, event_size)``, actions, times flown, times collided."""
+        """Every row, in the order met: events ``(n, event_size)``, actions, times flown, times collided; copies,
+        so that what a caller keeps does not change as the learner goes on counting."""
         n = self._size
-        return self._events[:n], self._actions[:n], self._flown[:n], self._collided[:n]
+        return self._events[:n].copy(), self._actions[:n].copy(), self._flown[:n].copy(), self._collided[:n].copy()
 
     def risky_actions(self) -> tuple[int, ...]:
         """The actions other than forward that collided at least once, in order."""
