@@ -9,7 +9,7 @@ import os
 import shutil
 import sys
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -117,10 +117,18 @@ def mean_std(values: Sequence[float | None], digits: int = 1) -> str:
 
 
 def run_grid(
-    run: Callable[..., dict[str, Any]], grid: list[tuple], settings: dict[str, Any], jobs: int, ray: str | None
+    run: Callable[..., dict[str, Any]],
+    grid: list[tuple],
+    settings: dict[str, Any],
+    jobs: int,
+    ray: str | None,
+    on_result: Callable[[dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """``run(*cell, settings)`` for every cell of ``grid``, in order: as Ray tasks on the cluster at ``ray``, in
-    ``jobs`` spawned worker processes, or in this process when ``jobs <= 1``."""
+    """``run(*cell, settings)`` for every cell of ``grid``, returned in grid order: as Ray tasks on the cluster at
+    ``ray``, in ``jobs`` spawned worker processes, or in this process when ``jobs <= 1``. ``on_result`` is
+    called with each record as soon as its run ends (in the order they end), so that a long grid stopped
+    half-way keeps what it measured."""
+    report = on_result or (lambda record: None)
     if ray:
         import ray as ray_module
 
@@ -129,8 +137,20 @@ def run_grid(
         ray_module.cloudpickle.register_pickle_by_value(sys.modules[__name__])
         ray_module.init(address=ray, ignore_reinit_error=True)
         remote = ray_module.remote(run)
-        return ray_module.get([remote.remote(*cell, settings) for cell in grid])
+        refs = [remote.remote(*cell, settings) for cell in grid]
+        pending = list(refs)
+        while pending:
+            ready, pending = ray_module.wait(pending, num_returns=1)
+            report(ray_module.get(ready[0]))
+        return ray_module.get(refs)
     if jobs <= 1:
-        return [run(*cell, settings) for cell in grid]
+        records = []
+        for cell in grid:
+            records.append(run(*cell, settings))
+            report(records[-1])
+        return records
     with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(run, *zip(*grid), [settings] * len(grid)))
+        futures = [pool.submit(run, *cell, settings) for cell in grid]
+        for future in as_completed(futures):
+            report(future.result())
+        return [future.result() for future in futures]

@@ -32,13 +32,15 @@ Writes to ``--out``: ``summary.md`` and ``summary.csv`` (mean +- std over seeds,
 ``runs.csv`` (one row per run), ``excess_collisions.png``, ``band_error.png``, and TensorBoard runs (one per
 world and method, its final figures; ``tensorboard --logdir results/dynamic/tensorboard``). With
 ``--runs-from`` the runs an earlier invocation measured (its ``runs.csv``) are summarised with this one's, and
-a method, world and seed found there is not run again.
+a method, world and seed found there is not run again; each run's record is also appended to
+``runs.partial.jsonl`` as it ends, and ``--runs-from`` reads that file from a run stopped before the end.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import os
 import time
 from pathlib import Path
@@ -202,9 +204,19 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
     return record
 
 
+#: Each run's record, one JSON line, written as soon as the run ends: a grid stopped half-way keeps it.
+PARTIAL = "runs.partial.jsonl"
+
+
 def read_runs(directory: Path) -> list[dict[str, Any]]:
-    """The runs an earlier run of this script wrote to ``directory/runs.csv``, as ``run`` returns them."""
+    """The runs an earlier run of this script wrote to ``directory/runs.csv``, as ``run`` returns them; from a
+    run that was stopped before it wrote ``runs.csv``, the runs it finished (``runs.partial.jsonl``)."""
     path = directory / "runs.csv"
+    if not path.is_file() and (directory / PARTIAL).is_file():
+        lines = (directory / PARTIAL).read_text().splitlines()
+        return [
+            {k: v for k, v in json.loads(line).items() if k != "excess_collisions_per_1000_steps"} for line in lines
+        ]
     if not path.is_file():
         raise SystemExit(f"--runs-from: {path} does not exist (give a directory this script wrote)")
     methods = {label: method for method, label in LABELS.items()}
@@ -369,7 +381,7 @@ def main() -> None:
     from common import claim_results_dir, release_results_dir, run_grid
 
     args = parser.parse_args()
-    claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "tensorboard"))
+    claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "tensorboard", PARTIAL))
     settings = {
         "steps": args.steps,
         "movers": args.movers,
@@ -387,12 +399,18 @@ def main() -> None:
         earlier = [r for directory in args.runs_from for r in read_runs(directory)]
         done = {(r["method"], r["config"], r["seed"]) for r in earlier}
         grid = [(m, c, s) for c in args.configs for m in args.methods for s in args.seeds if (m, c, s) not in done]
-        runs = earlier + (run_grid(run, grid, settings, args.jobs, args.ray) if grid else [])
+
+        def keep(record: dict[str, Any]) -> None:
+            with open(args.out / PARTIAL, "a") as file:
+                file.write(json.dumps(record, default=lambda value: value.item()) + "\n")
+
+        runs = earlier + (run_grid(run, grid, settings, args.jobs, args.ray, on_result=keep) if grid else [])
         # The summary shows every method, world and seed measured, in this run or the earlier ones.
         args.methods = [m for m in METHODS if any(r["method"] == m for r in runs)]
         args.configs = [c for c in CONFIGS if any(r["config"] == c for r in runs)]
         args.seeds = sorted({r["seed"] for r in runs})
         write_results(runs, args, settings)
+        (args.out / PARTIAL).unlink(missing_ok=True)  # runs.csv holds every run now
     finally:
         release_results_dir(args.out)
     print(f"\n{len(runs)} runs in {time.perf_counter() - start:.0f} s; results in {args.out}")

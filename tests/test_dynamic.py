@@ -55,3 +55,32 @@ def test_runs_from_an_earlier_run_are_summarised_and_not_run_again(tmp_path):
         [*base, "--out", str(tmp_path / "third"), "--runs-from", str(tmp_path / "none")], capture_output=True, text=True
     )
     assert missing.returncode != 0 and "--runs-from" in missing.stderr
+
+
+@pytest.mark.slow
+def test_a_grid_stopped_half_way_keeps_the_runs_it_finished(tmp_path):
+    import json
+    import time
+
+    stopped, resumed = tmp_path / "stopped", tmp_path / "resumed"
+    base = [sys.executable, str(SCRIPT), "--quick", "--jobs", "1", "--configs", "b1", "--methods", "random", "dqn"]
+    process = subprocess.Popen([*base, "--out", str(stopped)])
+    partial = stopped / "runs.partial.jsonl"
+    deadline = time.monotonic() + 120
+    while not (partial.exists() and partial.read_text().count("\n") >= 1) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    process.kill()  # as a session that is stopped mid-grid: no runs.csv, no summary
+    process.wait()
+    assert not (stopped / "runs.csv").exists()
+    finished = [json.loads(line) for line in partial.read_text().splitlines()]
+    assert [r["method"] for r in finished] == ["random"]
+    (stopped / ".run-in-progress").unlink()  # the killed run's claim, as the error tells the user to do
+    again = subprocess.run([*base, "--out", str(stopped)], capture_output=True, text=True)
+    assert again.returncode != 0 and "runs.partial.jsonl); pass --overwrite" in again.stderr
+    assert partial.read_text().count("\n") == 1  # what it measured is not replaced without --overwrite
+    subprocess.run([*base, "--out", str(resumed), "--runs-from", str(stopped)], check=True)
+    with open(resumed / "runs.csv") as file:
+        runs = {row["method"]: row for row in csv.DictReader(file)}
+    assert sorted(runs) == ["DQN", "random"]
+    assert float(runs["random"]["wall_s"]) == finished[0]["wall_s"]  # read, not run again
+    assert not (resumed / "runs.partial.jsonl").exists()  # a finished grid leaves runs.csv alone
