@@ -138,11 +138,12 @@ def run_grid(
         ray_module.init(address=ray, ignore_reinit_error=True)
         remote = ray_module.remote(run)
         refs = [remote.remote(*cell, settings) for cell in grid]
-        pending = list(refs)
+        records, pending = {}, list(refs)
         while pending:
-            ready, pending = ray_module.wait(pending, num_returns=1)
-            report(ray_module.get(ready[0]))
-        return ray_module.get(refs)
+            (ready,), pending = ray_module.wait(pending, num_returns=1)
+            records[ready] = ray_module.get(ready)  # fetched once, kept for the grid-order list
+            report(records[ready])
+        return [records[ref] for ref in refs]
     if jobs <= 1:
         records = []
         for cell in grid:

@@ -210,33 +210,40 @@ PARTIAL = "runs.partial.jsonl"
 
 def read_runs(directory: Path) -> list[dict[str, Any]]:
     """The runs an earlier run of this script wrote to ``directory/runs.csv``, as ``run`` returns them; from a
-    run that was stopped before it wrote ``runs.csv``, the runs it finished (``runs.partial.jsonl``)."""
+    run that was stopped before it wrote ``runs.csv``, the runs it finished (``runs.partial.jsonl``). Their
+    excess collisions are left out: they are computed again over every run."""
     path = directory / "runs.csv"
     if not path.is_file() and (directory / PARTIAL).is_file():
-        lines = (directory / PARTIAL).read_text().splitlines()
-        return [
-            {k: v for k, v in json.loads(line).items() if k != "excess_collisions_per_1000_steps"} for line in lines
-        ]
-    if not path.is_file():
+        runs = [json.loads(line) for line in (directory / PARTIAL).read_text().splitlines()]
+    elif not path.is_file():
         raise SystemExit(f"--runs-from: {path} does not exist (give a directory this script wrote)")
-    methods = {label: method for method, label in LABELS.items()}
-    runs = []
-    with open(path, newline="") as file:
-        for row in csv.DictReader(file):
-            if row.get("method") not in methods:
-                raise SystemExit(f"--runs-from: {path} has method {row.get('method')!r}, not one of {sorted(methods)}")
-            run: dict[str, Any] = {"method": methods[row["method"]], "config": row["config"], "seed": int(row["seed"])}
-            for key, value in row.items():
-                if key in run or value == "" or key == "excess_collisions_per_1000_steps":
-                    continue  # the excess is computed again over every run
-                if key == "risky_actions":
-                    run[key] = value
-                    continue
-                try:
-                    run[key] = float(value)
-                except ValueError:
-                    run[key] = value
-            runs.append(run)
+    else:
+        methods = {label: method for method, label in LABELS.items()}
+        runs = []
+        with open(path, newline="") as file:
+            for row in csv.DictReader(file):
+                if row.get("method") not in methods:
+                    raise SystemExit(
+                        f"--runs-from: {path} has method {row.get('method')!r}, not one of {sorted(methods)}"
+                    )
+                run: dict[str, Any] = {
+                    "method": methods[row["method"]],
+                    "config": row["config"],
+                    "seed": int(row["seed"]),
+                }
+                for key, value in row.items():
+                    if key in run or value == "":
+                        continue
+                    if key == "risky_actions":
+                        run[key] = value
+                        continue
+                    try:
+                        run[key] = float(value)
+                    except ValueError:
+                        run[key] = value
+                runs.append(run)
+    for run in runs:
+        run.pop("excess_collisions_per_1000_steps", None)
     return runs
 
 

@@ -565,7 +565,8 @@ class AdverseEventLearner(BaseAlgorithm):
             # Counted per action: rotations are hit far less often than forward moves.
             weights = th.ones(int(self.action_space.n), device=self.device)
             for action in [FORWARD, *self.risky_actions]:
-                weight = self._collision_weight(labels[columns == action], counts[columns == action])
+                mine = columns == action
+                weight = self._collision_weight(labels[mine], counts[mine])
                 if weight is not None:
                     weights[action] = weight
             pos_weight = weights[columns]

@@ -71,7 +71,7 @@ class EventMemory:
 
     def risky_actions(self) -> tuple[int, ...]:
         """The actions other than forward that collided at least once, in order."""
-        _, actions, _, collided = self.pairs()
+        actions, collided = self._actions[: self._size], self._collided[: self._size]  # read, not kept: no copy
         return tuple(sorted({int(a) for a in actions[(collided > 0) & (actions != FORWARD)]}))
 
     def key(self, event) -> tuple[int, ...]:
