@@ -31,6 +31,11 @@ BASELINE_HYPERPARAMS: dict[str, dict[str, Any]] = {
     "recurrent_ppo": {"n_steps": 1024, "batch_size": 64},
 }
 
+#: Among movers the learner explores with forward-biased random movements (chosen in dynamic.py on the map of
+#: seed 0, 1 beam, among (1/3, 1/3, 1/3), (0.6, 0.2, 0.2) and (0.8, 0.1, 0.1): a UAV rotating in place is hit
+#: by movers it cannot see); everything else is the package's defaults. Every benchmark among movers uses it.
+MOVING_LEARNER: dict[str, Any] = {"random_action_probs": (0.8, 0.1, 0.1)}
+
 
 def make_model(method: str, env, seed: int, hyperparams: dict[str, Any], quick: bool):
     """The model of ``method`` (a name beginning with ``adverse`` is an ``AdverseEventLearner``; else one of

@@ -47,7 +47,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import BASELINE_HYPERPARAMS, RandomFlight, make_model
+from common import BASELINE_HYPERPARAMS, MOVING_LEARNER, RandomFlight, make_model
 
 #: Methods by the names their users know them by (also the TensorBoard run names).
 LABELS = {
@@ -69,13 +69,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "b3": {"beams": 3, "sensor_noise": 0.0},
     "b3_noise": {"beams": 3, "sensor_noise": 0.05},
 }
-#: Among movers the learner explores with forward-biased random movements (chosen on the map of seed 0, 1 beam,
-#: among (1/3, 1/3, 1/3), (0.6, 0.2, 0.2) and (0.8, 0.1, 0.1): a UAV rotating in place is hit by movers it
-#: cannot see); everything else is the package's defaults.
-_MOVING_LEARNER = {"random_action_probs": (0.8, 0.1, 0.1)}
 HYPERPARAMS: dict[str, dict[str, Any]] = {
-    "adverse": _MOVING_LEARNER,
-    "adverse_window1": _MOVING_LEARNER,  # the same, on a window of one reading
+    "adverse": MOVING_LEARNER,
+    "adverse_window1": MOVING_LEARNER,  # the same, on a window of one reading
     **{m: BASELINE_HYPERPARAMS[m] for m in RL_BASELINES},  # as in compare.py
 }
 COLOURS = dict(zip(METHODS, ("C0", "C9", "C2", "C3", "C1", "C7", "C8")))

@@ -5,6 +5,8 @@ with one beam and with three.
     python benchmarks/goal_seeker.py                      # learner seeds 2 3 4, episodes 200_000+: the report
     python benchmarks/goal_seeker.py --seeds 0 1 --episode-seed 100000 --out /tmp/tune   # the tuning set
     python benchmarks/goal_seeker.py --quick --out /tmp/smoke                            # smoke run, seconds
+    python benchmarks/goal_seeker.py --movers 4 --out results/goal_seeker_movers         # among 4 movers
+    python benchmarks/goal_seeker.py --sensor-noise 0.05 --out results/goal_seeker_noise  # behind sensor noise
 
 Per learner seed: ``AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(grid=DEFAULT_MAP, speed_control=True),
 seed=s).learn(--learner-steps)``; then, for each ``--beams`` (the learner, trained with one beam, judges the
@@ -18,6 +20,11 @@ forward event ``obs[:window + 1]``; BugSeeker judges the other beams' windows as
 Path ratio: the flown path length over the shortest path (Dijkstra on the true free cells, 8-connected, diagonal
 sqrt(2): ``envs.goals.shortest_path_length``, computed here, never by the agents), for successful episodes;
 the summary gives its median. Tune on learner seeds 0-1 and episode seeds 100_000+, report on 2-4 and 200_000+.
+
+``--movers K`` and ``--sensor-noise p`` put the learner's training env and every flight in that world (the
+learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``). Each crash
+into a mover is also checked, from the flight's true map and movers (evaluation only), for whether any beam
+showed a mover in the ``window`` observations before it: one the observation could not show is *unseen*.
 
 Writes to ``--out``: ``summary.md``, ``episodes.csv`` (one row per episode), ``escape.png`` (both agents from the
 ``u_shape`` map's start, first seed, one beam and three).
@@ -33,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, release_results_dir
+from common import MOVING_LEARNER, claim_results_dir, release_results_dir
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
@@ -45,6 +52,8 @@ parser.add_argument("--max-steps", type=int, default=300, help="steps per episod
 parser.add_argument("--beams", type=int, nargs="+", default=[1, 3], help="beams of the flying env")
 parser.add_argument("--reverse-after", type=int, default=40, help="BugSeeker: forward moves before turning back")
 parser.add_argument("--leave-margin", type=float, default=1.0, help="BugSeeker: progress needed to leave")
+parser.add_argument("--movers", type=int, default=0, help="moving obstacles, while learning and while flying")
+parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise, while learning and flying")
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 2,000 learner steps, few episodes")
 parser.add_argument("--out", type=Path, default=Path("results/goal_seeker"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
@@ -53,13 +62,33 @@ AGENTS = ("goal_seeker", "bug_seeker")
 EARLIER = ("summary.md", "episodes.csv", "escape.png")
 
 
+def mover_in_view(flight: Any, step: int, beams: int, max_range: int, window: int) -> bool:
+    """Evaluation only (it reads the true map and the movers): whether a mover was the first thing some beam
+    saw in the ``window`` observations before ``step``, i.e. whether the agent's observation could show it."""
+    from envs.physics import N_HEADINGS, beam_offsets, sense
+
+    for k in range(max(0, step - window), step):
+        (row, col), heading = flight.positions[k], flight.headings[k]
+        blocked = flight.grid.copy()
+        for m_row, m_col, _ in flight.movers[k]:
+            blocked[m_row, m_col] = True
+        for offset in beam_offsets(beams).tolist():
+            beam = (heading + offset) % N_HEADINGS
+            if sense(blocked, row, col, beam, max_range) < sense(flight.grid, row, col, beam, max_range):
+                return True
+    return False
+
+
 def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None) -> list[dict[str, Any]]:
     from envs.goals import shortest_path_length
     from sb3_adverse import fly_to_goals
 
     stats = fly_to_goals(agent, env, episodes, seed=seed, options=options, keep_flights=True)
+    config = env.unwrapped.config
     rows = []
     for i, flight in enumerate(stats.flights):
+        hits = [step for step, cause in zip(flight.collisions, flight.causes) if cause == "mover"]
+        unseen = [s for s in hits if not mover_in_view(flight, s, config.beams, config.max_range, config.window)]
         shortest = shortest_path_length(flight.grid, tuple(flight.positions[0]), tuple(flight.goal))
         ratio = flight.path_length / shortest if flight.success and shortest > 0 else math.nan
         rows.append(
@@ -67,6 +96,8 @@ def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None
                 "episode": i,
                 "success": int(flight.success),
                 "crashes": len(flight.collisions),
+                "mover_crashes": len(hits),
+                "unseen_mover_crashes": len(unseen),
                 "truncated": int(flight.truncated),
                 "steps": flight.steps,
                 "path_length": round(flight.path_length, 3),
@@ -88,8 +119,12 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
     from sb3_adverse.flights import fly
 
     th.set_num_threads(1)
+    world = {"movers": config["movers"], "sensor_noise": config["sensor_noise"]}
     learner = AdverseEventLearner(
-        "LstmCollisionPolicy", envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True), seed=seed
+        "LstmCollisionPolicy",
+        envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, **world),
+        seed=seed,
+        **(MOVING_LEARNER if config["movers"] else {}),
     ).learn(config["learner_steps"])
     agents = {
         "goal_seeker": GoalSeeker(learner),
@@ -105,11 +140,14 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
                 speed_control=True,
                 max_episode_steps=config["max_steps"],
                 beams=beams,
+                **world,
             )
             rows = fly_set(agent, env, config["episodes"], config["episode_seed"], None)
             records += [common | {"set": "random"} | r for r in rows]
             for map_name, grid in envs.GOAL_MAPS.items():
-                env = envs.UavGridEnv(grid=grid, speed_control=True, max_episode_steps=config["max_steps"], beams=beams)
+                env = envs.UavGridEnv(
+                    grid=grid, speed_control=True, max_episode_steps=config["max_steps"], beams=beams, **world
+                )
                 goal, cells = env.reset()[1]["goal"], parse_grid(grid)[0]
                 rng = np.random.default_rng(config["episode_seed"] + seed)
                 starts = [
@@ -127,10 +165,13 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
     import envs
 
     sets = ["random", *envs.GOAL_MAPS, "concave (3 maps)"]
+    world = f"{config['movers']} movers, sensor noise {config['sensor_noise']}"
+    learner = "project defaults" + (f" but {MOVING_LEARNER} (as dynamic.py)" if config["movers"] else "")
     lines = [
-        f"# Goal reaching with the learned classifier: GoalSeeker vs BugSeeker (learner seeds {args.seeds})",
+        f"# Goal reaching with the learned classifier: GoalSeeker vs BugSeeker (learner seeds {args.seeds}; {world})",
         "",
-        f"Learner: project defaults, {config['learner_steps']:,} env steps on the default map, seeds {args.seeds}. "
+        f"World, while learning and while flying: {world}. "
+        f"Learner: {learner}, {config['learner_steps']:,} env steps on the default map, seeds {args.seeds}. "
         f"random: {config['episodes']} episodes of random map, start and goal from reset(seed={config['episode_seed']}"
         f" + i); maps: {config['map_starts']} random starts (>= 10 cells from the goal) per map from "
         f"default_rng({config['episode_seed']} + seed). Episodes of at most {config['max_steps']} steps. "
@@ -142,10 +183,13 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
         )
         + f" BugSeeker: reverse_after={config['reverse_after']}, leave_margin={config['leave_margin']}. "
         "Success and crashes pooled over seeds; path ratio = flown / shortest path (true map, benchmark only), "
-        "median over successful episodes; steps: mean over successful episodes.",
+        "median over successful episodes; steps: mean over successful episodes. mover crashes (unseen): crashes "
+        "into a mover, and of those the ones where no beam showed a mover in the window of observations before "
+        "(the true map and movers, benchmark only).",
         "",
-        "| beams | agent | set | episodes | success | crashes | truncated | median path ratio | mean steps to goal |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| beams | agent | set | episodes | success | crashes | mover crashes (unseen) | truncated | "
+        "median path ratio | mean steps to goal |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for beams in config["beams"]:
         for agent in AGENTS:
@@ -159,8 +203,9 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
                 steps = np.mean([r["steps"] for r in ok]) if ok else math.nan
                 lines.append(
                     f"| {beams} | {agent} | {s} | {len(rows)} | {len(ok) / len(rows):.3f} | "
-                    f"{sum(r['crashes'] for r in rows)} | {sum(r['truncated'] for r in rows)} | {ratio:.2f} | "
-                    f"{steps:.1f} |"
+                    f"{sum(r['crashes'] for r in rows)} | {sum(r['mover_crashes'] for r in rows)} "
+                    f"({sum(r['unseen_mover_crashes'] for r in rows)}) | {sum(r['truncated'] for r in rows)} | "
+                    f"{ratio:.2f} | {steps:.1f} |"
                 )
     return lines
 
@@ -177,6 +222,8 @@ def main() -> None:
         "episode_seed": args.episode_seed,
         "reverse_after": args.reverse_after,
         "leave_margin": args.leave_margin,
+        "movers": args.movers,
+        "sensor_noise": args.sensor_noise,
     }
     if args.quick:
         args.seeds = args.seeds[:1]

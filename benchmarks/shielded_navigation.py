@@ -2,6 +2,7 @@
 
     python benchmarks/shielded_navigation.py [--seeds 0 1 2 3 4] [--ppo-steps 100000] [--jobs 2]
     python benchmarks/shielded_navigation.py --quick     # tiny budget, one seed, under a minute
+    python benchmarks/shielded_navigation.py --movers 4 --out results/shielded_navigation_movers   # among movers
 
 Per seed:
 
@@ -24,6 +25,9 @@ door, a ring). Success rate, crashes, path length (cells, successful episodes), 
 (median over successful episodes; the shortest path is computed from the true map by this script only, an
 evaluation tool) and shield interventions are recorded.
 
+``--movers K`` and ``--sensor-noise p`` put every env in that world: the learner's (which then explores with
+dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``), PPO's training envs and every flight.
+
 Writes to ``--out``: ``summary.md`` (mean +- std over seeds), ``runs.csv`` (one row per method and seed),
 ``paths_*.png`` (flown paths like Fig. 20) and TensorBoard runs (``tensorboard --logdir <out>/tensorboard``).
 """
@@ -40,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, mean_std, release_results_dir
+from common import MOVING_LEARNER, claim_results_dir, mean_std, release_results_dir
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
@@ -51,6 +55,8 @@ parser.add_argument("--max-steps", type=int, default=300, help="steps per goal-r
 parser.add_argument("--eval-episodes", type=int, default=200, help="held-out goal-reaching episodes per agent")
 parser.add_argument("--simple-starts", type=int, default=50, help="seekers' random starts on each goal map")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes (seeds)")
+parser.add_argument("--movers", type=int, default=0, help="moving obstacles in every env")
+parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise in every env")
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budgets")
 parser.add_argument("--out", type=Path, default=Path("results/shielded_navigation"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
@@ -64,6 +70,7 @@ COLUMNS = {
     "learner_crashes": 1,
     "success_rate": 3,
     "eval_crashes": 1,
+    "crashes_per_episode": 3,
     "path_length": 1,
     "path_ratio": 2,
     "steps_to_goal": 1,
@@ -78,7 +85,13 @@ def goal_env_kwargs(config: dict[str, Any]) -> dict[str, Any]:
         "randomize_map": True,
         "speed_control": True,
         "max_episode_steps": config["max_steps"],
+        **world(config),
     }
+
+
+def world(config: dict[str, Any]) -> dict[str, Any]:
+    """The movers and sensor noise of every env of the run."""
+    return {"movers": config["movers"], "sensor_noise": config["sensor_noise"]}
 
 
 def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
@@ -120,8 +133,14 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
             return True
 
     start = time.perf_counter()
-    learner_env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True)
-    learner = AdverseEventLearner("LstmCollisionPolicy", learner_env, seed=seed, tensorboard_log=tensorboard)
+    learner_env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, **world(config))
+    learner = AdverseEventLearner(
+        "LstmCollisionPolicy",
+        learner_env,
+        seed=seed,
+        tensorboard_log=tensorboard,
+        **(MOVING_LEARNER if config["movers"] else {}),
+    )
     learner.learn(config["learner_steps"], tb_log_name=f"adverse_seed{seed}")
     learner_crashes, learner_wall = learner.num_crashes, time.perf_counter() - start
 
@@ -163,6 +182,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
             "learner_crashes": learner_crashes,
             "success_rate": stats.success_rate,
             "eval_crashes": stats.crashes,
+            "crashes_per_episode": stats.crashes / stats.episodes,
             "path_length": stats.mean_path_length,
             "path_ratio": path_ratio(stats.flights),
             "steps_to_goal": stats.mean_steps_to_goal,
@@ -201,7 +221,11 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
             ]
             for method in SEEKERS:
                 env = envs.UavGridEnv(
-                    grid=grid, speed_control=True, max_episode_steps=config["max_steps"], beams=beams.get(method, 1)
+                    grid=grid,
+                    speed_control=True,
+                    max_episode_steps=config["max_steps"],
+                    beams=beams.get(method, 1),
+                    **world(config),
                 )
                 stats = fly_to_goals(agents[method][0], env, len(starts), options=starts, keep_flights=True)
                 records.append(record(f"{method}_{name}", stats, 0, learner_crashes, learner_wall))
@@ -226,10 +250,14 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
     methods = list(dict.fromkeys(r["method"] for r in records))
     lines = [
         f"# Goal reaching: PPO alone vs PPO behind the adverse-event shield vs GoalSeeker and BugSeeker "
-        f"(seeds {args.seeds})",
+        f"(seeds {args.seeds}; {config['movers']} movers, sensor noise {config['sensor_noise']})",
         "",
+        f"Every env (the learner's, PPO's, every flight): {config['movers']} movers, sensor noise "
+        f"{config['sensor_noise']}. "
         f"PPO: {config['ppo_steps']:,} env steps on random maps with random goals ({config['n_envs']} envs, "
-        f"episodes of at most {config['max_steps']} steps). Learner: project defaults, "
+        f"episodes of at most {config['max_steps']} steps). Learner: project defaults"
+        + (f" but {MOVING_LEARNER} (as dynamic.py)" if config["movers"] else "")
+        + ", "
         f"{config['learner_steps']:,} env steps on the default map. Evaluation: {config['eval_episodes']} "
         f"held-out episodes per agent (greedy); <seeker>_<map>: {config['simple_starts']} random starts on "
         "each map of envs.GOAL_MAPS (simple: pillars, wall, two_blocks; concave: u_shape, room_one_door, ring); "
@@ -255,6 +283,15 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
         f"success rate {mean_of('shielded_ppo', 'success_rate'):.3f} vs {mean_of('ppo', 'success_rate'):.3f} "
         "(target: not lower).",
     ]
+    if config["movers"]:  # issue 11's targets among movers: the seekers against PPO behind the shield
+        bar = mean_of("shielded_ppo", "crashes_per_episode")
+        for seeker in ("bug_seeker", "bug_seeker_3beams"):
+            lines.append(
+                f"Among movers, {seeker}: success {mean_of(seeker, 'success_rate'):.3f} (target >= 0.95), "
+                f"{mean_of(seeker, 'crashes_per_episode'):.3f} crashes per episode, "
+                f"{mean_of(seeker, 'crashes_per_episode') / max(bar, 1e-9):.2f}x shielded PPO's {bar:.3f} "
+                "(target <= 0.2x)."
+            )
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
@@ -272,6 +309,8 @@ def main() -> None:
         "simple_starts": args.simple_starts,
         "out": str(args.out),
         "picture_seed": args.seeds[0],
+        "movers": args.movers,
+        "sensor_noise": args.sensor_noise,
     }
     if args.quick:
         args.seeds = args.seeds[:1]

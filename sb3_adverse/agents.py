@@ -30,6 +30,18 @@ def goal_beams(model: CollisionModel, size: int) -> int:
     )
 
 
+def _veto(agent: GoalSeeker | BugSeeker, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """The seeker's actions, each one the learner predicts to collide replaced by the action of lowest predicted
+    risk (:meth:`CollisionModel.veto`, the shield's rule); records where on ``agent.intervened`` and counts it
+    in ``agent.interventions``. Among movers a rotation or a speed change in place can be hit, and a learner
+    that has seen it happen judges those too: the seeker then turns the other way, or waits by a speed change.
+    In the static world only forward has a risk model, and the seekers fly forward only where it is predicted
+    safe, so nothing is replaced."""
+    chosen, agent.intervened = agent.model.veto(observations, actions, agent.rotation)
+    agent.interventions += int(agent.intervened.sum())
+    return chosen
+
+
 class GoalSeeker:
     """Fly to the goal by the thesis's simple guidelines, with a trained learner to avoid collisions.
 
@@ -73,6 +85,9 @@ class GoalSeeker:
         if speed_control and not speed_actions:
             raise ValueError("speed_control=True needs a learner whose env has speed_control=True (5 actions)")
         self.speed_control = speed_actions if speed_control is None else speed_control
+        #: Actions the seeker's veto replaced so far (:func:`_veto`; only among movers), and where in the last call.
+        self.interventions = 0
+        self.intervened = np.zeros(0, dtype=bool)
 
     def predict(
         self,
@@ -108,6 +123,7 @@ class GoalSeeker:
         actions[avoid] = self.rotation
         detour[avoid] = self.detour_steps
         detour[go & ~danger & (actions == FORWARD) & (detour > 0)] -= 1
+        actions = _veto(self, obs, actions)
         return (actions if vectorized else actions[0]), (detour,)
 
 
@@ -195,6 +211,9 @@ class BugSeeker:
         if speed_control and not speed_actions:
             raise ValueError("speed_control=True needs a learner whose env has speed_control=True (5 actions)")
         self.speed_control = speed_actions if speed_control is None else speed_control
+        #: Actions the seeker's veto replaced so far (:func:`_veto`; only among movers), and where in the last call.
+        self.interventions = 0
+        self.intervened = np.zeros(0, dtype=bool)
 
     @staticmethod
     def initial_state(n: int) -> tuple[np.ndarray, ...]:
@@ -240,6 +259,7 @@ class BugSeeker:
             verdicts = danger[i]
             readings = {offset: obs[i, last[j]] for offset, j in beam.items()}
             actions[i] = self._act(obs[i], beam, verdicts, readings, state, i)
+        actions = _veto(self, obs, actions)
         return (actions if vectorized else actions[0]), state
 
     def _act(self, o: np.ndarray, beam: dict, verdicts: np.ndarray, readings: dict, state: tuple, i: int) -> int:

@@ -28,6 +28,8 @@ class Flight:
     truncated: bool
     # The movers (row, col, heading) at reset, then after every step; empty lists in a static world.
     movers: list[list[tuple[int, int, int]]] = field(default_factory=list)
+    # What each collision of ``collisions`` hit: "obstacle" or "mover" (the env's info["collision_cause"]).
+    causes: list[str] = field(default_factory=list)
 
     @property
     def steps(self) -> int:
@@ -77,6 +79,7 @@ def fly(
             flight.movers.append(base.movers)
         if info["collision"]:
             flight.collisions.append(flight.steps)
+            flight.causes.append(info["collision_cause"])
         if terminated or truncated:
             flight.success = bool(info.get("is_success", False))
             flight.truncated = truncated

@@ -152,3 +152,12 @@ def test_shortest_path_counts_diagonals_and_walls():
     assert shortest_path_length(grid, (0, 0), (2, 0)) == pytest.approx(3 + 2 * np.sqrt(2) + 3)
     grid[1, 4] = True
     assert shortest_path_length(grid, (0, 0), (2, 0)) == np.inf
+
+
+@pytest.mark.parametrize("agent", [GoalSeeker, BugSeeker])
+def test_in_the_static_world_the_seekers_veto_nothing(trained_learner, agent):
+    # Only forward has a risk model there, and the seekers fly forward only where it is predicted safe.
+    seeker = agent(trained_learner)
+    env = envs.UavGridEnv(goal="random", randomize_map=True, speed_control=True, max_episode_steps=100)
+    stats = fly_to_goals(seeker, env, 10, seed=3)
+    assert seeker.interventions == 0 and stats.interventions == 0 and stats.episodes == 10

@@ -1,9 +1,11 @@
 """The GoalSeeker/BugSeeker benchmark's smoke run (slow: about 15 s)."""
 
+import csv
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -19,3 +21,40 @@ def test_goal_seeker_benchmark_quick(tmp_path):
     assert (out / "episodes.csv").exists() and (out / "escape.png").exists()
     refused = subprocess.run(run, cwd=ROOT, capture_output=True, text=True)
     assert refused.returncode != 0 and "--overwrite" in refused.stderr
+
+
+@pytest.mark.slow
+def test_goal_seeker_benchmark_quick_among_movers(tmp_path):
+    out = tmp_path / "gs"
+    run = [sys.executable, str(ROOT / "benchmarks" / "goal_seeker.py"), "--quick", "--movers", "4", "--out", str(out)]
+    subprocess.run(run, check=True, cwd=ROOT, capture_output=True)
+    summary = (out / "summary.md").read_text()
+    assert "4 movers, sensor noise 0.0" in summary and "mover crashes (unseen)" in summary
+    with open(out / "episodes.csv") as file:
+        rows = list(csv.DictReader(file))
+    for row in rows:
+        assert int(row["unseen_mover_crashes"]) <= int(row["mover_crashes"]) <= int(row["crashes"])
+
+
+def test_a_mover_is_in_view_when_a_beam_met_it_first():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from goal_seeker import mover_in_view
+
+    from sb3_adverse.flights import Flight
+
+    grid = np.zeros((7, 7), dtype=bool)
+    grid[0, 3] = True  # an obstacle north of the UAV, behind the mover below
+    # The UAV at (5, 3) facing north (0) for three observations; a mover at (2, 3) then (3, 3), collision at 3.
+    movers = [[(2, 3, 4)], [(3, 3, 4)], [(4, 3, 4)], [(5, 3, 4)]]
+    seen = Flight(grid, [(5, 3)] * 4, [0] * 4, None, [], [3], False, False, movers, ["mover"])
+    assert mover_in_view(seen, 3, beams=1, max_range=20, window=3)
+    # The same mover coming from the east while the UAV faces north: one beam misses it, three see it.
+    side = [[(5, 6, 6)], [(5, 5, 6)], [(5, 4, 6)], [(5, 3, 6)]]
+    unseen = Flight(grid, [(5, 3)] * 4, [0] * 4, None, [], [3], False, False, side, ["mover"])
+    assert not mover_in_view(unseen, 3, beams=1, max_range=20, window=3)
+    assert not mover_in_view(unseen, 3, beams=3, max_range=20, window=3)  # east is 90 degrees off
+    assert mover_in_view(unseen, 3, beams=5, max_range=20, window=3)
+    # Only the window before the step counts: an old sighting is forgotten.
+    late = Flight(grid, [(5, 3)] * 5, [0] * 5, None, [], [4], False, False, [[(3, 3, 4)], *side], ["mover"])
+    assert mover_in_view(late, 3, beams=1, max_range=20, window=3)
+    assert not mover_in_view(late, 4, beams=1, max_range=20, window=3)

@@ -342,3 +342,27 @@ def test_pair_weight_flight_counts_every_flight_of_a_pair(monkeypatch):
     forward = actions[rows] == FORWARD
     n_hit, n = collided[rows][forward].sum(), flown[rows][forward].sum()
     assert float(pos_weight[np.flatnonzero(forward)[0]]) == pytest.approx(((n - n_hit) / n_hit) ** 0.5, rel=1e-5)
+
+
+@pytest.mark.parametrize("agent", ["GoalSeeker", "BugSeeker"])
+def test_the_seekers_fly_no_action_predicted_to_collide_where_another_is_predicted_safe(agent):
+    import sb3_adverse
+
+    learner = crowded_learner()
+    seeker = getattr(sb3_adverse, agent)(learner)
+    env = UavGridEnv(**CROWDED, goal="random", goal_min_distance=4, max_episode_steps=60)
+    replaced = 0
+    for episode in range(20):
+        obs, _ = env.reset(seed=episode)
+        state, start = None, np.array([True])
+        while True:
+            risks = seeker.model.risks(obs[None])[0]
+            action, state = seeker.predict(obs[None], state, start)
+            start[:] = False
+            action = int(action[0])
+            assert risks[action] < learner.threshold or (risks >= learner.threshold).all()
+            replaced += int(seeker.intervened[0])
+            obs, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                break
+    assert replaced == seeker.interventions > 0  # among these movers the learner vetoes rotations too

@@ -28,3 +28,16 @@ def test_quick_run(tmp_path):
     assert any((tmp_path / "tensorboard").iterdir())
     again = subprocess.run(command, capture_output=True, text=True)
     assert again.returncode != 0 and "holds an earlier run (summary.md" in again.stderr
+
+
+@pytest.mark.slow
+def test_quick_run_among_movers(tmp_path):
+    command = [sys.executable, str(SCRIPT), "--quick", "--movers", "4", "--out", str(tmp_path)]
+    subprocess.run(command, check=True)
+    with open(tmp_path / "runs.csv") as file:
+        rows = list(csv.DictReader(file))
+    for row in rows:  # --quick: 5 held-out episodes per agent, 2 starts per goal map
+        episodes = 2 if row["method"].endswith(("pillars", "wall", "blocks", "shape", "door", "ring")) else 5
+        assert float(row["crashes_per_episode"]) == pytest.approx(int(row["eval_crashes"]) / episodes)
+    summary = (tmp_path / "summary.md").read_text()
+    assert "4 movers, sensor noise 0.0" in summary and "Among movers, bug_seeker_3beams: success" in summary
