@@ -22,7 +22,8 @@ sqrt(2): ``envs.goals.shortest_path_length``, computed here, never by the agents
 the summary gives its median. Tune on learner seeds 0-1 and episode seeds 100_000+, report on 2-4 and 200_000+.
 
 ``--movers K`` and ``--sensor-noise p`` put the learner's training env and every flight in that world (the
-learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``). Each crash
+learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``); among
+movers ``bug_seeker_shield`` (``BugSeeker(shield=True)``) flies too. Each crash
 into a mover is also checked, from the flight's true map and movers (evaluation only), for whether any beam
 showed a mover in the ``window`` observations before it: one the observation could not show is *unseen*.
 
@@ -58,7 +59,6 @@ parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 2,0
 parser.add_argument("--out", type=Path, default=Path("results/goal_seeker"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
-AGENTS = ("goal_seeker", "bug_seeker")
 EARLIER = ("summary.md", "episodes.csv", "escape.png")
 
 
@@ -130,6 +130,10 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
         "goal_seeker": GoalSeeker(learner),
         "bug_seeker": BugSeeker(learner, reverse_after=config["reverse_after"], leave_margin=config["leave_margin"]),
     }
+    if config["movers"]:  # also behind the learner's veto of rotations and speed changes predicted to be hit
+        agents["bug_seeker_shield"] = BugSeeker(
+            learner, reverse_after=config["reverse_after"], leave_margin=config["leave_margin"], shield=True
+        )
     records, pictures = [], {}
     for beams in config["beams"]:
         for name, agent in agents.items():
@@ -192,7 +196,7 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for beams in config["beams"]:
-        for agent in AGENTS:
+        for agent in dict.fromkeys(r["agent"] for r in records):
             for s in sets:
                 names = envs.CONCAVE_GOAL_MAPS if s.startswith("concave") else (s,)
                 rows = [r for r in records if r["beams"] == beams and r["agent"] == agent and r["set"] in names]

@@ -31,13 +31,21 @@ def goal_beams(model: CollisionModel, size: int) -> int:
 
 
 def _veto(agent: GoalSeeker | BugSeeker, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """The seeker's actions, each one the learner predicts to collide replaced by the action of lowest predicted
-    risk (:meth:`CollisionModel.veto`, the shield's rule); records where on ``agent.intervened`` and counts it
-    in ``agent.interventions``. Among movers a rotation or a speed change in place can be hit, and a learner
-    that has seen it happen judges those too: the seeker then turns the other way, or waits by a speed change.
-    In the static world only forward has a risk model, and the seekers fly forward only where it is predicted
-    safe, so nothing is replaced."""
+    """With ``agent.shield``, the seeker's actions with each one the learner predicts to collide replaced by the
+    action of lowest predicted risk (:meth:`CollisionModel.veto`, the shield's rule), a wait (slower, a no-op at
+    speed 1) rather than faster where a speed change is chosen; records where on ``agent.intervened`` and counts
+    it in ``agent.interventions``. Among movers a rotation or a speed change in place can be hit, and a learner
+    that has seen it happen judges those too: the seeker then turns the other way, or waits. In the static world
+    only forward has a risk model, and the seekers fly forward only where it is predicted safe, so nothing is
+    replaced."""
+    if not agent.shield:
+        agent.intervened = np.zeros(len(actions), dtype=bool)
+        return actions
     chosen, agent.intervened = agent.model.veto(observations, actions, agent.rotation)
+    faster = np.flatnonzero(agent.intervened & (chosen == FASTER))
+    if len(faster):
+        waits = agent.model.risks(observations[faster])[:, SLOWER] < agent.model.threshold
+        chosen[faster[waits]] = SLOWER
     agent.interventions += int(agent.intervened.sum())
     return chosen
 
@@ -66,6 +74,11 @@ class GoalSeeker:
     :param rotation: the avoiding rotation: 1 (left) or 2 (right).
     :param speed_control: change speed as above when the env has the actions faster and slower (``None``:
         whenever it has them).
+    :param shield: also veto the rotations and speed changes the learner predicts to be hit (among movers, once
+        it has seen them hit; the shield's rule, :func:`_veto`): turn the other way, or wait. Off by default: on
+        the tuning seeds (learners 0-1 among 4 movers, episodes 100,000+) it changed nothing for learner 0 and
+        cost BugSeeker 0.18 of its success for learner 1, whose rotation risks raise false alarms in 17 % of
+        steps that break the boundary following.
     """
 
     def __init__(
@@ -74,6 +87,7 @@ class GoalSeeker:
         detour_steps: int = 1,
         rotation: int = RIGHT,
         speed_control: bool | None = None,
+        shield: bool = False,
     ) -> None:
         check_integer(detour_steps, "detour_steps", 0, what="forward moves after an avoiding rotation")
         check_bool(speed_control, "speed_control", none=True)
@@ -85,6 +99,7 @@ class GoalSeeker:
         if speed_control and not speed_actions:
             raise ValueError("speed_control=True needs a learner whose env has speed_control=True (5 actions)")
         self.speed_control = speed_actions if speed_control is None else speed_control
+        self.shield = check_bool(shield, "shield")
         #: Actions the seeker's veto replaced so far (:func:`_veto`; only among movers), and where in the last call.
         self.interventions = 0
         self.intervened = np.zeros(0, dtype=bool)
@@ -172,7 +187,8 @@ class BugSeeker:
     ``predict`` has SB3's signature; the state is ``(mode, side, hit distance, looked, moves since leaving)``
     per env (pass it back; ``evaluate_policy`` does), reset where ``episode_start`` is True. Every forward move
     is one the learner predicts safe, with movers too (they are readings like any other); the rules know
-    nothing about movers and may wait or turn in front of one.
+    nothing about movers, and with ``shield=True`` also turn the other way or wait where the learner predicts
+    a rotation or a speed change to be hit.
 
     :param learner: the trained :class:`AdverseEventLearner` (``observation="window"``).
     :param rotation: the rotation at a collision moment when the beams do not decide: 1 (left) or 2 (right).
@@ -180,6 +196,11 @@ class BugSeeker:
     :param keep_side: a collision moment within this many forward moves after leaving keeps the followed side.
     :param speed_control: change speed (cruise in **go**, speed 1 in **follow**) when the env has the actions
         faster and slower (``None``: whenever it has them).
+    :param shield: also veto the rotations and speed changes the learner predicts to be hit (among movers, once
+        it has seen them hit; the shield's rule, :func:`_veto`): turn the other way, or wait. Off by default: on
+        the tuning seeds (learners 0-1 among 4 movers, episodes 100,000+) it changed nothing for learner 0 and
+        cost BugSeeker 0.18 of its success for learner 1, whose rotation risks raise false alarms in 17 % of
+        steps that break the boundary following.
     """
 
     def __init__(
@@ -191,6 +212,7 @@ class BugSeeker:
         reverse_after: int = 40,
         follow_speed: int = 1,
         speed_control: bool | None = None,
+        shield: bool = False,
     ) -> None:
         if leave_margin < 0:
             raise ValueError(f"leave_margin must be >= 0, got {leave_margin}")
@@ -211,6 +233,7 @@ class BugSeeker:
         if speed_control and not speed_actions:
             raise ValueError("speed_control=True needs a learner whose env has speed_control=True (5 actions)")
         self.speed_control = speed_actions if speed_control is None else speed_control
+        self.shield = check_bool(shield, "shield")
         #: Actions the seeker's veto replaced so far (:func:`_veto`; only among movers), and where in the last call.
         self.interventions = 0
         self.intervened = np.zeros(0, dtype=bool)

@@ -155,9 +155,15 @@ def test_shortest_path_counts_diagonals_and_walls():
 
 
 @pytest.mark.parametrize("agent", [GoalSeeker, BugSeeker])
-def test_in_the_static_world_the_seekers_veto_nothing(trained_learner, agent):
+def test_in_the_static_world_the_shield_vetoes_nothing(trained_learner, agent):
     # Only forward has a risk model there, and the seekers fly forward only where it is predicted safe.
-    seeker = agent(trained_learner)
     env = envs.UavGridEnv(goal="random", randomize_map=True, speed_control=True, max_episode_steps=100)
-    stats = fly_to_goals(seeker, env, 10, seed=3)
-    assert seeker.interventions == 0 and stats.interventions == 0 and stats.episodes == 10
+    flights = {}
+    for shield in (False, True):
+        seeker = agent(trained_learner, shield=shield)
+        stats = fly_to_goals(seeker, env, 10, seed=3, keep_flights=True)
+        assert seeker.interventions == 0 and stats.interventions == 0 and stats.episodes == 10
+        flights[shield] = [(f.positions, f.headings) for f in stats.flights]
+    assert flights[True] == flights[False]
+    with pytest.raises(ValueError, match="shield must be True or False"):
+        agent(trained_learner, shield="yes")

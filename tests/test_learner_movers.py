@@ -347,9 +347,10 @@ def test_pair_weight_flight_counts_every_flight_of_a_pair(monkeypatch):
 @pytest.mark.parametrize("agent", ["GoalSeeker", "BugSeeker"])
 def test_the_seekers_fly_no_action_predicted_to_collide_where_another_is_predicted_safe(agent):
     import sb3_adverse
+    from sb3_adverse import fly_to_goals
 
     learner = crowded_learner()
-    seeker = getattr(sb3_adverse, agent)(learner)
+    seeker = getattr(sb3_adverse, agent)(learner, shield=True)
     env = UavGridEnv(**CROWDED, goal="random", goal_min_distance=4, max_episode_steps=60)
     replaced = 0
     for episode in range(20):
@@ -366,3 +367,7 @@ def test_the_seekers_fly_no_action_predicted_to_collide_where_another_is_predict
             if terminated or truncated:
                 break
     assert replaced == seeker.interventions > 0  # among these movers the learner vetoes rotations too
+    # Without the shield (the default) the seeker flies its own rules: the same learner, nothing replaced.
+    plain = getattr(sb3_adverse, agent)(learner)
+    fly_to_goals(plain, env, 3, seed=0)
+    assert plain.interventions == 0
