@@ -51,7 +51,7 @@ parser.add_argument("--episodes", type=int, default=200, help="random-map episod
 parser.add_argument("--map-starts", type=int, default=50, help="random starts per GOAL_MAPS map")
 parser.add_argument("--max-steps", type=int, default=300, help="steps per episode")
 parser.add_argument("--beams", type=int, nargs="+", default=[1, 3], help="beams of the flying env")
-parser.add_argument("--reverse-after", type=int, default=40, help="BugSeeker: forward moves before turning back")
+parser.add_argument("--reverse-after", type=int, default=120, help="BugSeeker: forward moves before turning back")
 parser.add_argument("--leave-margin", type=float, default=1.0, help="BugSeeker: progress needed to leave")
 parser.add_argument("--movers", type=int, default=0, help="moving obstacles, while learning and while flying")
 parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise, while learning and flying")

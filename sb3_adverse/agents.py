@@ -8,7 +8,7 @@ import numpy as np
 
 from envs.checks import check_bool, check_integer
 from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, has_speed_actions
-from envs.physics import BEAMS, beam_offsets
+from envs.physics import BEAMS, N_HEADINGS, beam_offsets
 from sb3_adverse.adverse_event import AdverseEventLearner
 from sb3_adverse.shield import CollisionModel, check_rotation
 
@@ -142,6 +142,8 @@ class GoalSeeker:
         return (actions if vectorized else actions[0]), (detour,)
 
 
+#: Farther than any neighbouring cell (sqrt(2)), nearer than any other.
+NEIGHBOUR = 1.5
 #: The modes of :class:`BugSeeker`: steering to the goal, or following the boundary of an obstacle.
 GO, FOLLOW = 0, 1
 
@@ -167,10 +169,13 @@ class BugSeeker:
     - **follow**: slow to speed 1, then keep the obstacle on one side (the side it turned away from): move
       toward that side by 45 degrees where the learner predicts it safe, else forward where that is safe,
       else rotate away. It leaves for **go** when the goal is closer than ``leave_margin`` cells less than the
-      hit distance and the goal's bearing is open: straight ahead and safe, a side beam judged safe, or on the
-      side away from the obstacle. Each leave needs this progress, so it cannot circle one obstacle forever
-      as :class:`GoalSeeker` does behind a concave one. A collision moment within ``keep_side`` forward moves
-      after leaving keeps the side it followed (the goal's way was not open after all).
+      hit distance, or is a neighbouring cell, and the goal's bearing is open: straight ahead and safe, a side
+      beam judged safe, or on the side away from the obstacle. Each leave needs this progress, so it cannot
+      circle one obstacle forever as :class:`GoalSeeker` does behind a concave one. A collision moment within
+      ``keep_side`` forward moves after leaving keeps the side it followed (the goal's way was not open after
+      all). After ``reverse_after`` forward moves one way (along the map's edge, perhaps, away from the goal)
+      it turns about (four rotations toward the other side, which puts the obstacle there) and follows the
+      other way for twice as long, and so on.
 
     The way out and the look toward the obstacle depend on the sensor:
 
@@ -184,8 +189,9 @@ class BugSeeker:
       looks toward the obstacle by rotating after every forward move, then rotates back away from it until
       forward is safe.
 
-    ``predict`` has SB3's signature; the state is ``(mode, side, hit distance, looked, moves since leaving)``
-    per env (pass it back; ``evaluate_policy`` does), reset where ``episode_start`` is True. Every forward move
+    ``predict`` has SB3's signature; the state is ``(mode, side, hit distance, looked, moves since leaving,
+    moves this way, moves before turning back, rotations of the about-face left)`` per env (pass it back;
+    ``evaluate_policy`` does), reset where ``episode_start`` is True. Every forward move
     is one the learner predicts safe, with movers too (they are readings like any other); the rules know
     nothing about movers, and with ``shield=True`` also turn the other way or wait where the learner predicts
     a rotation or a speed change to be hit.
@@ -194,6 +200,13 @@ class BugSeeker:
     :param rotation: the rotation at a collision moment when the beams do not decide: 1 (left) or 2 (right).
     :param leave_margin: cells by which the goal must be closer than at the hit before leaving the boundary.
     :param keep_side: a collision moment within this many forward moves after leaving keeps the followed side.
+    :param reverse_after: forward moves along a boundary before turning back the other way (then twice as
+        many, and so on). Chosen on the tuning episodes (seeds 100,000+) among 40, 60, 80, 120 and 200 once the
+        turn back was an about-face: with one beam 120 reached every concave-map goal and 99.0 % of the
+        random-map ones (60 and 80 lost 8 and 4 % in the room; before the about-face, 40 lost 4, 10 and 14 %
+        on the U, the room and the ring).
+    :param follow_speed: the speed of following (speed control only): 2 was tried and lost random-map goals
+        circling small obstacles.
     :param speed_control: change speed (cruise in **go**, speed 1 in **follow**) when the env has the actions
         faster and slower (``None``: whenever it has them).
     :param shield: also veto the rotations and speed changes the learner predicts to be hit (among movers, once
@@ -209,7 +222,7 @@ class BugSeeker:
         rotation: int = RIGHT,
         leave_margin: float = 1.0,
         keep_side: int = 3,
-        reverse_after: int = 40,
+        reverse_after: int = 120,
         follow_speed: int = 1,
         speed_control: bool | None = None,
         shield: bool = False,
@@ -250,6 +263,7 @@ class BugSeeker:
             np.full(n, big, dtype=np.int64),
             np.zeros(n, dtype=np.int64),
             np.zeros(n, dtype=np.int64),
+            np.zeros(n, dtype=np.int64),
         )
 
     def predict(
@@ -286,7 +300,7 @@ class BugSeeker:
         return (actions if vectorized else actions[0]), state
 
     def _act(self, o: np.ndarray, beam: dict, verdicts: np.ndarray, readings: dict, state: tuple, i: int) -> int:
-        mode, side, hit, looked, since, moves, budget = state
+        mode, side, hit, looked, since, moves, budget, turning = state
         bearing, distance = int(o[-2]), float(o[-1])
         speed = int(o[self.model.window])
         max_speed = self.model.max_speed
@@ -300,14 +314,21 @@ class BugSeeker:
             toward = -1 if side[i] == LEFT else 1  # the obstacle's side, as a beam offset
             # The goal's way is closed where a beam sees it blocked; elsewhere go and look.
             closed = bearing in beam and not safe(bearing, slow)
-            if distance < hit[i] - self.leave_margin and not closed:
+            # Progress: closer than at the hit by leave_margin, or the goal a neighbouring cell (a hit within
+            # leave_margin + 1 cells of the goal could otherwise never be left).
+            progress = distance < hit[i] - self.leave_margin or distance < NEIGHBOUR
+            if progress and not closed:
                 mode[i], since[i] = GO, 0
             elif moves[i] >= budget[i]:
                 # Followed long enough one way (maybe along the map's edge, away from the goal): turn back and
                 # follow the other way, for twice as long (the hit distance is kept).
                 side[i] = RIGHT if side[i] == LEFT else LEFT
                 moves[i], budget[i], looked[i] = 0, 2 * budget[i], 0
+                # About-face first, toward the new side: the obstacle, on the old side, ends up on the new one.
+                # Without it the looks toward the new side, all free, would circle in open space for good.
+                turning[i] = N_HEADINGS // 2
         if mode[i] == GO:
+            turning[i] = 0
             if bearing != 0:
                 return LEFT if bearing < 0 else RIGHT
             ahead_danger = not safe(0, speed)
@@ -332,6 +353,9 @@ class BugSeeker:
         toward_rotation = int(side[i])
         away = RIGHT if toward_rotation == LEFT else LEFT
         toward = -1 if toward_rotation == LEFT else 1
+        if turning[i] > 0:
+            turning[i] -= 1
+            return toward_rotation
         if self.speed_control and speed > self.follow_speed:
             return SLOWER
         if toward in beam:  # the diagonal toward the obstacle is in view

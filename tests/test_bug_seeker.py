@@ -167,3 +167,37 @@ def test_in_the_static_world_the_shield_vetoes_nothing(trained_learner, agent):
     assert flights[True] == flights[False]
     with pytest.raises(ValueError, match="shield must be True or False"):
         agent(trained_learner, shield="yes")
+
+
+def one_beam(readings, bearing, distance, speed=1):
+    return np.array([[*readings, speed, bearing, distance]], dtype=np.float32)
+
+
+def following(side, hit, moves, budget):
+    """A BugSeeker state: following with the obstacle on ``side``, ``moves`` of ``budget`` forward moves made."""
+    mode, sides, hits, looked, since, made, budgets, turning = BugSeeker.initial_state(1)
+    mode[:], sides[:], hits[:], made[:], budgets[:], looked[:] = FOLLOW, side, hit, moves, budget, 1
+    return mode, sides, hits, looked, since, made, budgets, turning
+
+
+def test_turning_back_is_an_about_face_that_puts_the_obstacle_on_the_new_side(trained_learner):
+    seeker = BugSeeker(trained_learner, speed_control=False)
+    state = following(LEFT, hit=10.0, moves=40, budget=40)  # the budget this way is used up
+    actions = []
+    for _ in range(4):
+        action, state = seeker.predict(one_beam((9, 9, 9), 4, 12.0), state)
+        actions.append(int(action[0]))
+        assert state[1].tolist() == [RIGHT] and state[6].tolist() == [80] and state[5].tolist() == [0]
+    assert actions == [RIGHT] * 4 and state[7].tolist() == [0]
+    # Then it follows again: the look toward the obstacle (now on the right), and on.
+    action, state = seeker.predict(one_beam((9, 9, 9), 4, 12.0), state)
+    assert action.tolist() == [RIGHT] and state[3].tolist() == [1]
+
+
+def test_a_goal_next_to_the_boundary_is_left_for(trained_learner):
+    # Hit 2 cells from the goal: leave_margin=1 would need it nearer than 1 cell, so a neighbouring goal counts.
+    seeker = BugSeeker(trained_learner, speed_control=False)
+    action, state = seeker.predict(one_beam((9, 9, 9), -2, 1.0), following(LEFT, hit=2.0, moves=3, budget=120))
+    assert state[0].tolist() == [GO] and action.tolist() == [LEFT]
+    action, state = seeker.predict(one_beam((9, 9, 9), -2, 1.5), following(LEFT, hit=2.0, moves=3, budget=120))
+    assert state[0].tolist() == [FOLLOW]  # 1.5 cells is not a neighbour, nor 1 cell nearer than the hit
