@@ -23,7 +23,8 @@ the summary gives its median. Tune on learner seeds 0-1 and episode seeds 100_00
 
 ``--movers K`` and ``--sensor-noise p`` put the learner's training env and every flight in that world (the
 learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``); among
-movers ``bug_seeker_shield`` (``BugSeeker(shield=True)``) flies too. Each crash
+movers ``bug_seeker_shield`` (``BugSeeker(shield=True)``) flies too, and behind noise ``bug_seeker_confirm``
+(``BugSeeker(confirm=True)``). Each crash
 into a mover is also checked, from the flight's true map and movers (evaluation only), for whether any beam
 showed a mover in the ``window`` observations before it: one the observation could not show is *unseen*.
 
@@ -133,6 +134,10 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
     if config["movers"]:  # also behind the learner's veto of rotations and speed changes predicted to be hit
         agents["bug_seeker_shield"] = BugSeeker(
             learner, reverse_after=config["reverse_after"], leave_margin=config["leave_margin"], shield=True
+        )
+    if config["sensor_noise"]:  # also looking again before a move a misread cell would forbid
+        agents["bug_seeker_confirm"] = BugSeeker(
+            learner, reverse_after=config["reverse_after"], leave_margin=config["leave_margin"], confirm=True
         )
     records, pictures = [], {}
     for beams in config["beams"]:

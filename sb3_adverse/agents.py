@@ -190,8 +190,8 @@ class BugSeeker:
       forward is safe.
 
     ``predict`` has SB3's signature; the state is ``(mode, side, hit distance, looked, moves since leaving,
-    moves this way, moves before turning back, rotations of the about-face left)`` per env (pass it back;
-    ``evaluate_policy`` does), reset where ``episode_start`` is True. Every forward move
+    moves this way, moves before turning back, rotations of the about-face left, waited to look again)`` per
+    env (pass it back; ``evaluate_policy`` does), reset where ``episode_start`` is True. Every forward move
     is one the learner predicts safe, with movers too (they are readings like any other); the rules know
     nothing about movers, and with ``shield=True`` also turn the other way or wait where the learner predicts
     a rotation or a speed change to be hit.
@@ -214,6 +214,10 @@ class BugSeeker:
         the tuning seeds (learners 0-1 among 4 movers, episodes 100,000+) it changed nothing for learner 0 and
         cost BugSeeker 0.18 of its success for learner 1, whose rotation risks raise false alarms in 17 % of
         steps that break the boundary following.
+    :param confirm: before a forward move that the learner would call a collision were the latest reading one
+        cell shorter, wait a step (slower, a no-op at speed 1) and look again: a sensor off by one cell at times
+        (``UavGridEnv(sensor_noise=p)``) reads a wall 1 cell away as 2 cells, and the boundary following looks
+        at walls that close after every move. Needs speed control (the wait).
     """
 
     def __init__(
@@ -226,6 +230,7 @@ class BugSeeker:
         follow_speed: int = 1,
         speed_control: bool | None = None,
         shield: bool = False,
+        confirm: bool = False,
     ) -> None:
         if leave_margin < 0:
             raise ValueError(f"leave_margin must be >= 0, got {leave_margin}")
@@ -247,6 +252,9 @@ class BugSeeker:
             raise ValueError("speed_control=True needs a learner whose env has speed_control=True (5 actions)")
         self.speed_control = speed_actions if speed_control is None else speed_control
         self.shield = check_bool(shield, "shield")
+        self.confirm = check_bool(confirm, "confirm")
+        if confirm and not self.speed_control:
+            raise ValueError("confirm=True needs speed control (its wait is the action slower): speed_control=True")
         #: Actions the seeker's veto replaced so far (:func:`_veto`; only among movers), and where in the last call.
         self.interventions = 0
         self.intervened = np.zeros(0, dtype=bool)
@@ -261,6 +269,7 @@ class BugSeeker:
             np.full(n, np.inf),
             np.zeros(n, dtype=np.int64),
             np.full(n, big, dtype=np.int64),
+            np.zeros(n, dtype=np.int64),
             np.zeros(n, dtype=np.int64),
             np.zeros(n, dtype=np.int64),
             np.zeros(n, dtype=np.int64),
@@ -287,6 +296,12 @@ class BugSeeker:
             for s, f in zip(state, fresh):
                 s[start] = f[start]
         danger = self.model.beam_danger(obs, beams)  # (n, beams, speed 1..max_speed)
+        # Where the forward verdict is safe but a latest reading one cell shorter would be called a collision.
+        shaky = np.zeros((n, self.model.max_speed), dtype=bool)
+        if self.confirm:
+            shorter = obs.copy()
+            shorter[:, self.model.window - 1] = np.maximum(shorter[:, self.model.window - 1] - 1, 1)
+            shaky = self.model.beam_danger(shorter, beams)[:, 0, :] & ~danger[:, 0, :]
         offsets = beam_offsets(beams).tolist()
         window = self.model.event_size - 1
         last = [window - 1] + [self.model.event_size + (j + 1) * window - 1 for j in range(beams - 1)]
@@ -295,18 +310,28 @@ class BugSeeker:
         for i in range(n):
             verdicts = danger[i]
             readings = {offset: obs[i, last[j]] for offset, j in beam.items()}
-            actions[i] = self._act(obs[i], beam, verdicts, readings, state, i)
+            actions[i] = self._act(obs[i], beam, verdicts, readings, shaky[i], state, i)
         actions = _veto(self, obs, actions)
         return (actions if vectorized else actions[0]), state
 
-    def _act(self, o: np.ndarray, beam: dict, verdicts: np.ndarray, readings: dict, state: tuple, i: int) -> int:
-        mode, side, hit, looked, since, moves, budget, turning = state
+    def _act(
+        self, o: np.ndarray, beam: dict, verdicts: np.ndarray, readings: dict, shaky: np.ndarray, state: tuple, i: int
+    ) -> int:
+        mode, side, hit, looked, since, moves, budget, turning, waited = state
         bearing, distance = int(o[-2]), float(o[-1])
         speed = int(o[self.model.window])
         max_speed = self.model.max_speed
+        waited_before, waited[i] = waited[i], 0
 
         def safe(offset: int, at: int) -> bool:
             return not verdicts[beam[offset], int(np.clip(at, 1, max_speed)) - 1]
+
+        def wait(at: int) -> bool:
+            """Whether to look again before flying forward at ``at`` (``confirm``), once per move."""
+            if self.confirm and not waited_before and shaky[int(np.clip(at, 1, max_speed)) - 1]:
+                waited[i] = 1
+                return True
+            return False
 
         # The speed of following: at most follow_speed (with speed control; else whatever the speed is).
         slow = min(speed, self.follow_speed) if self.speed_control else speed
@@ -339,6 +364,8 @@ class BugSeeker:
                 if not ahead_danger and speed < cruise and safe(0, min(speed + 1, cruise)):
                     return FASTER
             if not ahead_danger:
+                if wait(speed):
+                    return SLOWER
                 since[i] += 1
                 return FORWARD
             # The collision moment: choose the way out, then follow the obstacle on the other side.
@@ -363,6 +390,8 @@ class BugSeeker:
                 looked[i] = 1
                 return toward_rotation
             if safe(0, slow):
+                if wait(slow):
+                    return SLOWER
                 looked[i] = 0
                 moves[i] += 1
                 return FORWARD
@@ -372,6 +401,8 @@ class BugSeeker:
             looked[i] = 1
             return toward_rotation
         if safe(0, slow):
+            if wait(slow):
+                return SLOWER
             looked[i] = 0
             moves[i] += 1
             return FORWARD

@@ -175,9 +175,10 @@ def one_beam(readings, bearing, distance, speed=1):
 
 def following(side, hit, moves, budget):
     """A BugSeeker state: following with the obstacle on ``side``, ``moves`` of ``budget`` forward moves made."""
-    mode, sides, hits, looked, since, made, budgets, turning = BugSeeker.initial_state(1)
+    state = BugSeeker.initial_state(1)
+    mode, sides, hits, looked, since, made, budgets = state[:7]
     mode[:], sides[:], hits[:], made[:], budgets[:], looked[:] = FOLLOW, side, hit, moves, budget, 1
-    return mode, sides, hits, looked, since, made, budgets, turning
+    return state
 
 
 def test_turning_back_is_an_about_face_that_puts_the_obstacle_on_the_new_side(trained_learner):
@@ -201,3 +202,16 @@ def test_a_goal_next_to_the_boundary_is_left_for(trained_learner):
     assert state[0].tolist() == [GO] and action.tolist() == [LEFT]
     action, state = seeker.predict(one_beam((9, 9, 9), -2, 1.5), following(LEFT, hit=2.0, moves=3, budget=120))
     assert state[0].tolist() == [FOLLOW]  # 1.5 cells is not a neighbour, nor 1 cell nearer than the hit
+
+
+def test_confirm_looks_again_before_a_move_a_reading_one_cell_off_would_forbid(trained_learner):
+    seeker = BugSeeker(trained_learner, confirm=True)
+    near = one_beam((9, 9, 2), 0, 1.0)  # safe at speed 1, but a reading of 1 would collide
+    action, state = seeker.predict(near)
+    assert action.tolist() == [SLOWER] and state[8].tolist() == [1]  # wait (a no-op at speed 1), look again
+    action, state = seeker.predict(near, state)
+    assert action.tolist() == [FORWARD] and state[8].tolist() == [0]  # read 2 again: fly
+    assert seeker.predict(one_beam((9, 9, 9), 0, 1.0))[0].tolist() == [FORWARD]  # far: no doubt, no wait
+    assert BugSeeker(trained_learner).predict(near)[0].tolist() == [FORWARD]  # off by default
+    with pytest.raises(ValueError, match="confirm=True needs speed control"):
+        BugSeeker(trained_learner, confirm=True, speed_control=False)
