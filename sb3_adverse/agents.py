@@ -76,9 +76,8 @@ class GoalSeeker:
         whenever it has them).
     :param shield: also veto the rotations and speed changes the learner predicts to be hit (among movers, once
         it has seen them hit; the shield's rule, :func:`_veto`): turn the other way, or wait. Off by default: on
-        the tuning seeds (learners 0-1 among 4 movers, episodes 100,000+) it changed nothing for learner 0 and
-        cost BugSeeker 0.18 of its success for learner 1, whose rotation risks raise false alarms in 17 % of
-        steps that break the boundary following.
+        the tuning seeds (learner 1 among 4 movers, episodes 100,000+) it vetoed 1,370 actions in 200 episodes
+        and cost 3.5 % of the goals reached (as :class:`BugSeeker`'s).
     """
 
     def __init__(
@@ -211,9 +210,9 @@ class BugSeeker:
         faster and slower (``None``: whenever it has them).
     :param shield: also veto the rotations and speed changes the learner predicts to be hit (among movers, once
         it has seen them hit; the shield's rule, :func:`_veto`): turn the other way, or wait. Off by default: on
-        the tuning seeds (learners 0-1 among 4 movers, episodes 100,000+) it changed nothing for learner 0 and
-        cost BugSeeker 0.18 of its success for learner 1, whose rotation risks raise false alarms in 17 % of
-        steps that break the boundary following.
+        the tuning seeds (learners 0-1 among 4 movers, episodes 100,000+, one beam) it cost 2 and 18 % of the
+        goals reached: learner 1's rotation risks raise false alarms in 17 % of steps, which break the boundary
+        following.
     :param confirm: before a forward move that the learner would call a collision were the latest reading one
         cell shorter, wait a step (slower, a no-op at speed 1) and look again: a sensor off by one cell at times
         (``UavGridEnv(sensor_noise=p)``) reads a wall 1 cell away as 2 cells, and the boundary following looks
