@@ -145,6 +145,8 @@ class GoalSeeker:
 NEIGHBOUR = 1.5
 #: The modes of :class:`BugSeeker`: steering to the goal, or following the boundary of an obstacle.
 GO, FOLLOW = 0, 1
+#: :class:`BugSeeker` with one beam at a collision moment: looking at both diagonals by rotating.
+SCAN = 2
 
 
 class BugSeeker:
@@ -183,17 +185,17 @@ class BugSeeker:
       collision moment and at speed 1 while following. At a collision moment it rotates toward the safe
       diagonal nearest the goal's bearing (a tie: the longer reading, then ``rotation``); if neither is safe,
       ``rotation``. While following it sees the cell toward the obstacle without turning.
-    - with one beam it rotates ``rotation`` at a collision moment (as :class:`GoalSeeker`: it cannot tell the
-      sides apart without turning, and the boundary following repairs a bad side), and while following it
-      looks toward the obstacle by rotating after every forward move, then rotates back away from it until
-      forward is safe.
+    - with one beam it looks by rotating at a collision moment (``look_both_ways``): right, then left, and
+      follows from the diagonal with the longer free reading (a tie, or neither free: ``rotation``), turning
+      back to the right one if need be: 3 to 5 rotations. While following it looks toward the obstacle by
+      rotating after every forward move, then rotates back away from it until forward is safe.
 
     ``predict`` has SB3's signature; the state is ``(mode, side, hit distance, looked, moves since leaving,
-    moves this way, moves before turning back, rotations of the about-face left, waited to look again)`` per
-    env (pass it back; ``evaluate_policy`` does), reset where ``episode_start`` is True. Every forward move
-    is one the learner predicts safe, with movers too (they are readings like any other); the rules know
-    nothing about movers, and with ``shield=True`` also turn the other way or wait where the learner predicts
-    a rotation or a speed change to be hit.
+    moves this way, moves before turning back, rotations of the about-face left, waited to look again, stage
+    of the look both ways, the right diagonal's free reading)`` per env (pass it back; ``evaluate_policy``
+    does), reset where ``episode_start`` is True. Every forward move is one the learner predicts safe, with movers
+    too (they are readings like any other); the rules know nothing about movers, and with ``shield=True`` also turn
+    the other way or wait where the learner predicts a rotation or a speed change to be hit.
 
     :param learner: the trained :class:`AdverseEventLearner` (``observation="window"``).
     :param rotation: the rotation at a collision moment when the beams do not decide: 1 (left) or 2 (right).
@@ -213,6 +215,11 @@ class BugSeeker:
         the tuning seeds (learners 0-1 among 4 movers, episodes 100,000+, one beam) it cost 2 and 18 % of the
         goals reached: learner 1's rotation risks raise false alarms in 17 % of steps, which break the boundary
         following.
+    :param look_both_ways: with one beam, look at both diagonals at a collision moment (above); ``False``
+        rotates ``rotation`` at once, as :class:`GoalSeeker`. On the tuning episodes (one beam) it changed no
+        random-map outcome and shortened the room's median path from 1.65x to 1.52x the shortest (the U's grew
+        from 1.52x to 1.60x); behind noise (with ``confirm``) it reached 94.0 % of random-map goals instead of
+        91.5 %, among movers 85.0 % instead of 88.5 % but 74 % of the U's instead of 56 %.
     :param confirm: before a forward move that the learner would call a collision were the latest reading one
         cell shorter, wait a step (slower, a no-op at speed 1) and look again: a sensor off by one cell at times
         (``UavGridEnv(sensor_noise=p)``) reads a wall 1 cell away as 2 cells, and the boundary following looks
@@ -230,6 +237,7 @@ class BugSeeker:
         speed_control: bool | None = None,
         shield: bool = False,
         confirm: bool = False,
+        look_both_ways: bool = True,
     ) -> None:
         if leave_margin < 0:
             raise ValueError(f"leave_margin must be >= 0, got {leave_margin}")
@@ -252,6 +260,7 @@ class BugSeeker:
         self.speed_control = speed_actions if speed_control is None else speed_control
         self.shield = check_bool(shield, "shield")
         self.confirm = check_bool(confirm, "confirm")
+        self.look_both_ways = check_bool(look_both_ways, "look_both_ways")
         if confirm and not self.speed_control:
             raise ValueError("confirm=True needs speed control (its wait is the action slower): speed_control=True")
         #: Actions the seeker's veto replaced so far (:func:`_veto`; only among movers), and where in the last call.
@@ -272,6 +281,8 @@ class BugSeeker:
             np.zeros(n, dtype=np.int64),
             np.zeros(n, dtype=np.int64),
             np.zeros(n, dtype=np.int64),
+            np.zeros(n, dtype=np.int64),
+            np.zeros(n),
         )
 
     def predict(
@@ -316,7 +327,7 @@ class BugSeeker:
     def _act(
         self, o: np.ndarray, beam: dict, verdicts: np.ndarray, readings: dict, shaky: np.ndarray, state: tuple, i: int
     ) -> int:
-        mode, side, hit, looked, since, moves, budget, turning, waited = state
+        mode, side, hit, looked, since, moves, budget, turning, waited, scan, right_free = state
         bearing, distance = int(o[-2]), float(o[-1])
         speed = int(o[self.model.window])
         max_speed = self.model.max_speed
@@ -371,10 +382,35 @@ class BugSeeker:
             if since[i] < self.keep_side:  # the same boundary again: keep its side and its reversal budget
                 away = RIGHT if side[i] == LEFT else LEFT
             else:
-                away = self._way_out(bearing, beam, safe, readings, speed)
                 moves[i], budget[i] = 0, self.reverse_after
+                if len(beam) == 1 and self.look_both_ways:  # look right, then left, before choosing
+                    mode[i], hit[i], scan[i] = SCAN, distance, 1
+                    return RIGHT
+                away = self._way_out(bearing, beam, safe, readings, speed)
             mode[i], side[i], hit[i], looked[i] = FOLLOW, (LEFT if away == RIGHT else RIGHT), distance, 1
             return away
+        if mode[i] == SCAN:
+            # One beam, at a collision moment with the goal ahead: both diagonals are as near its bearing, so
+            # the longer free reading wins (a tie, or neither free: ``rotation``), as with three beams.
+            free = float(o[self.model.window - 1]) if safe(0, speed) else 0.0
+            if scan[i] == 1:  # facing the right diagonal
+                right_free[i], scan[i] = free, 2
+                return LEFT
+            if scan[i] == 2:  # ahead again
+                scan[i] = 3
+                return LEFT
+            if scan[i] == 3:  # facing the left diagonal
+                tie = free == right_free[i] and self.rotation == LEFT
+                if free > right_free[i] or tie:
+                    mode[i], side[i], looked[i], scan[i] = FOLLOW, RIGHT, 1, 0  # on from here
+                else:
+                    scan[i] = 4
+                    return RIGHT
+            elif scan[i] == 4:
+                scan[i] = 5
+                return RIGHT
+            else:  # facing the right diagonal again
+                mode[i], side[i], looked[i], scan[i] = FOLLOW, LEFT, 1, 0
         # Following, with the obstacle on side[i].
         toward_rotation = int(side[i])
         away = RIGHT if toward_rotation == LEFT else LEFT

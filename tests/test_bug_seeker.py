@@ -44,7 +44,7 @@ def test_the_way_out_is_judged_at_the_current_speed(trained_learner):
 
 
 def test_one_beam_rotates_right_then_follows_with_the_obstacle_on_the_left(trained_learner):
-    seeker = BugSeeker(trained_learner, speed_control=False)
+    seeker = BugSeeker(trained_learner, speed_control=False, look_both_ways=False)
     one = lambda readings, bearing, distance: np.array([[*readings, 1, bearing, distance]], dtype=np.float32)  # noqa: E731
     action, state = seeker.predict(one((1, 1, 1), 0, 10))
     assert action.tolist() == [RIGHT] and state[0].tolist() == [FOLLOW] and state[1].tolist() == [LEFT]
@@ -215,3 +215,30 @@ def test_confirm_looks_again_before_a_move_a_reading_one_cell_off_would_forbid(t
     assert BugSeeker(trained_learner).predict(near)[0].tolist() == [FORWARD]  # off by default
     with pytest.raises(ValueError, match="confirm=True needs speed control"):
         BugSeeker(trained_learner, confirm=True, speed_control=False)
+
+
+@pytest.mark.parametrize(
+    ("right", "left", "turns", "side"),
+    [
+        (4, 9, [RIGHT, LEFT, LEFT], RIGHT),  # the left diagonal reads farther: follow from there
+        (9, 4, [RIGHT, LEFT, LEFT, RIGHT, RIGHT], LEFT),  # the right one: turn back to it
+        (1, 1, [RIGHT, LEFT, LEFT, RIGHT, RIGHT], LEFT),  # neither free: `rotation` (right)
+    ],
+)
+def test_one_beam_looks_both_ways_at_the_collision_moment(trained_learner, right, left, turns, side):
+    from sb3_adverse.agents import SCAN
+
+    seeker = BugSeeker(trained_learner, speed_control=False)
+    ahead, diagonal = (1, 1, 1), {RIGHT: (9, 9, right), LEFT: (9, 9, left)}
+    # What the beam reads after each of the turns: the right diagonal, ahead, the left one, ahead, the right.
+    seen = [ahead, diagonal[RIGHT], ahead, diagonal[LEFT], ahead, diagonal[RIGHT]]
+    actions, state = [], None
+    for readings in seen[: len(turns)]:
+        action, state = seeker.predict(one_beam(readings, 0, 10.0), state)
+        actions.append(int(action[0]))
+        assert state[0].tolist() == [SCAN]
+    assert actions == turns
+    action, state = seeker.predict(one_beam(seen[len(turns)], 0, 10.0), state)
+    assert state[0].tolist() == [FOLLOW] and state[1].tolist() == [side]
+    free = (left if side == RIGHT else right) > 1
+    assert action.tolist() == ([FORWARD] if free else [RIGHT if side == LEFT else LEFT])
