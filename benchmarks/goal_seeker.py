@@ -127,18 +127,12 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
         seed=seed,
         **(MOVING_LEARNER if config["movers"] else {}),
     ).learn(config["learner_steps"])
-    agents = {
-        "goal_seeker": GoalSeeker(learner),
-        "bug_seeker": BugSeeker(learner, reverse_after=config["reverse_after"], leave_margin=config["leave_margin"]),
-    }
+    bug = {"reverse_after": config["reverse_after"], "leave_margin": config["leave_margin"]}
+    agents = {"goal_seeker": GoalSeeker(learner), "bug_seeker": BugSeeker(learner, **bug)}
     if config["movers"]:  # also behind the learner's veto of rotations and speed changes predicted to be hit
-        agents["bug_seeker_shield"] = BugSeeker(
-            learner, reverse_after=config["reverse_after"], leave_margin=config["leave_margin"], shield=True
-        )
+        agents["bug_seeker_shield"] = BugSeeker(learner, **bug, shield=True)
     if config["sensor_noise"]:  # also looking again before a move a misread cell would forbid
-        agents["bug_seeker_confirm"] = BugSeeker(
-            learner, reverse_after=config["reverse_after"], leave_margin=config["leave_margin"], confirm=True
-        )
+        agents["bug_seeker_confirm"] = BugSeeker(learner, **bug, confirm=True)
     records, pictures = [], {}
     for beams in config["beams"]:
         for name, agent in agents.items():

@@ -311,7 +311,7 @@ class BugSeeker:
         if self.confirm:
             shorter = obs.copy()
             shorter[:, self.model.window - 1] = np.maximum(shorter[:, self.model.window - 1] - 1, 1)
-            shaky = self.model.beam_danger(shorter, beams)[:, 0, :] & ~danger[:, 0, :]
+            shaky = self.model.beam_danger(shorter, 1)[:, 0, :] & ~danger[:, 0, :]  # the forward beam alone
         offsets = beam_offsets(beams).tolist()
         window = self.model.event_size - 1
         last = [window - 1] + [self.model.event_size + (j + 1) * window - 1 for j in range(beams - 1)]
@@ -392,7 +392,7 @@ class BugSeeker:
         if mode[i] == SCAN:
             # One beam, at a collision moment with the goal ahead: both diagonals are as near its bearing, so
             # the longer free reading wins (a tie, or neither free: ``rotation``), as with three beams.
-            free = float(o[self.model.window - 1]) if safe(0, speed) else 0.0
+            free = float(readings[0]) if safe(0, speed) else 0.0
             if scan[i] == 1:  # facing the right diagonal
                 right_free[i], scan[i] = free, 2
                 return LEFT
