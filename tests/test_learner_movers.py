@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 import envs
 from envs import FORWARD, LEFT, RIGHT, UavGridEnv
 from sb3_adverse import AdverseEventLearner, EventMemory, LstmCollisionPolicy, evaluate_on_states
-from sb3_adverse.adverse_event.policies import escape_actions
+from sb3_adverse.adverse_event.policies import ENCODINGS, escape_actions, noisy_or_logit
 from sb3_adverse.states import best_event_verdicts, decision_errors
 
 FAST = {"train_epochs": 5}
@@ -96,6 +96,58 @@ def test_the_numpy_classifier_is_the_torch_one_for_every_action_and_several_beam
     numpy_risks = model.policy.numpy_classifier(all_actions=True)(events)
     np.testing.assert_allclose(numpy_risks, torch_risks, atol=1e-5)
     np.testing.assert_allclose(model.policy.numpy_classifier()(events), torch_risks[:, FORWARD], atol=1e-5)
+
+
+@pytest.mark.parametrize("encoding", ["pair", "pair_delta", "thesis"])
+def test_per_beam_numpy_classifier_is_the_torch_one_and_save_load_keeps_it(tmp_path, encoding):
+    kwargs = {"beam_model": "per_beam", "input_encoding": encoding}
+    env = UavGridEnv(**CROWDED, beams=3)
+    model = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, policy_kwargs=kwargs, **FAST).learn(2_000)
+    assert model.policy.terms == 3 and model.risky_actions
+    rng = np.random.default_rng(1)
+    space = model.observation_space
+    events = rng.integers(space.low, space.high + 1, size=(2_000, space.shape[0]))
+    torch_risks = model.policy.predict_action_risks(events)
+    np.testing.assert_allclose(model.policy.numpy_classifier(all_actions=True)(events), torch_risks, atol=1e-5)
+    np.testing.assert_allclose(model.policy.numpy_classifier()(events), torch_risks[:, FORWARD], atol=1e-5)
+    model.save(tmp_path / "per_beam")
+    loaded = AdverseEventLearner.load(tmp_path / "per_beam", env=UavGridEnv(**CROWDED, beams=3))
+    assert loaded.policy.beam_model == "per_beam"
+    np.testing.assert_array_equal(loaded.policy.predict_action_risks(events), torch_risks)
+
+
+def test_per_beam_risk_is_the_noisy_or_of_each_beams_own_term():
+    env = UavGridEnv(beams=3, movers=2, speed_control=True)
+    policy = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, policy_kwargs={"beam_model": "per_beam"}).policy
+    event = th.tensor([[9.0, 8.0, 7.0, 1.0, 5.0, 5.0, 5.0, 12.0, 13.0, 14.0]])
+    # Each beam's term is the shared LSTM on that beam's window and the speed, through that beam's output row.
+    beam_events = policy.beam_events(event)[0]
+    assert beam_events.tolist() == [[9, 8, 7, 1], [5, 5, 5, 1], [12, 13, 14, 1]]
+    with th.no_grad():
+        hidden = [policy._hidden(th.cat([e[None, :3], e[None, 3:], th.ones((1, 6))], 1))[0, 0] for e in beam_events]
+        terms = th.stack([policy.head.weight[b] @ hidden[b] + policy.head.bias[b] for b in range(3)])
+        expected = 1 - th.prod(1 - th.sigmoid(terms))
+        assert th.isclose(th.sigmoid(policy(event))[0], expected, atol=1e-6)
+    # The forward term does not depend on what the other beams read.
+    other = event.clone()
+    other[0, 4:] = 3.0
+    with th.no_grad():
+        assert th.equal(policy._hidden(event)[0, 0], policy._hidden(other)[0, 0])
+
+
+def test_noisy_or_logit_is_the_probability_that_some_term_collides():
+    logits = th.tensor([[0.0, 0.0], [-3.0, 2.0], [-200.0, -200.0], [40.0, -5.0]])
+    p = th.sigmoid(logits)
+    expected = 1 - (1 - p).prod(dim=1)
+    got = th.sigmoid(noisy_or_logit(logits))
+    assert th.allclose(got[:2], expected[:2], atol=1e-6) and got[3] == 1.0
+    assert th.isfinite(noisy_or_logit(logits)).all() and got[2] < 1e-20
+
+
+def test_pair_delta_encoding_adds_each_beams_change_of_reading():
+    event = th.tensor([[11.0, 9.0, 8.0, 2.0, 21.0, 23.0, 26.0, 31.0, 31.0, 30.0]])
+    steps = ENCODINGS["pair_delta"](event, beams=3)[0].tolist()
+    assert steps == [[11, 0, 2, 21, 0, 31, 0], [9, -2, 2, 23, 2, 31, 0], [8, -1, 2, 26, 3, 30, -1]]
 
 
 def test_several_beams_are_time_steps_of_forward_speed_and_the_other_beams():
@@ -245,7 +297,8 @@ def test_evaluate_on_states_bad_input_names_the_argument(trained_learner, call, 
     [
         ({"policy_kwargs": {"risky_actions": [1]}}, "policy_kwargs: risky_actions are learned"),
         ({"policy_kwargs": {"beams": 2}}, "beams=2 needs an odd number of beams"),
-        ({"policy_kwargs": {"input_encoding": "thesis"}, "env_beams": 3}, "needs input_encoding='pair'"),
+        ({"policy_kwargs": {"input_encoding": "thesis"}, "env_beams": 3}, "joint' needs input_encoding='pair'"),
+        ({"policy_kwargs": {"beam_model": "both"}}, r"beam_model must be one of \['joint', 'per_beam'\]"),
     ],
 )
 def test_beams_and_risky_actions_bad_input(kwargs, message):

@@ -12,6 +12,7 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
+from torch.nn import functional as F
 
 from envs.checks import check_integer, check_number
 from envs.config import FORWARD, LEFT, RIGHT
@@ -44,18 +45,54 @@ def encode_pair(events: th.Tensor, beams: int = 1) -> th.Tensor:
     return th.stack(steps, dim=-1)
 
 
+def encode_pair_delta(events: th.Tensor, beams: int = 1) -> th.Tensor:
+    """:func:`encode_pair` with each beam's change of reading since the previous time step beside it (0 at
+    the first): ``(forward reading, its change, speed, then each other beam's reading and change)``. The
+    change is the observation's own time derivative, the LSTM's cue for approaching or receding (section
+    4.3); it involves no speed, so it says nothing of where a collision begins."""
+    window = (events.shape[-1] - 1) // beams
+    windows = [events[..., :window]] + [
+        events[..., window + 1 + j * window : window + 1 + (j + 1) * window] for j in range(beams - 1)
+    ]
+    speed = events[..., window : window + 1]
+    steps = []
+    for j, readings in enumerate(windows):
+        change = th.zeros_like(readings)
+        change[..., 1:] = readings[..., 1:] - readings[..., :-1]
+        steps += [readings, change]
+        if j == 0:
+            steps.append(speed.expand_as(readings))
+    return th.stack(steps, dim=-1)
+
+
 #: Input encodings by name: each maps raw events ``(batch, event_size)`` to LSTM input ``(batch, time, features)``
 #: in cells, linearly (``LstmCollisionPolicy.numpy_classifier`` relies on it; a test checks it). The policy
-#: multiplies the result by ``input_scale``. Only ``"pair"`` reads several beams.
+#: multiplies the result by ``input_scale``. Only ``"pair"`` and ``"pair_delta"`` read several beams.
 ENCODINGS: dict[str, Callable[..., th.Tensor]] = {
     "thesis": encode_thesis,
     "channels": encode_channels,
     "pair": encode_pair,
+    "pair_delta": encode_pair_delta,
 }
 
 
+#: How several beams reach the classifier: ``"joint"``, one LSTM over every beam's readings at once (each time
+#: step holds all of them); ``"per_beam"``, the same LSTM over each beam's window with the speed on its own, a
+#: collision term per beam (its own output layer) and a noisy-OR over the terms, so that what the forward beam
+#: taught about a reading holds whatever the other beams read.
+BEAM_MODELS = ("joint", "per_beam")
+
+
+def noisy_or_logit(logits: th.Tensor) -> th.Tensor:
+    """The logit of ``1 - prod(1 - sigmoid(logits))`` over the last dimension: the probability that at least one
+    of independent terms collides. Clamped where every term is almost surely safe (all logits below about -69),
+    so that the logarithm stays finite."""
+    log_safe = F.logsigmoid(-logits).sum(dim=-1).clamp(max=-1e-30)
+    return th.log(-th.expm1(log_safe)) - log_safe
+
+
 def _features(encoding: str, beams: int) -> int:
-    return {"thesis": 1, "channels": 2, "pair": beams + 1}[encoding]
+    return {"thesis": 1, "channels": 2, "pair": beams + 1, "pair_delta": 2 * beams + 1}[encoding]
 
 
 def escape_actions(
@@ -116,8 +153,12 @@ class LstmCollisionPolicy(BasePolicy):
     :param threshold: collision probability from which the event counts as a collision (0.5 in the thesis).
     :param event_window: readings per event when the observation is a single reading; ``None`` when the
         observation already is the event.
-    :param beams: sensor beams in the observation (odd; ``UavGridEnv(beams=...)``); more than one needs the
-        ``"pair"`` encoding and ``event_window=None``.
+    :param beams: sensor beams in the observation (odd; ``UavGridEnv(beams=...)``); more than one needs
+        ``event_window=None``, and with ``beam_model="joint"`` the ``"pair"`` or ``"pair_delta"`` encoding.
+    :param beam_model: how several beams reach the classifier, one of :data:`BEAM_MODELS`: ``"joint"``, one LSTM
+        over all beams' readings at each time step; ``"per_beam"``, a collision term per beam from the same
+        LSTM run over each beam's window and the speed, combined by a noisy-OR (:func:`noisy_or_logit`). No
+        effect with one beam.
     :param risky_actions: actions other than forward whose collision probability is modelled (the learner adds
         each when it first sees it collide).
     :param optimizer_class: the optimizer (Adam in the thesis).
@@ -137,6 +178,7 @@ class LstmCollisionPolicy(BasePolicy):
         threshold: float = 0.5,
         event_window: int | None = None,
         beams: int = 1,
+        beam_model: str = "joint",
         risky_actions: Iterable[int] = (),
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
@@ -160,6 +202,8 @@ class LstmCollisionPolicy(BasePolicy):
             raise ValueError(f"action_space must be Discrete(n >= 3) (0 forward, 1 left, 2 right), got {action_space}")
         if input_encoding not in ENCODINGS:
             raise ValueError(f"input_encoding must be one of {sorted(ENCODINGS)}, got {input_encoding!r}")
+        if beam_model not in BEAM_MODELS:
+            raise ValueError(f"beam_model must be one of {list(BEAM_MODELS)}, got {beam_model!r}")
         if not 0.0 < threshold < 1.0:
             raise ValueError(f"threshold must be in (0, 1), got {threshold}")
         probs = np.asarray(tuple(random_action_probs), dtype=np.float64)
@@ -179,8 +223,11 @@ class LstmCollisionPolicy(BasePolicy):
                     f"and the speed (UavGridEnv(beams={beams}, observation='window')); got shape ({obs_size},)"
                     + (" with event_window" if event_window is not None else "")
                 )
-            if input_encoding != "pair":
-                raise ValueError(f"beams={beams} needs input_encoding='pair', got {input_encoding!r}")
+            if beam_model == "joint" and input_encoding not in ("pair", "pair_delta"):
+                raise ValueError(
+                    f"beams={beams} with beam_model='joint' needs input_encoding='pair' or 'pair_delta', "
+                    f"got {input_encoding!r}"
+                )
         n_actions = int(action_space.n)
         risky = tuple(sorted({int(a) for a in risky_actions}))
         if any(a <= FORWARD or a >= n_actions for a in risky):
@@ -191,15 +238,19 @@ class LstmCollisionPolicy(BasePolicy):
         self.threshold = threshold
         self.event_window = event_window
         self.beams = beams
+        self.beam_model = beam_model
+        #: Collision terms per action: one per beam with ``"per_beam"``, else one.
+        self.terms = beams if beam_model == "per_beam" else 1
         self.random_action_probs = tuple(float(p) for p in probs)
         self.window = event_window if event_window is not None else (obs_size - 1) // beams
         self.event_size = self.window + 1 if event_window is not None else obs_size
         #: Where the speed is in an observation: after the forward window (other beams' windows follow it), or
         #: second in a ``(reading, speed)`` observation. An event has it at ``window`` either way.
         self.speed_index = 1 if event_window is not None else self.window
-        self._encode = functools.partial(ENCODINGS[input_encoding], beams=beams)
-        self.lstm = nn.LSTM(_features(input_encoding, beams), hidden_size, batch_first=True)
-        self.head = nn.Linear(hidden_size, 1)
+        lstm_beams = 1 if self.terms > 1 else beams  # per beam, the LSTM reads one beam's event at a time
+        self._encode = functools.partial(ENCODINGS[input_encoding], beams=lstm_beams)
+        self.lstm = nn.LSTM(_features(input_encoding, lstm_beams), hidden_size, batch_first=True)
+        self.head = nn.Linear(hidden_size, self.terms)
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
         #: The other actions' heads, made when the first of them is seen to collide (None until then).
         self.action_head: nn.Linear | None = None
@@ -214,7 +265,8 @@ class LstmCollisionPolicy(BasePolicy):
         if action in self.risky_actions:
             return
         if self.action_head is None:
-            self.action_head = nn.Linear(self.hidden_size, int(self.action_space.n) - 1).to(self.device)
+            n_out = (int(self.action_space.n) - 1) * self.terms
+            self.action_head = nn.Linear(self.hidden_size, n_out).to(self.device)
             lr = self.optimizer.param_groups[0]["lr"]
             self.optimizer.add_param_group({"params": list(self.action_head.parameters()), "lr": lr})
         self.risky_actions = tuple(sorted({*self.risky_actions, int(action)}))
@@ -230,6 +282,7 @@ class LstmCollisionPolicy(BasePolicy):
             threshold=self.threshold,
             event_window=self.event_window,
             beams=self.beams,
+            beam_model=self.beam_model,
             risky_actions=self.risky_actions,
             lr_schedule=self._dummy_schedule,
             optimizer_class=self.optimizer_class,
@@ -238,22 +291,45 @@ class LstmCollisionPolicy(BasePolicy):
         )
         return data
 
+    def beam_events(self, events: th.Tensor) -> th.Tensor:
+        """Each beam's one-beam event ``(window readings, speed)``: ``(batch, beams, window + 1)``, the forward
+        beam first, then the others in observation order."""
+        w = self.window
+        speed = events[:, w : w + 1]
+        windows = [events[:, :w]] + [events[:, w + 1 + j * w : w + 1 + (j + 1) * w] for j in range(self.beams - 1)]
+        return th.stack([th.cat([readings, speed], dim=1) for readings in windows], dim=1)
+
     def _hidden(self, events: th.Tensor) -> th.Tensor:
-        out, _ = self.lstm(self._encode(events.float()) * self.input_scale)
-        return out[:, -1]
+        """The LSTM's last hidden state: ``(batch, hidden)``, or per beam ``(batch, beams, hidden)``."""
+        events = events.float()
+        if self.terms == 1:
+            out, _ = self.lstm(self._encode(events) * self.input_scale)
+            return out[:, -1]
+        per_beam = self.beam_events(events).reshape(len(events) * self.beams, self.window + 1)
+        out, _ = self.lstm(self._encode(per_beam) * self.input_scale)
+        return out[:, -1].reshape(len(events), self.beams, self.hidden_size)
+
+    def _term_logits(self, layer: nn.Linear, hidden: th.Tensor) -> th.Tensor:
+        """``layer``'s logits ``(batch, outputs)``; per beam, each beam's term through its own rows of ``layer``
+        and the terms combined by :func:`noisy_or_logit`."""
+        if self.terms == 1:
+            return layer(hidden)
+        out = layer(hidden)  # (batch, beams, outputs x beams): every beam through every beam's rows
+        out = out.reshape(len(hidden), self.beams, -1, self.beams).diagonal(dim1=1, dim2=3)  # (batch, outputs, beams)
+        return noisy_or_logit(out)
 
     def forward(self, events: th.Tensor) -> th.Tensor:
         """Collision logits ``(batch,)`` of a forward move from raw events ``(batch, event_size)``."""
-        return self.head(self._hidden(events)).squeeze(-1)
+        return self._term_logits(self.head, self._hidden(events)).squeeze(-1)
 
     def action_logits(self, events: th.Tensor) -> th.Tensor:
         """Collision logits ``(batch, n_actions)`` of every action; ``-inf`` (probability 0) for an action
         that is not modelled (not forward, not in ``risky_actions``)."""
         hidden = self._hidden(events)
         logits = th.full((len(events), int(self.action_space.n)), -th.inf, device=hidden.device)
-        logits[:, FORWARD] = self.head(hidden).squeeze(-1)
+        logits[:, FORWARD] = self._term_logits(self.head, hidden).squeeze(-1)
         if self.action_head is not None:
-            others = self.action_head(hidden)
+            others = self._term_logits(self.action_head, hidden)
             for action in self.risky_actions:
                 logits[:, action] = others[:, action - 1]
         return logits
@@ -293,34 +369,55 @@ class LstmCollisionPolicy(BasePolicy):
             return t.detach().cpu().double().numpy()
 
         # Every encoding is linear in the event, so encoding and input weights fold into one matrix per step.
-        basis = th.eye(self.event_size, dtype=th.float64)
-        encoded = (self._encode(basis) * self.input_scale).numpy()  # (event_size, time, features)
+        # Per beam, the LSTM reads each beam's one-beam event (its window and the speed).
+        lstm_event_size = self.window + 1 if self.terms > 1 else self.event_size
+        basis = th.eye(lstm_event_size, dtype=th.float64)
+        encoded = (self._encode(basis) * self.input_scale).numpy()  # (lstm_event_size, time, features)
         w_ih, w_hh = array(self.lstm.weight_ih_l0), array(self.lstm.weight_hh_l0)
         w_in = [encoded[:, t, :] @ w_ih.T for t in range(encoded.shape[1])]
         bias = array(self.lstm.bias_ih_l0 + self.lstm.bias_hh_l0)
-        n = self.hidden_size
+        n, terms, beams, w = self.hidden_size, self.terms, self.beams, self.window
         w_hh_t = np.ascontiguousarray(w_hh.T)
         n_actions = int(self.action_space.n)
-        # One output layer for every modelled action; a column of zeros and a bias of -inf for the others.
-        w_out = np.zeros((n, n_actions if all_actions else 1))
-        b_out = np.full(w_out.shape[1], -np.inf)
-        w_out[:, FORWARD], b_out[FORWARD] = array(self.head.weight)[0], float(array(self.head.bias)[0])
+        # One output layer per modelled action and term, (hidden, actions, terms); zeros and a bias of -inf for
+        # the actions without a model.
+        columns = n_actions if all_actions else 1
+        w_out = np.zeros((n, columns, terms))
+        b_out = np.full((columns, terms), -np.inf)
+        w_out[:, FORWARD, :], b_out[FORWARD] = array(self.head.weight).T, array(self.head.bias)
         if all_actions and self.action_head is not None:
-            weights, biases = array(self.action_head.weight), array(self.action_head.bias)
+            weights = array(self.action_head.weight).reshape(n_actions - 1, terms, n)
+            biases = array(self.action_head.bias).reshape(n_actions - 1, terms)
             for action in self.risky_actions:
-                w_out[:, action], b_out[action] = weights[action - 1], biases[action - 1]
+                w_out[:, action, :], b_out[action] = weights[action - 1].T, biases[action - 1]
+        unmodelled = ~np.isfinite(b_out[:, 0])
 
-        def classify(events: np.ndarray) -> np.ndarray:
-            events = np.asarray(events, dtype=np.float64)
-            h = np.zeros((len(events), n))
-            c = np.zeros((len(events), n))
-            for w in w_in:
-                gates = events @ w + h @ w_hh_t + bias  # PyTorch's gate order: input, forget, cell, output
+        def lstm(inputs: np.ndarray) -> np.ndarray:
+            h = np.zeros((len(inputs), n))
+            c = np.zeros((len(inputs), n))
+            for weights_t in w_in:
+                gates = inputs @ weights_t + h @ w_hh_t + bias  # PyTorch's gate order: input, forget, cell, output
                 sig = 1.0 / (1.0 + np.exp(-gates))
                 c = sig[:, n : 2 * n] * c + sig[:, :n] * np.tanh(gates[:, 2 * n : 3 * n])
                 h = sig[:, 3 * n :] * np.tanh(c)
+            return h
+
+        def classify(events: np.ndarray) -> np.ndarray:
+            events = np.asarray(events, dtype=np.float64)
+            if terms == 1:
+                logits = lstm(events) @ w_out[:, :, 0] + b_out[:, 0]
+            else:
+                speed = events[:, w : w + 1]
+                per_beam = [events[:, :w]] + [events[:, w + 1 + j * w : w + 1 + (j + 1) * w] for j in range(beams - 1)]
+                hidden = lstm(np.concatenate([np.hstack([r, speed]) for r in per_beam]))  # beam-major rows
+                hidden = hidden.reshape(beams, len(events), n)
+                # Term (a, b) reads beam b's hidden state only; the terms of an action combine by noisy-OR.
+                terms_out = np.einsum("bkh,hab->kab", hidden, w_out) + b_out
+                log_safe = np.minimum(-np.logaddexp(0.0, terms_out).sum(axis=-1), -1e-30)
+                logits = np.log(-np.expm1(log_safe)) - log_safe
+                logits[:, unmodelled] = -np.inf
             with np.errstate(over="ignore"):  # exp(inf) for the actions without a model: probability 0
-                p = 1.0 / (1.0 + np.exp(-(h @ w_out + b_out)))
+                p = 1.0 / (1.0 + np.exp(-logits))
             return p if all_actions else p[:, 0]
 
         return classify
