@@ -116,6 +116,16 @@ def test_per_beam_numpy_classifier_is_the_torch_one_and_save_load_keeps_it(tmp_p
     np.testing.assert_array_equal(loaded.policy.predict_action_risks(events), torch_risks)
 
 
+def test_several_beams_default_to_per_beam_and_a_saved_joint_model_stays_joint(tmp_path):
+    env = UavGridEnv(**CROWDED, beams=3)
+    assert AdverseEventLearner("LstmCollisionPolicy", env).policy.beam_model == "per_beam"
+    assert AdverseEventLearner("LstmCollisionPolicy", UavGridEnv()).policy.beam_model == "joint"  # no effect
+    joint = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, policy_kwargs={"beam_model": "joint"}, **FAST)
+    joint.learn(1_000).save(tmp_path / "joint")
+    loaded = AdverseEventLearner.load(tmp_path / "joint", env=env)
+    assert loaded.policy.beam_model == "joint" and loaded.policy.terms == 1
+
+
 def test_per_beam_risk_is_the_noisy_or_of_each_beams_own_term():
     env = UavGridEnv(beams=3, movers=2, speed_control=True)
     policy = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, policy_kwargs={"beam_model": "per_beam"}).policy
@@ -152,7 +162,7 @@ def test_pair_delta_encoding_adds_each_beams_change_of_reading():
 
 def test_several_beams_are_time_steps_of_forward_speed_and_the_other_beams():
     env = UavGridEnv(beams=3, speed_control=True)
-    policy = AdverseEventLearner("LstmCollisionPolicy", env, seed=0).policy
+    policy = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, policy_kwargs={"beam_model": "joint"}).policy
     event = th.tensor([[11.0, 12.0, 13.0, 2.0, 21.0, 22.0, 23.0, 31.0, 32.0, 33.0]])
     steps = policy._encode(event)[0].tolist()
     assert steps == [[11, 2, 21, 31], [12, 2, 22, 32], [13, 2, 23, 33]]
@@ -297,7 +307,10 @@ def test_evaluate_on_states_bad_input_names_the_argument(trained_learner, call, 
     [
         ({"policy_kwargs": {"risky_actions": [1]}}, "policy_kwargs: risky_actions are learned"),
         ({"policy_kwargs": {"beams": 2}}, "beams=2 needs an odd number of beams"),
-        ({"policy_kwargs": {"input_encoding": "thesis"}, "env_beams": 3}, "joint' needs input_encoding='pair'"),
+        (
+            {"policy_kwargs": {"input_encoding": "thesis", "beam_model": "joint"}, "env_beams": 3},
+            "joint' needs input_encoding='pair'",
+        ),
         ({"policy_kwargs": {"beam_model": "both"}}, r"beam_model must be one of \['joint', 'per_beam'\]"),
     ],
 )

@@ -120,7 +120,8 @@ class AdverseEventLearner(BaseAlgorithm):
     :param stats_window_size: window size for the rollout logging (episode reward and length means).
     :param tensorboard_log: the log location for TensorBoard (if None, no logging).
     :param policy_kwargs: additional arguments for the policy on creation (``hidden_size``,
-        ``input_encoding``, ``threshold``, ``event_window``, ``optimizer_kwargs``).
+        ``input_encoding``, ``threshold``, ``event_window``, ``beam_model``, ``optimizer_kwargs``). With several
+        beams ``beam_model`` defaults to ``"per_beam"``.
     :param verbose: 0 no output, 1 info messages, 2 debug messages.
     :param seed: seed for the pseudo random generators.
     :param device: device (cpu, cuda, ...) on which the code should be run.
@@ -257,6 +258,10 @@ class AdverseEventLearner(BaseAlgorithm):
         beams = self._env_beams()
         if beams > 1 and "beams" not in self.policy_kwargs:
             self.policy_kwargs["beams"] = beams  # saved with the model, so load needs no env to rebuild it
+        if beams > 1 and self.memory is None:
+            # A new model of several beams judges each beam on its own (chosen on the maps of seeds 0, 6 and 7,
+            # dynamic.py's 3-beam world); a loaded one keeps the beam model it was saved with ("joint" before).
+            self.policy_kwargs.setdefault("beam_model", "per_beam")
         self.policy = self.policy_class(
             self.observation_space,
             self.action_space,
