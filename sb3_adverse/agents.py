@@ -19,12 +19,19 @@ def goal_beams(model: CollisionModel, size: int) -> int:
 
     :raises ValueError: when no number of beams gives ``size``.
     """
-    window = model.event_size - 1
+    window, event_size = model.window, model.beam_event_size
+    if model.beams > 1:
+        if size != model.event_size + 2:
+            raise ValueError(
+                f"observation must be a goal-mode observation of the learner's {model.beams} beams, "
+                f"{model.event_size + 2} values (UavGridEnv(goal=..., beams={model.beams})); got {size}"
+            )
+        return model.beams
     for beams in BEAMS:
-        if size == model.event_size + (beams - 1) * window + 2:
+        if size == event_size + (beams - 1) * window + 2:
             return beams
     raise ValueError(
-        f"observation must be a goal-mode observation of {model.event_size + 2} values (the event, then the "
+        f"observation must be a goal-mode observation of {event_size + 2} values (the event, then the "
         f"goal's bearing and distance: UavGridEnv(goal=...)), or {window} more per extra beam "
         f"(UavGridEnv(goal=..., beams=3)); got {size}"
     )
@@ -69,7 +76,8 @@ class GoalSeeker:
     minimum); the maps of Fig. 19 have none. ``predict`` has SB3's signature; the detour counters are the
     state, so pass the returned state back (``evaluate_policy`` does).
 
-    :param learner: the trained :class:`AdverseEventLearner` (``observation="window"``).
+    :param learner: the trained :class:`AdverseEventLearner` (``observation="window"``): of one beam, or of
+        the env's beams with ``beam_model="per_beam"``.
     :param detour_steps: forward moves after an avoiding rotation before turning toward the goal again.
     :param rotation: the avoiding rotation: 1 (left) or 2 (right).
     :param speed_control: change speed as above when the env has the actions faster and slower (``None``:
@@ -180,8 +188,10 @@ class BugSeeker:
 
     The way out and the look toward the obstacle depend on the sensor:
 
-    - with ``beams >= 3`` in the env the learner, trained on the forward beam, judges each diagonal beam's
-      window "as if the UAV were facing it" (:meth:`CollisionModel.beam_danger`), at the current speed at a
+    - with ``beams >= 3`` in the env the learner judges each diagonal beam's window "as if the UAV were facing
+      it" (:meth:`CollisionModel.beam_danger`): a learner trained on the forward beam alone judges it as the
+      forward one, a learner of those beams (``beam_model="per_beam"``) by its forward term, and it then judges
+      the way ahead on every beam (a mover a diagonal shows counts). This is at the current speed at a
       collision moment and at speed 1 while following. At a collision moment it rotates toward the safe
       diagonal nearest the goal's bearing (a tie: the longer reading, then ``rotation``); if neither is safe,
       ``rotation``. While following it sees the cell toward the obstacle without turning.
@@ -197,7 +207,8 @@ class BugSeeker:
     too (they are readings like any other); the rules know nothing about movers, and with ``shield=True`` also turn
     the other way or wait where the learner predicts a rotation or a speed change to be hit.
 
-    :param learner: the trained :class:`AdverseEventLearner` (``observation="window"``).
+    :param learner: the trained :class:`AdverseEventLearner` (``observation="window"``): of one beam, or of
+        the env's beams with ``beam_model="per_beam"``.
     :param rotation: the rotation at a collision moment when the beams do not decide: 1 (left) or 2 (right).
     :param leave_margin: cells by which the goal must be closer than at the hit before leaving the boundary.
     :param keep_side: a collision moment within this many forward moves after leaving keeps the followed side.
@@ -311,10 +322,10 @@ class BugSeeker:
         if self.confirm:
             shorter = obs.copy()
             shorter[:, self.model.window - 1] = np.maximum(shorter[:, self.model.window - 1] - 1, 1)
-            shaky = self.model.beam_danger(shorter, 1)[:, 0, :] & ~danger[:, 0, :]  # the forward beam alone
+            shaky = self.model.beam_danger(shorter, beams)[:, 0, :] & ~danger[:, 0, :]  # the forward beam's
         offsets = beam_offsets(beams).tolist()
-        window = self.model.event_size - 1
-        last = [window - 1] + [self.model.event_size + (j + 1) * window - 1 for j in range(beams - 1)]
+        window = self.model.window
+        last = [window - 1] + [self.model.beam_event_size + (j + 1) * window - 1 for j in range(beams - 1)]
         actions = np.empty(n, dtype=np.int64)
         beam = {offset: j for j, offset in enumerate(offsets)}
         for i in range(n):

@@ -34,21 +34,29 @@ class CollisionModel:
         self.event_space = learner.observation_space
         self.event_size = int(self.event_space.shape[0])
         self.window = learner.policy.window
+        #: The beams the learner reads (its events hold every beam's window), and the size of one beam's event.
+        self.beams = learner.policy.beams
+        self.beam_event_size = self.window + 1
         self.max_speed = int(self.event_space.high[self.window])
         self.refresh()
 
     def check_one_beam(self, name: str) -> None:
-        """Refuse a learner trained on several beams where each beam's window is judged on its own."""
-        if self.learner.policy.beams > 1:
+        """Refuse a learner whose verdict on one beam's window alone is not defined: one of several beams that
+        reads them jointly (``beam_model="joint"``). One beam, or ``"per_beam"`` (the forward beam's own term
+        judges any beam's window), is accepted."""
+        policy = self.learner.policy
+        if policy.beams > 1 and policy.beam_model != "per_beam":
             raise ValueError(
-                f"{name} must be trained on one beam (each beam's window is judged as the forward one), got a "
-                f"learner of {self.learner.policy.beams} beams"
+                f"{name} must be trained on one beam or with beam_model='per_beam' (each beam's window is judged "
+                f"as the forward one), got a learner of {policy.beams} beams with beam_model={policy.beam_model!r}"
             )
 
     def refresh(self) -> None:
         """Take a new snapshot of the learner's classifier."""
-        self._classify = self.learner.policy.numpy_classifier()
-        self._classify_actions = self.learner.policy.numpy_classifier(all_actions=True)
+        policy = self.learner.policy
+        self._classify = policy.numpy_classifier()
+        self._classify_actions = policy.numpy_classifier(all_actions=True)
+        self._classify_beam = policy.numpy_classifier(forward_term=True) if policy.terms > 1 else self._classify
         self.threshold = self.learner.threshold
 
     def check_observation_space(self, observation_space: spaces.Space, name: str) -> None:
@@ -105,28 +113,32 @@ class CollisionModel:
         left to right, :func:`envs.physics.beam_offsets`), at each speed of ``speeds`` (default ``1..max_speed``).
 
         Beam ``j``'s event is its own window of readings (the forward one at the head of the observation, the
-        others after the speed) with the speed asked about: the learner, trained on the forward beam alone,
-        judges it "as if the UAV were facing it". One beam is :meth:`danger` at each speed.
+        others after the speed) with the speed asked about, judged "as if the UAV were facing it": by a learner
+        trained on the forward beam alone, or by a ``"per_beam"`` learner's forward term (its verdict from one
+        beam's window). Such a learner judges the way ahead on every beam it reads (:meth:`danger`), so that a
+        mover one of the others shows counts. One beam is :meth:`danger` at each speed.
         """
         self.check_one_beam("beam_danger's learner")
+        if self.beams > 1 and beams != self.beams:
+            raise ValueError(f"beams must be the learner's {self.beams} (it reads them all), got {beams}")
         obs = np.asarray(observations, dtype=np.float64)
-        window = self.event_size - 1
-        if obs.ndim != 2 or obs.shape[1] < self.event_size + (beams - 1) * window:
-            raise ValueError(
-                f"observations of {beams} beams must be (n, >= {self.event_size + (beams - 1) * window}), "
-                f"got {obs.shape}"
-            )
+        window, size = self.window, self.beam_event_size
+        if obs.ndim != 2 or obs.shape[1] < size + (beams - 1) * window:
+            needed = size + (beams - 1) * window
+            raise ValueError(f"observations of {beams} beams must be (n, >= {needed}), got {obs.shape}")
         speeds = np.arange(1, self.max_speed + 1) if speeds is None else np.asarray(speeds)
         n = len(obs)
-        windows = [obs[:, :window]] + [
-            obs[:, self.event_size + j * window : self.event_size + (j + 1) * window] for j in range(beams - 1)
-        ]
-        events = np.empty((n, beams, len(speeds), self.event_size))
+        windows = [obs[:, :window]] + [obs[:, size + j * window : size + (j + 1) * window] for j in range(beams - 1)]
+        events = np.empty((n, beams, len(speeds), size))
         for j, readings in enumerate(windows):
             events[:, j, :, :window] = readings[:, None, :]
         events[..., window] = speeds
-        verdict = self._classify(events.reshape(-1, self.event_size)) >= self.threshold
-        return verdict.reshape(n, beams, len(speeds))
+        verdict = self._classify_beam(events.reshape(-1, size)) >= self.threshold
+        verdict = verdict.reshape(n, beams, len(speeds))
+        if self.beams > 1:
+            for k, speed in enumerate(speeds):
+                verdict[:, 0, k] = self.danger(obs, np.full(n, speed))
+        return verdict
 
 
 def check_rotation(rotation: Any) -> int:

@@ -119,7 +119,8 @@ def test_per_beam_numpy_classifier_is_the_torch_one_and_save_load_keeps_it(tmp_p
 def test_several_beams_default_to_per_beam_and_a_saved_joint_model_stays_joint(tmp_path):
     env = UavGridEnv(**CROWDED, beams=3)
     assert AdverseEventLearner("LstmCollisionPolicy", env).policy.beam_model == "per_beam"
-    assert AdverseEventLearner("LstmCollisionPolicy", UavGridEnv()).policy.beam_model == "joint"  # no effect
+    one_beam = UavGridEnv(speed_control=True)
+    assert AdverseEventLearner("LstmCollisionPolicy", one_beam).policy.beam_model == "joint"  # no effect
     joint = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, policy_kwargs={"beam_model": "joint"}, **FAST)
     joint.learn(1_000).save(tmp_path / "joint")
     loaded = AdverseEventLearner.load(tmp_path / "joint", env=env)
@@ -366,12 +367,65 @@ def test_the_shield_vetoes_every_action_predicted_to_collide():
 
 
 @pytest.mark.parametrize("agent", ["GoalSeeker", "BugSeeker"])
-def test_the_seekers_refuse_a_learner_of_several_beams(agent):
+def test_the_seekers_refuse_a_learner_of_several_joint_beams(agent):
     import sb3_adverse
 
-    learner = AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(beams=3), seed=0)
-    with pytest.raises(ValueError, match="learner must be trained on one beam"):
+    env = UavGridEnv(beams=3, speed_control=True)
+    learner = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, policy_kwargs={"beam_model": "joint"})
+    with pytest.raises(ValueError, match="learner must be trained on one beam or with beam_model='per_beam'"):
         getattr(sb3_adverse, agent)(learner)
+
+
+@pytest.fixture(scope="module")
+def per_beam_learner():
+    env = UavGridEnv(**CROWDED, beams=3)
+    return AdverseEventLearner("LstmCollisionPolicy", env, seed=0, **FAST).learn(2_000)
+
+
+def test_a_per_beam_learner_judges_each_beam_by_its_forward_term_and_ahead_by_every_beam(per_beam_learner):
+    from sb3_adverse.shield import CollisionModel
+
+    policy = per_beam_learner.policy
+    model = CollisionModel(per_beam_learner)
+    rng = np.random.default_rng(2)
+    space = per_beam_learner.observation_space
+    obs = rng.integers(space.low, space.high + 1, size=(300, space.shape[0])).astype(np.float64)
+    danger = model.beam_danger(obs, 3)
+    assert danger.shape == (300, 3, model.max_speed)
+    with th.no_grad():
+        for j, start in enumerate((4, 7)):  # the left and right beams' windows
+            for speed in (1, 2, 3):
+                # That window as the forward one, at that speed: the forward beam's own term (head row 0).
+                event = obs.copy()
+                event[:, :3], event[:, 3] = obs[:, start : start + 3], speed
+                hidden = policy._hidden(th.as_tensor(event))[:, 0]
+                term = th.sigmoid(hidden @ policy.head.weight[0] + policy.head.bias[0]).numpy()
+                np.testing.assert_array_equal(danger[:, j + 1, speed - 1], term >= policy.threshold)
+        for speed in (1, 2, 3):  # ahead: the whole classifier, which reads every beam
+            event = obs.copy()
+            event[:, 3] = speed
+            np.testing.assert_array_equal(danger[:, 0, speed - 1], policy.predict_collision(event) >= policy.threshold)
+    with pytest.raises(ValueError, match="beams must be the learner's 3"):
+        model.beam_danger(obs, 1)
+
+
+@pytest.mark.parametrize("agent", ["GoalSeeker", "BugSeeker"])
+def test_the_seekers_fly_with_a_per_beam_learner(per_beam_learner, agent):
+    import sb3_adverse
+
+    seeker = getattr(sb3_adverse, agent)(per_beam_learner)
+    grid = "\n".join(["." * 12] * 12)
+    env = UavGridEnv(grid=grid, goal="random", movers=2, beams=3, speed_control=True, max_episode_steps=100)
+    obs, _ = env.reset(seed=3)
+    state, actions, done = None, [], False
+    while not done:
+        action, state = seeker.predict(obs[None], state)
+        actions.append(int(action[0]))
+        obs, _, terminated, truncated, _ = env.step(actions[-1])
+        done = terminated or truncated
+    assert actions and all(env.action_space.contains(a) for a in actions)
+    with pytest.raises(ValueError, match="goal-mode observation of the learner's 3 beams"):
+        seeker.predict(np.zeros((1, 4 + 2)))
 
 
 def test_the_cube_refuses_a_learner_of_several_beams():

@@ -359,11 +359,20 @@ class LstmCollisionPolicy(BasePolicy):
                 out[start : start + batch_size] = th.sigmoid(logits(chunk)).cpu().numpy()
         return out
 
-    def numpy_classifier(self, all_actions: bool = False) -> Callable[[np.ndarray], np.ndarray]:
+    def numpy_classifier(
+        self, all_actions: bool = False, forward_term: bool = False
+    ) -> Callable[[np.ndarray], np.ndarray]:
         """A NumPy copy of the current classifier: ``f(events) -> probabilities``, the same function as
         :meth:`predict_collision` (or, with ``all_actions``, :meth:`predict_action_risks`) without torch's
         per-call cost, for one event at a time while flying. It is a snapshot: take a new one after each
-        training."""
+        training.
+
+        :param forward_term: with ``beam_model="per_beam"``, the forward beam's own term instead, on one-beam
+            events ``(N, window + 1)`` (a beam's readings and the speed): the risk of flying forward that one
+            beam's window shows, the others unseen. Any beam's window judged "as if the UAV were facing it".
+        """
+        if forward_term and self.terms == 1:
+            raise ValueError(f"forward_term needs beam_model='per_beam' and several beams, got {self.beam_model!r}")
 
         def array(t: th.Tensor) -> np.ndarray:
             return t.detach().cpu().double().numpy()
@@ -404,7 +413,7 @@ class LstmCollisionPolicy(BasePolicy):
 
         def classify(events: np.ndarray) -> np.ndarray:
             events = np.asarray(events, dtype=np.float64)
-            if terms == 1:
+            if terms == 1 or forward_term:
                 logits = lstm(events) @ w_out[:, :, 0] + b_out[:, 0]
             else:
                 speed = events[:, w : w + 1]
