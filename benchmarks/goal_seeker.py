@@ -7,6 +7,7 @@ with one beam and with three.
     python benchmarks/goal_seeker.py --quick --out /tmp/smoke                            # smoke run, seconds
     python benchmarks/goal_seeker.py --movers 4 --out results/goal_seeker_movers         # among 4 movers
     python benchmarks/goal_seeker.py --sensor-noise 0.05 --out results/goal_seeker_noise  # behind sensor noise
+    python benchmarks/goal_seeker.py --movers 4 --beams 3 --per-beam-learner --out results/goal_seeker_per_beam
 
 Per learner seed: ``AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(grid=DEFAULT_MAP, speed_control=True),
 seed=s).learn(--learner-steps)``; then, for each ``--beams`` (the learner, trained with one beam, judges the
@@ -27,6 +28,11 @@ movers ``bug_seeker_shield`` (``BugSeeker(shield=True)``) flies too, and behind 
 (``BugSeeker(confirm=True)``). Each crash
 into a mover is also checked, from the flight's true map and movers (evaluation only), for whether any beam
 showed a mover in the ``window`` observations before it: one the observation could not show is *unseen*.
+
+``--per-beam-learner`` also trains, per seed, the same learner on the default map with 3 beams (a new learner of
+several beams: ``beam_model="per_beam"``), and where the flying env has 3 beams ``bug_seeker_per_beam``
+(``BugSeeker`` with it) flies too: it judges each diagonal by the learner's forward term and the way ahead by
+every beam, where the one-beam learner sees the forward beam alone.
 
 Writes to ``--out``: ``summary.md``, ``episodes.csv`` (one row per episode), ``escape.png`` (both agents from the
 ``u_shape`` map's start, first seed, one beam and three).
@@ -56,6 +62,11 @@ parser.add_argument("--reverse-after", type=int, default=120, help="BugSeeker: f
 parser.add_argument("--leave-margin", type=float, default=1.0, help="BugSeeker: progress needed to leave")
 parser.add_argument("--movers", type=int, default=0, help="moving obstacles, while learning and while flying")
 parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise, while learning and flying")
+parser.add_argument(
+    "--per-beam-learner",
+    action="store_true",
+    help="also learn on 3 beams (beam_model='per_beam') and fly BugSeeker with it where the env has 3 beams",
+)
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 2,000 learner steps, few episodes")
 parser.add_argument("--out", type=Path, default=Path("results/goal_seeker"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
@@ -133,9 +144,18 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
         agents["bug_seeker_shield"] = BugSeeker(learner, **bug, shield=True)
     if config["sensor_noise"]:  # also looking again before a move a misread cell would forbid
         agents["bug_seeker_confirm"] = BugSeeker(learner, **bug, confirm=True)
+    three_beam_agents = {}
+    if config["per_beam_learner"]:  # a learner of the 3 beams it flies with
+        beam_learner = AdverseEventLearner(
+            "LstmCollisionPolicy",
+            envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, beams=3, **world),
+            seed=seed,
+            **(MOVING_LEARNER if config["movers"] else {}),
+        ).learn(config["learner_steps"])
+        three_beam_agents["bug_seeker_per_beam"] = BugSeeker(beam_learner, **bug)
     records, pictures = [], {}
     for beams in config["beams"]:
-        for name, agent in agents.items():
+        for name, agent in (agents | (three_beam_agents if beams == 3 else {})).items():
             common = {"seed": seed, "beams": beams, "agent": name}
             env = envs.UavGridEnv(
                 goal="random",
@@ -227,6 +247,7 @@ def main() -> None:
         "leave_margin": args.leave_margin,
         "movers": args.movers,
         "sensor_noise": args.sensor_noise,
+        "per_beam_learner": args.per_beam_learner,
     }
     if args.quick:
         args.seeds = args.seeds[:1]

@@ -27,13 +27,15 @@ def test_goal_seeker_benchmark_quick(tmp_path):
 def test_goal_seeker_benchmark_quick_among_movers(tmp_path):
     out = tmp_path / "gs"
     run = [sys.executable, str(ROOT / "benchmarks" / "goal_seeker.py"), "--quick", "--movers", "4", "--out", str(out)]
-    subprocess.run(run, check=True, cwd=ROOT, capture_output=True)
+    subprocess.run(run + ["--per-beam-learner"], check=True, cwd=ROOT, capture_output=True)
     summary = (out / "summary.md").read_text()
     assert "4 movers, sensor noise 0.0" in summary and "mover crashes (unseen)" in summary
     with open(out / "episodes.csv") as file:
         rows = list(csv.DictReader(file))
     for row in rows:
         assert int(row["unseen_mover_crashes"]) <= int(row["mover_crashes"]) <= int(row["crashes"])
+    # The learner of 3 beams flies only where the env has them.
+    assert {r["beams"] for r in rows if r["agent"] == "bug_seeker_per_beam"} == {"3"}
 
 
 def test_a_mover_is_in_view_when_a_beam_met_it_first():
