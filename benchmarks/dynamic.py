@@ -32,7 +32,8 @@ Writes to ``--out``: ``summary.md`` and ``summary.csv`` (mean +- std over seeds,
 ``runs.csv`` (one row per run), ``excess_collisions.png``, ``band_error.png``, and TensorBoard runs (one per
 world and method, its final figures; ``tensorboard --logdir results/dynamic/tensorboard``). With
 ``--runs-from`` the runs an earlier invocation measured (its ``runs.csv``) are summarised with this one's, and
-a method, world and seed found there is not run again; each run's record is also appended to
+a method, world and seed found there is not run again (found in two of them, the later directory's run counts:
+a rerun of some runs after a change replaces them); each run's record is also appended to
 ``runs.partial.jsonl`` as it ends, and ``--runs-from`` reads that file from a run stopped before the end.
 """
 
@@ -96,7 +97,8 @@ parser.add_argument(
     type=Path,
     default=[],
     metavar="DIR",
-    help="also summarise the runs.csv of earlier runs of this script (other methods, worlds or seeds)",
+    help="also summarise the runs.csv of earlier runs of this script (other methods, worlds or seeds); where two "
+    "directories hold the same method, world and seed, the later one's run counts",
 )
 
 
@@ -241,6 +243,16 @@ def read_runs(directory: Path) -> list[dict[str, Any]]:
     for run in runs:
         run.pop("excess_collisions_per_1000_steps", None)
     return runs
+
+
+def merge_runs(directories: list[list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """The runs of several ``--runs-from`` directories, in order; where two hold the same method, world and seed,
+    the later directory's run replaces the earlier's (a rerun after a change of the method)."""
+    merged: dict[tuple[str, str, int], dict[str, Any]] = {}
+    for runs in directories:
+        for r in runs:
+            merged[(r["method"], r["config"], int(r["seed"]))] = r
+    return list(merged.values())
 
 
 def add_excess(runs: list[dict[str, Any]]) -> None:
@@ -399,7 +411,7 @@ def main() -> None:
         settings.update(steps=600, eval_maps=2, eval_steps=50, states=200)
     start = time.perf_counter()
     try:
-        earlier = [r for directory in args.runs_from for r in read_runs(directory)]
+        earlier = merge_runs([read_runs(directory) for directory in args.runs_from])
         done = {(r["method"], r["config"], r["seed"]) for r in earlier}
         grid = [(m, c, s) for c in args.configs for m in args.methods for s in args.seeds if (m, c, s) not in done]
 

@@ -12,6 +12,22 @@ METHODS = ["AdverseEventLearner", "AdverseEventLearner-window1", "PPO", "Recurre
 CONFIGS = ["b1", "b1_noise", "b3", "b3_noise"]
 
 
+def test_a_later_runs_from_directory_replaces_the_same_run_of_an_earlier_one():
+    sys.path.insert(0, str(SCRIPT.parent))
+    from dynamic import merge_runs
+
+    old = [
+        {"method": "adverse", "config": "b3", "seed": 1, "x": 1},
+        {"method": "ppo", "config": "b3", "seed": 1, "x": 2},
+    ]
+    new = [
+        {"method": "adverse", "config": "b3", "seed": 1, "x": 3},
+        {"method": "adverse", "config": "b1", "seed": 1, "x": 4},
+    ]
+    assert [r["x"] for r in merge_runs([old, new])] == [3, 2, 4]
+    assert [r["x"] for r in merge_runs([new, old])] == [1, 4, 2]
+
+
 @pytest.mark.slow
 def test_quick_run_of_every_method_and_world(tmp_path):
     command = [sys.executable, str(SCRIPT), "--quick", "--jobs", "2", "--out", str(tmp_path)]
