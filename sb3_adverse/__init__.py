@@ -12,7 +12,7 @@ from sb3_adverse.callbacks import EventClassifierEvalCallback, StopTrainingOnCol
 from sb3_adverse.flights import NavigationStats, fly_to_goals
 from sb3_adverse.scoring import ClassifierMetrics, evaluate_event_classifier
 from sb3_adverse.shield import AdverseEventShield, AdverseEventShieldWrapper
-from sb3_adverse.states import StateEvaluation, evaluate_on_states
+from sb3_adverse.states import StateEvaluation, evaluate_on_states, sample_states
 
 __all__ = [
     "ENCODINGS",
@@ -31,5 +31,6 @@ __all__ = [
     "StopTrainingOnCollisionEvents",
     "evaluate_event_classifier",
     "evaluate_on_states",
+    "sample_states",
     "fly_to_goals",
 ]

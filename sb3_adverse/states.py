@@ -9,6 +9,7 @@ classifier seeing only the learner's event could do on the same sample (the irre
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,6 +49,27 @@ def best_event_verdicts(events: np.ndarray, collides: np.ndarray) -> np.ndarray:
     return (hits / n_collide > misses / n_safe)[inverse]
 
 
+def cross_fitted_event_verdicts(events: np.ndarray, collides: np.ndarray, folds: int = 5, seed: int = 0) -> np.ndarray:
+    """The verdicts of the best classifier that sees only ``events``, each state judged by the majority labels
+    (weighted as in :func:`best_event_verdicts`) of the *other* folds: states are split into ``folds`` random
+    folds, and an event no other fold holds is called safe. Where most events are met once, the in-sample
+    majority labels every state right; this is what a classifier that learned from a sample could do."""
+    check_integer(folds, "folds", 2)
+    collides = np.asarray(collides, dtype=bool)
+    _, inverse = np.unique(np.asarray(events), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    fold = np.random.default_rng(seed).permutation(len(collides)) % folds
+    verdicts = np.zeros(len(collides), dtype=bool)
+    n_events = int(inverse.max()) + 1 if len(inverse) else 0
+    for f in range(folds):
+        train, test = fold != f, fold == f
+        n_collide, n_safe = max(int(collides[train].sum()), 1), max(int((~collides[train]).sum()), 1)
+        hits = np.bincount(inverse[train], weights=collides[train].astype(np.float64), minlength=n_events)
+        misses = np.bincount(inverse[train], weights=(~collides[train]).astype(np.float64), minlength=n_events)
+        verdicts[test] = (hits / n_collide > misses / n_safe)[inverse[test]]
+    return verdicts
+
+
 @dataclass
 class StateEvaluation:
     """States sampled by :func:`evaluate_on_states` and the verdicts on them.
@@ -76,20 +98,72 @@ class StateEvaluation:
         best = decision_errors(best_event_verdicts(self.events[where], collides), collides)
         return {**mine, **{f"best_{key}": best[key] for key in ("unsafe_rate", "over_cautious_rate", "balanced_error")}}
 
+    def cross_fitted_errors(
+        self, action: int = FORWARD, where: np.ndarray | None = None, folds: int = 5, seed: int = 0
+    ) -> dict[str, float]:
+        """The rates (:func:`decision_errors`) of the best event-only classifier fitted on the other folds of the
+        states ``where`` (:func:`cross_fitted_event_verdicts`): a reference a learner can be held to where the
+        in-sample best of :meth:`errors` is about 0 because almost every event is met once."""
+        where = np.ones(len(self.events), dtype=bool) if where is None else np.asarray(where, dtype=bool)
+        collides = self.outcomes[where, action]
+        return decision_errors(cross_fitted_event_verdicts(self.events[where], collides, folds, seed), collides)
+
     def as_dict(self) -> dict[str, Any]:
         return {"all": self.errors(), "band": self.errors(where=self.band())}
+
+
+def sample_states(
+    n_states: int,
+    seed: int = 0,
+    n_maps: int = 10,
+    map_seed: int = 10_000,
+    events_from_observations: Callable | None = None,
+    **env_kwargs: Any,
+) -> tuple[np.ndarray, np.ndarray]:
+    """
+    The states :func:`evaluate_on_states` scores a learner on, without a learner: ``n_maps`` envs, one per random
+    map (map ``i`` from seed ``map_seed + i``: the held-out maps of ``evaluate_flights``), fly a random behaviour
+    policy (every action equally likely, from random free cells, headings and speeds; a collision ends the
+    episode and the flight goes on) until ``n_states`` states are gathered, and in each every action is labelled
+    by :func:`envs.action_outcomes`. An evaluation tool: it reads the truth.
+
+    :param n_states: states to sample (rounded up to a multiple of ``n_maps``).
+    :param seed: seed of the starts and the behaviour policy.
+    :param n_maps: maps flown at once.
+    :param map_seed: seed of the first map.
+    :param events_from_observations: a policy's ``events_from_observations`` (the events it forms from the
+        observations); by default the observations are the events (``observation="window"``).
+    :param env_kwargs: ``UavGridEnv`` arguments of the world (``movers``, ``sensor_noise``, ``beams``, ...).
+    :return: the events ``(n, event_size)`` and the outcomes ``(n, n_actions)`` (True where the action collides).
+    """
+    from envs import action_outcomes
+    from sb3_adverse.flights import held_out_maps
+
+    check_integer(n_states, "n_states", 1)
+    check_integer(n_maps, "n_maps", 1)
+    check_seed(seed, "seed")
+    rng = np.random.default_rng(seed)
+    vec, obs = held_out_maps(n_maps, map_seed, rng, env_kwargs)
+    to_events = events_from_observations or (lambda observation, state, start: (observation, state))
+    state, episode_start = None, np.ones(n_maps, dtype=bool)
+    events, outcomes = [], []
+    n_actions = vec.config.n_actions
+    for _ in range(-(-n_states // n_maps)):
+        event, state = to_events(np.asarray(obs), state, episode_start)
+        events.append(np.asarray(event, dtype=np.int64))
+        outcomes.append(action_outcomes(vec))
+        obs, _, episode_start, _ = vec.step(rng.integers(0, n_actions, size=n_maps))
+    return np.concatenate(events), np.concatenate(outcomes)
 
 
 def evaluate_on_states(
     model, n_states: int, seed: int = 0, n_maps: int = 10, map_seed: int = 10_000, **env_kwargs: Any
 ) -> StateEvaluation:
     """
-    Score a trained :class:`AdverseEventLearner` on states it did not choose. ``n_maps`` envs, one per random
-    map (map ``i`` from seed ``map_seed + i``: the held-out maps of ``evaluate_flights``), fly a random behaviour
-    policy (every action equally likely, from random free cells, headings and speeds; a collision ends the
-    episode and the flight goes on) until ``n_states`` states are gathered; in each, every action is labelled by
-    :func:`envs.action_outcomes`, and the learner's verdict is its collision probability >= its threshold.
-    Nothing reaches the learner: this is an evaluation tool.
+    Score a trained :class:`AdverseEventLearner` on states it did not choose: those of :func:`sample_states`
+    (random flight on ``n_maps`` held-out maps, every action labelled by :func:`envs.action_outcomes`), where the
+    learner's verdict is its collision probability >= its threshold. Nothing reaches the learner: this is an
+    evaluation tool.
 
     :param model: a trained :class:`AdverseEventLearner`.
     :param n_states: states to sample (rounded up to a multiple of ``n_maps``).
@@ -99,31 +173,20 @@ def evaluate_on_states(
     :param env_kwargs: ``UavGridEnv`` arguments of the world (``movers``, ``sensor_noise``, ``beams``, ...); they
         must give the observations the model was trained on.
     """
-    from envs import action_outcomes
+    from envs import UavGridVecEnv
     from sb3_adverse.adverse_event import AdverseEventLearner
-    from sb3_adverse.flights import held_out_maps
 
     if not isinstance(model, AdverseEventLearner):
         raise ValueError(f"model must be an AdverseEventLearner, got {type(model).__name__}")
     check_integer(n_states, "n_states", 1)
     check_integer(n_maps, "n_maps", 1)
     check_seed(seed, "seed")
-    rng = np.random.default_rng(seed)
-    vec, obs = held_out_maps(n_maps, map_seed, rng, env_kwargs)
-    shape = vec.observation_space.shape
+    shape = UavGridVecEnv(1, **env_kwargs).observation_space.shape
     if shape != model.observation_space.shape:
         raise ValueError(
             f"env_kwargs give observations of shape {shape}, the model was trained on {model.observation_space.shape}"
         )
     policy = model.policy
-    state, episode_start = None, np.ones(n_maps, dtype=bool)
-    events, outcomes = [], []
-    n_actions = vec.config.n_actions
-    for _ in range(-(-n_states // n_maps)):
-        event, state = policy.events_from_observations(np.asarray(obs), state, episode_start)
-        events.append(np.asarray(event, dtype=np.int64))
-        outcomes.append(action_outcomes(vec))
-        obs, _, episode_start, _ = vec.step(rng.integers(0, n_actions, size=n_maps))
-    events_array = np.concatenate(events)
-    predicted = policy.predict_action_risks(events_array) >= policy.threshold
-    return StateEvaluation(events_array, np.concatenate(outcomes), predicted, policy.window)
+    events, outcomes = sample_states(n_states, seed, n_maps, map_seed, policy.events_from_observations, **env_kwargs)
+    predicted = policy.predict_action_risks(events) >= policy.threshold
+    return StateEvaluation(events, outcomes, predicted, policy.window)

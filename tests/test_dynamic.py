@@ -48,6 +48,17 @@ def test_quick_run_of_every_method_and_world(tmp_path):
     assert not (tmp_path / ".run-in-progress").exists()
     again = subprocess.run(command, capture_output=True, text=True)
     assert again.returncode != 0 and "holds an earlier run (summary.md" in again.stderr
+    # The band's references from the same states (--quick's 200 states on 2 maps); the script checks that its
+    # redrawn in-sample figure is the one dynamic.py recorded, and stops if not.
+    reference = SCRIPT.parent / "event_reference.py"
+    out = tmp_path / "reference"
+    check = [sys.executable, str(reference), "--runs", str(tmp_path / "runs.csv"), "--states", "200"]
+    subprocess.run([*check, "--eval-maps", "2", "--out", str(out)], check=True)
+    with open(out / "references.csv") as file:
+        rows = list(csv.DictReader(file))
+    assert sorted(row["config"] for row in rows) == sorted(CONFIGS)
+    wrong = subprocess.run([*check, "--eval-maps", "3", "--out", str(tmp_path / "r2")], capture_output=True, text=True)
+    assert wrong.returncode != 0 and "not the same states" in wrong.stderr
 
 
 @pytest.mark.slow

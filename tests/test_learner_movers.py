@@ -14,7 +14,7 @@ import envs
 from envs import FORWARD, LEFT, RIGHT, UavGridEnv
 from sb3_adverse import AdverseEventLearner, EventMemory, LstmCollisionPolicy, evaluate_on_states
 from sb3_adverse.adverse_event.policies import ENCODINGS, escape_actions, noisy_or_logit
-from sb3_adverse.states import best_event_verdicts, decision_errors
+from sb3_adverse.states import best_event_verdicts, cross_fitted_event_verdicts, decision_errors, sample_states
 
 FAST = {"train_epochs": 5}
 #: A small open map crowded with movers: rotations in place get hit within a few thousand steps.
@@ -271,6 +271,39 @@ def test_the_best_event_classifier_has_the_least_balanced_error_of_all(rows):
         verdict = dict(zip(distinct, labels))
         other = decision_errors(np.array([verdict[e] for e in events[:, 0]]), collides)["balanced_error"]
         assert best <= other + 1e-12
+
+
+def test_cross_fitted_verdicts_judge_each_state_by_the_other_folds_only():
+    # An event met once has no other fold to learn from: called safe, whatever its label.
+    events = np.arange(10)[:, None]
+    collides = np.array([True] * 3 + [False] * 7)
+    assert not cross_fitted_event_verdicts(events, collides, folds=5).any()
+    # An event met in many states, always colliding, is learned from the other folds; a safe one stays safe.
+    events = np.array([[1]] * 20 + [[2]] * 20)
+    collides = np.array([True] * 20 + [False] * 20)
+    np.testing.assert_array_equal(cross_fitted_event_verdicts(events, collides, folds=4), collides)
+    # Brute force on one fold: verdicts equal best_event_verdicts fitted on the others, unseen events safe.
+    rng = np.random.default_rng(0)
+    events, collides = rng.integers(0, 6, size=(300, 1)), rng.random(300) < 0.3
+    verdicts = cross_fitted_event_verdicts(events, collides, folds=3, seed=5)
+    fold = np.random.default_rng(5).permutation(300) % 3
+    for f in range(3):
+        train = fold != f
+        fitted = dict(zip(events[train, 0].tolist(), best_event_verdicts(events[train], collides[train]).tolist()))
+        expected = [fitted.get(e, False) for e in events[fold == f, 0].tolist()]
+        assert verdicts[fold == f].tolist() == expected
+    with pytest.raises(ValueError, match="folds must be an integer >= 2"):
+        cross_fitted_event_verdicts(events, collides, folds=1)
+
+
+def test_sample_states_are_the_states_evaluate_on_states_scores():
+    model = crowded_learner(beams=1)
+    kwargs = {k: v for k, v in CROWDED.items() if k != "grid"}
+    events, outcomes = sample_states(300, seed=3, n_maps=3, **kwargs)
+    evaluation = evaluate_on_states(model, 300, seed=3, n_maps=3, **kwargs)
+    assert np.array_equal(events, evaluation.events) and np.array_equal(outcomes, evaluation.outcomes)
+    crossfit = evaluation.cross_fitted_errors(where=evaluation.band())
+    assert 0.0 <= crossfit["balanced_error"] <= 1.0 or np.isnan(crossfit["balanced_error"])
 
 
 def test_evaluate_on_states_labels_every_action_by_stepping_and_scores_the_learner():
