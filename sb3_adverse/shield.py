@@ -11,7 +11,7 @@ from gymnasium import spaces
 from envs.checks import check_number
 from envs.config import ACTION_NAMES, FORWARD, LEFT, RIGHT
 from sb3_adverse.adverse_event import AdverseEventLearner
-from sb3_adverse.adverse_event.policies import escape_actions
+from sb3_adverse.adverse_event.policies import beam_windows, escape_actions
 
 
 class CollisionModel:
@@ -128,14 +128,17 @@ class CollisionModel:
             raise ValueError(f"observations of {beams} beams must be (n, >= {needed}), got {obs.shape}")
         speeds = np.arange(1, self.max_speed + 1) if speeds is None else np.asarray(speeds)
         n = len(obs)
-        windows = [obs[:, :window]] + [obs[:, size + j * window : size + (j + 1) * window] for j in range(beams - 1)]
-        events = np.empty((n, beams, len(speeds), size))
+        # A learner of every beam judges the way ahead itself; the forward term then judges the other beams only.
+        first = 1 if self.beams > 1 else 0
+        windows = beam_windows(obs, window, beams)[first:]
+        events = np.empty((n, len(windows), len(speeds), size))
         for j, readings in enumerate(windows):
             events[:, j, :, :window] = readings[:, None, :]
         events[..., window] = speeds
-        verdict = self._classify_beam(events.reshape(-1, size)) >= self.threshold
-        verdict = verdict.reshape(n, beams, len(speeds))
-        if self.beams > 1:
+        verdict = np.empty((n, beams, len(speeds)), dtype=bool)
+        judged = self._classify_beam(events.reshape(-1, size)) >= self.threshold
+        verdict[:, first:] = judged.reshape(n, len(windows), len(speeds))
+        if first:
             for k, speed in enumerate(speeds):
                 verdict[:, 0, k] = self.danger(obs, np.full(n, speed))
         return verdict

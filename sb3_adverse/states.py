@@ -40,13 +40,22 @@ def best_event_verdicts(events: np.ndarray, collides: np.ndarray) -> np.ndarray:
     """The verdicts of the best classifier that sees only ``events``, on this sample: each distinct event gets
     the label of its majority, each class weighted by the inverse of its frequency (this minimises the balanced
     error exactly, since that error adds up over events); a tie is called safe."""
-    collides = np.asarray(collides, dtype=bool)
-    _, inverse = np.unique(np.asarray(events), axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    inverse = _event_ids(events)
+    return _majority_labels(inverse, np.asarray(collides, dtype=bool), int(inverse.max(initial=-1)) + 1)[inverse]
+
+
+def _event_ids(events: np.ndarray) -> np.ndarray:
+    """Each row's index among the distinct rows of ``events``."""
+    return np.unique(np.asarray(events), axis=0, return_inverse=True)[1].reshape(-1)
+
+
+def _majority_labels(inverse: np.ndarray, collides: np.ndarray, n_events: int) -> np.ndarray:
+    """Per distinct event (``inverse``: each state's event index), whether its collisions outweigh its safe
+    states, each class weighted by the inverse of its frequency; an event without states is called safe."""
     n_collide, n_safe = max(int(collides.sum()), 1), max(int((~collides).sum()), 1)
-    hits = np.bincount(inverse, weights=collides.astype(np.float64))
-    misses = np.bincount(inverse, weights=(~collides).astype(np.float64))
-    return (hits / n_collide > misses / n_safe)[inverse]
+    hits = np.bincount(inverse, weights=collides.astype(np.float64), minlength=n_events)
+    misses = np.bincount(inverse, weights=(~collides).astype(np.float64), minlength=n_events)
+    return hits / n_collide > misses / n_safe
 
 
 def cross_fitted_event_verdicts(events: np.ndarray, collides: np.ndarray, folds: int = 5, seed: int = 0) -> np.ndarray:
@@ -56,17 +65,13 @@ def cross_fitted_event_verdicts(events: np.ndarray, collides: np.ndarray, folds:
     majority labels every state right; this is what a classifier that learned from a sample could do."""
     check_integer(folds, "folds", 2)
     collides = np.asarray(collides, dtype=bool)
-    _, inverse = np.unique(np.asarray(events), axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    inverse = _event_ids(events)
+    n_events = int(inverse.max(initial=-1)) + 1
     fold = np.random.default_rng(seed).permutation(len(collides)) % folds
     verdicts = np.zeros(len(collides), dtype=bool)
-    n_events = int(inverse.max()) + 1 if len(inverse) else 0
     for f in range(folds):
         train, test = fold != f, fold == f
-        n_collide, n_safe = max(int(collides[train].sum()), 1), max(int((~collides[train]).sum()), 1)
-        hits = np.bincount(inverse[train], weights=collides[train].astype(np.float64), minlength=n_events)
-        misses = np.bincount(inverse[train], weights=(~collides[train]).astype(np.float64), minlength=n_events)
-        verdicts[test] = (hits / n_collide > misses / n_safe)[inverse[test]]
+        verdicts[test] = _majority_labels(inverse[train], collides[train], n_events)[inverse[test]]
     return verdicts
 
 
@@ -178,9 +183,6 @@ def evaluate_on_states(
 
     if not isinstance(model, AdverseEventLearner):
         raise ValueError(f"model must be an AdverseEventLearner, got {type(model).__name__}")
-    check_integer(n_states, "n_states", 1)
-    check_integer(n_maps, "n_maps", 1)
-    check_seed(seed, "seed")
     shape = UavGridVecEnv(1, **env_kwargs).observation_space.shape
     if shape != model.observation_space.shape:
         raise ValueError(

@@ -18,6 +18,14 @@ from envs.checks import check_integer, check_number
 from envs.config import FORWARD, LEFT, RIGHT
 
 
+def beam_windows(events, window: int, beams: int) -> list:
+    """Each beam's window of readings in an event or observation (torch or NumPy, beams last axis): the
+    forward one at the head, then the other beams' after the speed, left to right (``UavGridEnv``'s layout)."""
+    return [events[..., :window]] + [
+        events[..., window + 1 + j * window : window + 1 + (j + 1) * window] for j in range(beams - 1)
+    ]
+
+
 def encode_thesis(events: th.Tensor, beams: int = 1) -> th.Tensor:
     """Section 4.3: ``window + 1`` scalar time steps ``(x1, ..., x_window, xs)`` (one beam only)."""
     return events[..., None]
@@ -37,12 +45,9 @@ def encode_pair(events: th.Tensor, beams: int = 1) -> th.Tensor:
     an event is ``UavGridEnv``'s observation (the forward window, the speed, then the other beams' windows left
     to right) and each time step is ``(forward reading, speed, the other beams' readings at that step)``."""
     window = (events.shape[-1] - 1) // beams
-    forward, speed = events[..., :window], events[..., window : window + 1]
-    steps = [forward, speed.expand_as(forward)]
-    for j in range(beams - 1):
-        start = window + 1 + j * window
-        steps.append(events[..., start : start + window])
-    return th.stack(steps, dim=-1)
+    forward, *others = beam_windows(events, window, beams)
+    speed = events[..., window : window + 1]
+    return th.stack([forward, speed.expand_as(forward), *others], dim=-1)
 
 
 def encode_pair_delta(events: th.Tensor, beams: int = 1) -> th.Tensor:
@@ -51,12 +56,9 @@ def encode_pair_delta(events: th.Tensor, beams: int = 1) -> th.Tensor:
     change is the observation's own time derivative, the LSTM's cue for approaching or receding (section
     4.3); it involves no speed, so it says nothing of where a collision begins."""
     window = (events.shape[-1] - 1) // beams
-    windows = [events[..., :window]] + [
-        events[..., window + 1 + j * window : window + 1 + (j + 1) * window] for j in range(beams - 1)
-    ]
     speed = events[..., window : window + 1]
     steps = []
-    for j, readings in enumerate(windows):
+    for j, readings in enumerate(beam_windows(events, window, beams)):
         change = th.zeros_like(readings)
         change[..., 1:] = readings[..., 1:] - readings[..., :-1]
         steps += [readings, change]
@@ -294,9 +296,8 @@ class LstmCollisionPolicy(BasePolicy):
     def beam_events(self, events: th.Tensor) -> th.Tensor:
         """Each beam's one-beam event ``(window readings, speed)``: ``(batch, beams, window + 1)``, the forward
         beam first, then the others in observation order."""
-        w = self.window
-        speed = events[:, w : w + 1]
-        windows = [events[:, :w]] + [events[:, w + 1 + j * w : w + 1 + (j + 1) * w] for j in range(self.beams - 1)]
+        speed = events[:, self.window : self.window + 1]
+        windows = beam_windows(events, self.window, self.beams)
         return th.stack([th.cat([readings, speed], dim=1) for readings in windows], dim=1)
 
     def _hidden(self, events: th.Tensor) -> th.Tensor:
@@ -417,7 +418,7 @@ class LstmCollisionPolicy(BasePolicy):
                 logits = lstm(events) @ w_out[:, :, 0] + b_out[:, 0]
             else:
                 speed = events[:, w : w + 1]
-                per_beam = [events[:, :w]] + [events[:, w + 1 + j * w : w + 1 + (j + 1) * w] for j in range(beams - 1)]
+                per_beam = beam_windows(events, w, beams)
                 hidden = lstm(np.concatenate([np.hstack([r, speed]) for r in per_beam]))  # beam-major rows
                 hidden = hidden.reshape(beams, len(events), n)
                 # Term (a, b) reads beam b's hidden state only; the terms of an action combine by noisy-OR.
