@@ -7,7 +7,7 @@ with one beam and with three.
     python benchmarks/goal_seeker.py --quick --out /tmp/smoke                            # smoke run, seconds
     python benchmarks/goal_seeker.py --movers 4 --out results/goal_seeker_movers         # among 4 movers
     python benchmarks/goal_seeker.py --sensor-noise 0.05 --out results/goal_seeker_noise  # behind sensor noise
-    python benchmarks/goal_seeker.py --movers 4 --beams 3 --per-beam-learner --out results/goal_seeker_per_beam
+    python benchmarks/goal_seeker.py --movers 4 --beams 3 --per-beam-learner --jobs 2 --out results/goal_seeker_per_beam
 
 Per learner seed: ``AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(grid=DEFAULT_MAP, speed_control=True),
 seed=s).learn(--learner-steps)``; then, for each ``--beams`` (the learner, trained with one beam, judges the
@@ -48,7 +48,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import MOVING_LEARNER, claim_results_dir, release_results_dir
+from common import MOVING_LEARNER, claim_results_dir, release_results_dir, run_grid
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
@@ -67,6 +67,7 @@ parser.add_argument(
     action="store_true",
     help="also learn on 3 beams (beam_model='per_beam') and fly BugSeeker with it where the env has 3 beams",
 )
+parser.add_argument("--jobs", type=int, default=1, help="learner seeds run at once, in worker processes")
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 2,000 learner steps, few episodes")
 parser.add_argument("--out", type=Path, default=Path("results/goal_seeker"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
@@ -256,12 +257,12 @@ def main() -> None:
     try:
         from sb3_adverse.plotting import save_flights
 
-        records, pictures = [], {}
-        for seed in args.seeds:
-            seed_records, seed_pictures = run_seed(seed, config)
-            records += seed_records
-            pictures = pictures or seed_pictures
-            print(f"seed {seed}: {time.perf_counter() - start:.0f} s", flush=True)
+        def report(result: tuple[list[dict[str, Any]], dict[str, Any]]) -> None:
+            print(f"seed {result[0][0]['seed']}: {time.perf_counter() - start:.0f} s", flush=True)
+
+        per_seed = run_grid(run_seed, [(seed,) for seed in args.seeds], config, args.jobs, None, on_result=report)
+        records = [r for seed_records, _ in per_seed for r in seed_records]
+        pictures = per_seed[0][1]  # the first seed's
         with open(args.out / "episodes.csv", "w", newline="") as file:
             writer = csv.DictWriter(file, fieldnames=list(records[0]))
             writer.writeheader()

@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.slow
 def test_goal_seeker_benchmark_quick(tmp_path):
     out = tmp_path / "gs"
-    run = [sys.executable, str(ROOT / "benchmarks" / "goal_seeker.py"), "--quick", "--out", str(out)]
+    run = [sys.executable, str(ROOT / "benchmarks" / "goal_seeker.py"), "--quick", "--jobs", "2", "--out", str(out)]
     subprocess.run(run, check=True, cwd=ROOT, capture_output=True)
     summary = (out / "summary.md").read_text()
     assert "bug_seeker" in summary and "u_shape" in summary and "median path ratio" in summary
