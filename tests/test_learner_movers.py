@@ -211,28 +211,16 @@ def test_an_escape_takes_the_action_of_lowest_risk(risks, left, expected):
 
 
 @pytest.mark.parametrize(
-    ("risks", "left", "expected"),
+    ("risks", "left", "steady", "expected"),
     [
-        ([0.9, 0.4, 0.1], True, LEFT),  # the drawn rotation while it is predicted safe, though the other is safer
-        ([0.9, 0.1, 0.4], False, RIGHT),
-        ([0.9, 0.1, 0.6], False, LEFT),  # only the other one is predicted safe
+        ([0.9, 0.4, 0.1], True, True, LEFT),  # steady: the drawn rotation while it is predicted safe
+        ([0.9, 0.4, 0.1], True, False, RIGHT),  # not steady: the safer rotation, whatever was drawn
+        ([0.9, 0.1, 0.1], True, False, LEFT),  # the drawn one on a tie
+        ([0.9, 0.1, 0.6], False, False, LEFT),  # only the other one is predicted safe
     ],
 )
-def test_an_escape_keeps_the_drawn_rotation_while_it_is_predicted_safe(risks, left, expected):
-    assert escape_actions(np.array([risks]), np.array([left]))[0] == expected
-
-
-def test_the_learner_explores_by_the_drawn_rotation_between_two_safe_ones():
-    # Facing a wall, two small risks of being hit in place: the learner's random escape follows its draw, so
-    # that it walks over the headings; taking the safer one trapped it facing walls for most of its steps.
-    model = crowded_learner()
-    assert model.risky_actions  # rotations are modelled: the escape compares their risks
-    key = (1, 1, 1, 1)
-    model._risks[key] = np.array([0.99, 0.02, 0.03, 0.0, 0.0][: model.action_space.n])
-    expected_draws = np.random.default_rng(7).random(200) < 0.5
-    model._rng = np.random.default_rng(7)
-    escapes = [model._escape(key) for _ in range(200)]
-    assert escapes == [LEFT if left else RIGHT for left in expected_draws]
+def test_a_steady_escape_keeps_the_drawn_rotation(risks, left, steady, expected):
+    assert escape_actions(np.array([risks]), np.array([left]), steady=steady)[0] == expected
 
 
 def test_a_deterministic_policy_sweeps_every_heading_in_front_of_a_wall():

@@ -374,14 +374,13 @@ class AdverseEventLearner(BaseAlgorithm):
 
     def _escape(self, key: tuple[int, ...]) -> int:
         """The thesis's random rotation away from a predicted collision; once other actions are modelled, the
-        drawn rotation while it is predicted safe, else the action of lowest predicted risk
-        (:func:`escape_actions`)."""
+        action of lowest predicted risk, the drawn rotation winning ties."""
         left = self._rng.random() < 0.5
         if self._classify_actions is None:
             return LEFT if left else RIGHT
         # A rotation (forward only where both are riskier): the speed is the schedule's while learning.
         risks = self._risks[key][None, : RIGHT + 1]
-        return int(escape_actions(risks, np.array([left]), self.threshold)[0])
+        return int(escape_actions(risks, np.array([left]), self.threshold, steady=False)[0])
 
     @property
     def threshold(self) -> float:

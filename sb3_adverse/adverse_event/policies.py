@@ -97,17 +97,19 @@ def _features(encoding: str, beams: int) -> int:
     return {"thesis": 1, "channels": 2, "pair": beams + 1, "pair_delta": 2 * beams + 1}[encoding]
 
 
-def escape_actions(risks: np.ndarray, left_on_tie: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+def escape_actions(
+    risks: np.ndarray, left_on_tie: np.ndarray, threshold: float = 0.5, steady: bool = True
+) -> np.ndarray:
     """Where flying forward is predicted to collide: the action to take instead, for rows of collision
     probabilities ``risks`` ``(n, n_actions)``. A rotation predicted safe (below ``threshold``) first; then the
     speed change predicted safest, if any is predicted safe; where every action is predicted to collide, the
     one of lowest risk. With no risk model but forward's (every other action's risk 0) this is the thesis's
     rotation, the drawn one (left where ``left_on_tie``, else right).
 
-    Between two rotations predicted safe it takes the drawn one, even when the other is a little safer: a
-    fixed rotation (a deterministic policy's) then sweeps every heading, and a drawn one walks over them at
-    random. Comparing two small risks of being hit in place instead turns the UAV left, right, left again in
-    front of a wall; a learner that did so while exploring among movers spent up to 94 % of its steps there.
+    :param steady: between two rotations predicted safe, the drawn one, even when the other is a little
+        safer: a fixed rotation (a deterministic policy's) then sweeps every heading, where comparing two small
+        risks of being hit in place would turn the UAV left, right, left again in front of a wall. False takes
+        the safer of the two (the drawn one on a tie), for a caller that draws the rotation at random anyway.
     """
     n_actions = risks.shape[1]
     # Candidates in the order ties go: the rotation the caller drew, the other, the speed changes, forward.
@@ -120,7 +122,8 @@ def escape_actions(risks: np.ndarray, left_on_tie: np.ndarray, threshold: float 
     # collide, forward included (4 + its risk); argmin takes the first of equal scores.
     safe = ranked < threshold
     score = 4.0 + ranked
-    score[:, :2] = np.where(safe[:, :2], [0.0, 0.5], score[:, :2])
+    rotations = np.array([0.0, 0.5]) if steady else ranked[:, :2]
+    score[:, :2] = np.where(safe[:, :2], rotations, score[:, :2])
     score[:, 2:-1] = np.where(safe[:, 2:-1], 2.0 + ranked[:, 2:-1], score[:, 2:-1])
     return order[np.arange(len(risks)), np.argmin(score, axis=1)]
 
@@ -440,7 +443,7 @@ class LstmCollisionPolicy(BasePolicy):
         else:
             left = th.randint(LEFT, RIGHT + 1, danger.shape, device=danger.device) == LEFT
         # A deterministic policy turns one way, so that it sweeps every heading; a random one draws the way.
-        escape = escape_actions(risks.cpu().numpy(), left.cpu().numpy(), self.threshold)
+        escape = escape_actions(risks.cpu().numpy(), left.cpu().numpy(), self.threshold, steady=deterministic)
         escape = th.as_tensor(escape, device=danger.device)
         if deterministic:
             return th.where(danger, escape, th.full_like(escape, FORWARD))
