@@ -374,7 +374,14 @@ class AdverseEventLearner(BaseAlgorithm):
 
     def _escape(self, key: tuple[int, ...]) -> int:
         """The thesis's random rotation away from a predicted collision; once other actions are modelled, the
-        action of lowest predicted risk, the drawn rotation winning ties."""
+        action of lowest predicted risk, the drawn rotation winning ties.
+
+        Between two rotations predicted safe this takes the safer one, which can hold a UAV facing walls among
+        movers for most of its steps (dynamic.py b3 seed 3's learner flew forward on 3,260 of 50,000). The
+        drawn one, as a deterministic policy flies (``escape_actions(steady=True)``), was tried and not adopted:
+        on seed 0's maps it crashed 46 % (1 beam) and 97 % (3 beams) more while learning, for 0.9 and 1.1
+        held-out collisions per 1000 steps against 1.0 and 0.6; on seeds 1-5 with one beam 181 training crashes
+        against 143, and 6.90 held-out collisions against 1.70 (``results/dynamic_steady_escape_b1/``)."""
         left = self._rng.random() < 0.5
         if self._classify_actions is None:
             return LEFT if left else RIGHT
