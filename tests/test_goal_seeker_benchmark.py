@@ -60,3 +60,16 @@ def test_a_mover_is_in_view_when_a_beam_met_it_first():
     late = Flight(grid, [(5, 3)] * 5, [0] * 5, None, [], [4], False, False, [[(3, 3, 4)], *side], ["mover"])
     assert mover_in_view(late, 3, beams=1, max_range=20, window=3)
     assert not mover_in_view(late, 4, beams=1, max_range=20, window=3)
+
+
+@pytest.mark.slow
+def test_mover_crashes_quick(tmp_path):
+    out = tmp_path / "mc"
+    run = [sys.executable, str(ROOT / "benchmarks" / "mover_crashes.py"), "--quick", "--out", str(out)]
+    subprocess.run(run, check=True, cwd=ROOT, capture_output=True)
+    assert "| episodes | success | crashes |" in (out / "summary.md").read_text()
+    with open(out / "crashes.csv") as file:
+        rows = list(csv.DictReader(file))
+    for row in rows:  # a crash the learner foresaw has its risk at or above the threshold (0.5 by default)
+        assert (float(row["risk_of_action"]) >= 0.5) == bool(int(row["foreseen"]))
+        assert row["action"] not in row["safe_actions"].split()  # it collided, so the oracle called it unsafe
