@@ -37,6 +37,19 @@ BASELINE_HYPERPARAMS: dict[str, dict[str, Any]] = {
 MOVING_LEARNER: dict[str, Any] = {"random_action_probs": (0.8, 0.1, 0.1)}
 
 
+def learn_goal_learner(seed: int, steps: int, beams: int = 1, movers: int = 0, sensor_noise: float = 0.0):
+    """The learner the goal-reaching benchmarks fly with: the project's defaults (among movers,
+    :data:`MOVING_LEARNER`) on the default map with speed control and ``beams`` beams, ``steps`` env steps. A
+    new learner of several beams judges each on its own (``beam_model="per_beam"``)."""
+    import envs
+    from sb3_adverse import AdverseEventLearner
+
+    env = envs.UavGridEnv(
+        grid=envs.DEFAULT_MAP, speed_control=True, beams=beams, movers=movers, sensor_noise=sensor_noise
+    )
+    return AdverseEventLearner("LstmCollisionPolicy", env, seed=seed, **(MOVING_LEARNER if movers else {})).learn(steps)
+
+
 def make_model(method: str, env, seed: int, hyperparams: dict[str, Any], quick: bool):
     """The model of ``method`` (a name beginning with ``adverse`` is an ``AdverseEventLearner``; else one of
     :data:`BASELINE_HYPERPARAMS`) with ``hyperparams``; ``{"preset": "THESIS_HYPERPARAMS"}`` stands for the

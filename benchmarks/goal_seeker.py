@@ -48,7 +48,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import MOVING_LEARNER, claim_results_dir, release_results_dir, run_grid
+from common import MOVING_LEARNER, claim_results_dir, learn_goal_learner, release_results_dir, run_grid
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
@@ -128,17 +128,12 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
     from envs.goals import random_reachable_cell
     from envs.maps import parse_grid
     from envs.physics import N_HEADINGS
-    from sb3_adverse import AdverseEventLearner, BugSeeker, GoalSeeker
+    from sb3_adverse import BugSeeker, GoalSeeker
     from sb3_adverse.flights import fly
 
     th.set_num_threads(1)
     world = {"movers": config["movers"], "sensor_noise": config["sensor_noise"]}
-    learner = AdverseEventLearner(
-        "LstmCollisionPolicy",
-        envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, **world),
-        seed=seed,
-        **(MOVING_LEARNER if config["movers"] else {}),
-    ).learn(config["learner_steps"])
+    learner = learn_goal_learner(seed, config["learner_steps"], **world)
     bug = {"reverse_after": config["reverse_after"], "leave_margin": config["leave_margin"]}
     agents = {"goal_seeker": GoalSeeker(learner), "bug_seeker": BugSeeker(learner, **bug)}
     if config["movers"]:  # also behind the learner's veto of rotations and speed changes predicted to be hit
@@ -147,12 +142,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
         agents["bug_seeker_confirm"] = BugSeeker(learner, **bug, confirm=True)
     three_beam_agents = {}
     if config["per_beam_learner"]:  # a learner of the 3 beams it flies with
-        beam_learner = AdverseEventLearner(
-            "LstmCollisionPolicy",
-            envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, beams=3, **world),
-            seed=seed,
-            **(MOVING_LEARNER if config["movers"] else {}),
-        ).learn(config["learner_steps"])
+        beam_learner = learn_goal_learner(seed, config["learner_steps"], beams=3, **world)
         three_beam_agents["bug_seeker_per_beam"] = BugSeeker(beam_learner, **bug)
     records, pictures = [], {}
     for beams in config["beams"]:

@@ -20,13 +20,14 @@ were safe, the observation) and ``summary.md``.
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import MOVING_LEARNER, claim_results_dir, release_results_dir
+from common import claim_results_dir, learn_goal_learner, release_results_dir
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="learner seeds (goal_seeker's tuning set)")
@@ -48,17 +49,11 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], i
     import torch as th
 
     import envs
-    from sb3_adverse import AdverseEventLearner, BugSeeker
+    from sb3_adverse import BugSeeker
 
     th.set_num_threads(1)
     world = {"movers": config["movers"], "beams": 3}
-    learner = AdverseEventLearner(
-        "LstmCollisionPolicy",
-        envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, **world),
-        seed=seed,
-        **MOVING_LEARNER,
-    ).learn(config["learner_steps"])
-    agent = BugSeeker(learner)
+    agent = BugSeeker(learn_goal_learner(seed, config["learner_steps"], **world))
     env = envs.UavGridEnv(
         goal="random", randomize_map=True, speed_control=True, max_episode_steps=config["max_steps"], **world
     )
@@ -67,14 +62,15 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], i
         obs, _ = env.reset(seed=config["episode_seed"] + i)
         state, start = None, np.ones(1, dtype=bool)
         for step in range(config["max_steps"]):
-            collides = envs.action_outcomes(env)  # evaluation only
-            risks = agent.model.risks(obs[None].astype(np.float64))[0]
+            before = copy.deepcopy(env)  # the oracle asks it only where the step collides (evaluation only)
             action, state = agent.predict(obs[None], state=state, episode_start=start)
             action = int(np.asarray(action).reshape(-1)[0])
             seen = obs
             obs, _, terminated, truncated, info = env.step(action)
             start = np.zeros(1, dtype=bool)
             if info["collision"]:
+                collides = envs.action_outcomes(before)
+                risks = agent.model.risks(seen[None].astype(np.float64))[0]
                 rows.append(
                     {
                         "seed": seed,
