@@ -9,7 +9,7 @@ classifier seeing only the learner's event could do on the same sample (the irre
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,6 +17,10 @@ import numpy as np
 
 from envs.checks import check_integer, check_seed
 from envs.config import FORWARD
+
+#: A behaviour policy for :func:`sample_states` with speed control (5 actions) that flies like the learner
+#: explores among movers (``random_action_probs=(0.8, 0.1, 0.1)``): forward 0.8, each other action 0.05.
+FORWARD_BIASED = (0.8, 0.05, 0.05, 0.05, 0.05)
 
 
 def decision_errors(predicted: np.ndarray, collides: np.ndarray) -> dict[str, float]:
@@ -123,6 +127,7 @@ def sample_states(
     n_maps: int = 10,
     map_seed: int = 10_000,
     events_from_observations: Callable | None = None,
+    action_probs: Sequence[float] | None = None,
     **env_kwargs: Any,
 ) -> tuple[np.ndarray, np.ndarray]:
     """
@@ -138,6 +143,10 @@ def sample_states(
     :param map_seed: seed of the first map.
     :param events_from_observations: a policy's ``events_from_observations`` (the events it forms from the
         observations); by default the observations are the events (``observation="window"``).
+    :param action_probs: the behaviour policy's probability of each action (one per action of the env, summing
+        to 1); ``None``: every action equally likely. Uniform flight turns or changes speed in place on most
+        steps, so the window of most states spans several headings; :data:`FORWARD_BIASED` flies like the
+        learner explores, and its windows mostly look one way.
     :param env_kwargs: ``UavGridEnv`` arguments of the world (``movers``, ``sensor_noise``, ``beams``, ...).
     :return: the events ``(n, event_size)`` and the outcomes ``(n, n_actions)`` (True where the action collides).
     """
@@ -149,20 +158,46 @@ def sample_states(
     check_seed(seed, "seed")
     rng = np.random.default_rng(seed)
     vec, obs = held_out_maps(n_maps, map_seed, rng, env_kwargs)
+    n_actions = vec.config.n_actions
+    probs = None if action_probs is None else _check_action_probs(action_probs, n_actions)
     to_events = events_from_observations or (lambda observation, state, start: (observation, state))
     state, episode_start = None, np.ones(n_maps, dtype=bool)
     events, outcomes = [], []
-    n_actions = vec.config.n_actions
     for _ in range(-(-n_states // n_maps)):
         event, state = to_events(np.asarray(obs), state, episode_start)
         events.append(np.asarray(event, dtype=np.int64))
         outcomes.append(action_outcomes(vec))
-        obs, _, episode_start, _ = vec.step(rng.integers(0, n_actions, size=n_maps))
+        actions = rng.integers(0, n_actions, size=n_maps) if probs is None else rng.choice(n_actions, n_maps, p=probs)
+        obs, _, episode_start, _ = vec.step(actions)
     return np.concatenate(events), np.concatenate(outcomes)
 
 
+def _check_action_probs(action_probs: Sequence[float], n_actions: int) -> np.ndarray:
+    try:
+        probs = np.asarray(tuple(action_probs), dtype=np.float64)
+    except (TypeError, ValueError):
+        probs = np.full(0, np.nan)
+    if (
+        probs.shape != (n_actions,)
+        or not np.isfinite(probs).all()
+        or (probs < 0).any()
+        or not np.isclose(probs.sum(), 1)
+    ):
+        raise ValueError(
+            f"action_probs must be {n_actions} probabilities (one per action of the env) summing to 1, "
+            f"got {action_probs!r}"
+        )
+    return probs / probs.sum()
+
+
 def evaluate_on_states(
-    model, n_states: int, seed: int = 0, n_maps: int = 10, map_seed: int = 10_000, **env_kwargs: Any
+    model,
+    n_states: int,
+    seed: int = 0,
+    n_maps: int = 10,
+    map_seed: int = 10_000,
+    action_probs: Sequence[float] | None = None,
+    **env_kwargs: Any,
 ) -> StateEvaluation:
     """
     Score a trained :class:`AdverseEventLearner` on states it did not choose: those of :func:`sample_states`
@@ -175,6 +210,8 @@ def evaluate_on_states(
     :param seed: seed of the starts and the behaviour policy.
     :param n_maps: maps flown at once.
     :param map_seed: seed of the first map.
+    :param action_probs: the behaviour policy's probability of each action (:func:`sample_states`); ``None``:
+        every action equally likely.
     :param env_kwargs: ``UavGridEnv`` arguments of the world (``movers``, ``sensor_noise``, ``beams``, ...); they
         must give the observations the model was trained on.
     """
@@ -189,6 +226,8 @@ def evaluate_on_states(
             f"env_kwargs give observations of shape {shape}, the model was trained on {model.observation_space.shape}"
         )
     policy = model.policy
-    events, outcomes = sample_states(n_states, seed, n_maps, map_seed, policy.events_from_observations, **env_kwargs)
+    events, outcomes = sample_states(
+        n_states, seed, n_maps, map_seed, policy.events_from_observations, action_probs, **env_kwargs
+    )
     predicted = policy.predict_action_risks(events) >= policy.threshold
     return StateEvaluation(events, outcomes, predicted, policy.window)

@@ -14,7 +14,13 @@ import envs
 from envs import FORWARD, LEFT, RIGHT, UavGridEnv
 from sb3_adverse import AdverseEventLearner, EventMemory, LstmCollisionPolicy, evaluate_on_states
 from sb3_adverse.adverse_event.policies import ENCODINGS, escape_actions, noisy_or_logit
-from sb3_adverse.states import best_event_verdicts, cross_fitted_event_verdicts, decision_errors, sample_states
+from sb3_adverse.states import (
+    FORWARD_BIASED,
+    best_event_verdicts,
+    cross_fitted_event_verdicts,
+    decision_errors,
+    sample_states,
+)
 
 FAST = {"train_epochs": 5}
 #: A small open map crowded with movers: rotations in place get hit within a few thousand steps.
@@ -321,6 +327,31 @@ def test_evaluate_on_states_labels_every_action_by_stepping_and_scores_the_learn
     assert summary["all"]["best_balanced_error"] <= summary["all"]["balanced_error"] + 1e-12
     again = evaluate_on_states(model, 400, seed=0, n_maps=4, **kwargs)  # seeds reproduce
     assert np.array_equal(again.outcomes, evaluation.outcomes) and np.array_equal(again.events, evaluation.events)
+
+
+def test_sample_states_flies_the_behaviour_policy_of_action_probs():
+    # Only "faster": the UAVs never move, so in a static world each map's readings stay those of its start, and
+    # the speed climbs to the maximum (a collision never happens to reset it).
+    events, outcomes = sample_states(40, seed=1, n_maps=4, action_probs=(0, 0, 0, 1, 0), speed_control=True)
+    per_map = events.reshape(10, 4, 4)
+    assert (per_map[:, :, :3] == per_map[:1, :, :3]).all() and not outcomes[:, 1:].any()
+    assert (per_map[3:, :, 3] == 3).all() and (np.diff(per_map[:, :, 3], axis=0) >= 0).all()
+    # Only forward: the speed never rises (a collision's reset may lower it), and the flights do collide.
+    events, outcomes = sample_states(400, seed=1, n_maps=4, action_probs=(1, 0, 0, 0, 0), speed_control=True)
+    assert (np.diff(events.reshape(100, 4, 4)[:, :, 3], axis=0) <= 0).all() and outcomes[:, 0].any()
+    # FORWARD_BIASED reproduces, and differs from uniform flight.
+    kwargs = {k: v for k, v in CROWDED.items() if k != "grid"}
+    biased = sample_states(200, seed=2, n_maps=2, action_probs=FORWARD_BIASED, **kwargs)
+    assert all(
+        np.array_equal(a, b) for a, b in zip(biased, sample_states(200, 2, 2, action_probs=FORWARD_BIASED, **kwargs))
+    )
+    assert not np.array_equal(biased[0], sample_states(200, seed=2, n_maps=2, **kwargs)[0])
+
+
+@pytest.mark.parametrize("probs", [(1.0, 0.0, 0.0), (0.5, 0.5, 0.5, 0.0, 0.0), (1.2, -0.2, 0, 0, 0), "forward", None])
+def test_sample_states_bad_action_probs_names_the_argument(probs):
+    with pytest.raises(ValueError, match=r"action_probs must be 5 probabilities \(one per action of the env\)"):
+        sample_states(10, n_maps=1, action_probs=probs if probs is not None else (np.nan,) * 5, speed_control=True)
 
 
 @pytest.mark.parametrize(
