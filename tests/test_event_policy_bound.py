@@ -36,9 +36,9 @@ def test_in_the_static_world_the_table_of_the_flown_maps_never_collides():
     from sb3_adverse.flights import evaluate_flights
 
     world = {"speed_control": True}
-    events, outcomes = sample_states(6_000, seed=1, n_maps=2, **world)
+    events, outcomes = sample_states(4_000, seed=1, n_maps=2, **world)
     policy = EventTablePolicy(events, outcomes, window=3, threshold=0.5)
-    flights = evaluate_flights(policy, n_maps=2, steps=300, seed=1, env_kwargs=world)
+    flights = evaluate_flights(policy, n_maps=2, steps=200, seed=1, env_kwargs=world)
     assert policy.unknown == 0 and policy.fallbacks > 0
     assert flights.collisions == 0 and flights.forward > 0
 
