@@ -24,9 +24,13 @@ collide, else the first action that does not), so its collisions are the unavoid
 unsafe and over-cautious rates of the forward decision, in all states and in the band where the latest
 reading is the speed + 1 (there a forward move is safe past a static or receding obstacle and collides with
 an approaching mover), beside the best any classifier seeing only the learner's event reaches on the same
-sample. The oracle, the held-out flights and the sampled states are evaluation only: nothing from them reaches
-a learner. Hyperparameters: ``HYPERPARAMS`` below (SB3's defaults with compare.py's rollout and buffer sizes;
-the learner's defaults but for its random movements, chosen on seed 0's map).
+sample. The band is scored again (``flight_band_*``) on as many states flown ``FORWARD_BIASED`` (forward 0.8,
+like the learner explores), beside the best event-only classifier cross-fitted on that sample
+(``StateEvaluation.cross_fitted_errors``): uniform flight turns in place on 4 steps of 5, so most of its band
+windows span several headings. The oracle, the held-out flights and the sampled states are evaluation
+only: nothing from them reaches a learner. Hyperparameters: ``HYPERPARAMS`` below (SB3's defaults with
+compare.py's rollout and buffer sizes; the learner's defaults but for its random movements, chosen on seed 0's
+map).
 
 Writes to ``--out``: ``summary.md`` and ``summary.csv`` (mean +- std over seeds, one row per world and method),
 ``runs.csv`` (one row per run), ``excess_collisions.png``, ``band_error.png``, and TensorBoard runs (one per
@@ -141,6 +145,7 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
     import envs
     from sb3_adverse import evaluate_on_states
     from sb3_adverse.flights import evaluate_flights
+    from sb3_adverse.states import FORWARD_BIASED
 
     th.set_num_threads(1)
     kwargs = world(method, config, settings["movers"])
@@ -193,6 +198,15 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
         for name, where in (("all", None), ("band", evaluation.band())):
             for key, value in evaluation.errors(where=where).items():
                 record[f"{name}_{key}"] = value
+        # The same scores on states flown like the learner explores: uniform flight turns in place on 4 steps of
+        # 5, so most of its band windows span headings, and the history says less there than in flight.
+        flight = evaluate_on_states(
+            model, settings["states"], seed=seed, n_maps=settings["eval_maps"], action_probs=FORWARD_BIASED, **kwargs
+        )
+        band = flight.band()
+        for key, value in flight.errors(where=band).items():
+            record[f"flight_band_{key}"] = value
+        record["flight_band_cross_fitted_best"] = flight.cross_fitted_errors(where=band, seed=seed)["balanced_error"]
         record["risky_actions"] = " ".join(str(a) for a in sorted(model.risky_actions))
     record["wall_s"] = time.perf_counter() - start
     with SummaryWriter(str(Path(settings["out"]) / "tensorboard" / f"{config}_{LABELS[method]}_seed{seed}")) as w:
@@ -271,6 +285,8 @@ SUMMARY_COLUMNS = {
     "forward_fraction": 3,
     "band_balanced_error": 3,
     "band_best_balanced_error": 3,
+    "flight_band_balanced_error": 3,
+    "flight_band_cross_fitted_best": 3,
     "all_balanced_error": 3,
     "wall_s": 0,
 }
@@ -312,6 +328,17 @@ def target_check(runs: list[dict[str, Any]], configs: list[str]) -> list[str]:
             parts.append(
                 f"vs the best event-only classifier's {irreducible:.3f} "
                 f"({mine / max(irreducible, 1e-12):.2f}x; target <= 1.25x)"
+            )
+        mine, window1, crossfit = (
+            mean("adverse", config, "flight_band_balanced_error"),
+            mean("adverse_window1", config, "flight_band_balanced_error"),
+            mean("adverse", config, "flight_band_cross_fitted_best"),
+        )
+        if mine is not None and window1 is not None and crossfit is not None:
+            parts.append(
+                f"on forward-biased states {mine:.3f} vs window 1's {window1:.3f} "
+                f"({window1 / max(mine, 1e-12):.2f}x lower), {mine / max(crossfit, 1e-12):.2f}x the cross-fitted "
+                f"best event-only classifier's {crossfit:.3f}"
             )
         forward = mean("adverse", config, "forward_fraction")
         parts += [
