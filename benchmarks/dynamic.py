@@ -26,8 +26,8 @@ reading is the speed + 1 (there a forward move is safe past a static or receding
 an approaching mover), beside the best any classifier seeing only the learner's event reaches on the same
 sample. The band is scored again (``flight_band_*``) on as many states flown ``FORWARD_BIASED`` (forward 0.8,
 like the learner explores), beside the best event-only classifier cross-fitted on that sample
-(``StateEvaluation.cross_fitted_errors``): uniform flight turns in place on 4 steps of 5, so most of its band
-windows span several headings. The oracle, the held-out flights and the sampled states are evaluation
+(``StateEvaluation.cross_fitted_errors``): uniform flight stays in place on 4 steps of 5 (turning on 2), so
+most of its band windows span several headings. The oracle, the held-out flights and the sampled states are evaluation
 only: nothing from them reaches a learner. Hyperparameters: ``HYPERPARAMS`` below (SB3's defaults with
 compare.py's rollout and buffer sizes; the learner's defaults but for its random movements, chosen on seed 0's
 map).
@@ -198,8 +198,8 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
         for name, where in (("all", None), ("band", evaluation.band())):
             for key, value in evaluation.errors(where=where).items():
                 record[f"{name}_{key}"] = value
-        # The same scores on states flown like the learner explores: uniform flight turns in place on 4 steps of
-        # 5, so most of its band windows span headings, and the history says less there than in flight.
+        # The same scores on states flown like the learner explores: uniform flight stays in place on 4 steps of
+        # 5 (turning on 2), so most of its band windows span headings, and the history says less than in flight.
         flight = evaluate_on_states(
             model, settings["states"], seed=seed, n_maps=settings["eval_maps"], action_probs=FORWARD_BIASED, **kwargs
         )
