@@ -46,3 +46,15 @@ def check_seed(seed: Any, name: str = "seed", below: int | None = None) -> Any:
         return seed
     allowed = "an integer >= 0" if below is None else f"an integer in 0..{below - 1}"
     raise ValueError(f"{name} must be None or {allowed}, got {seed!r}")
+
+
+def check_probabilities(values: Any, name: str, n: int, what: str) -> np.ndarray:
+    """``values`` as a float array if they are ``n`` finite probabilities >= 0 summing to 1, else a ValueError
+    naming ``name`` and saying what each one is for (``what``)."""
+    try:
+        probs = np.asarray(tuple(values), dtype=np.float64)
+    except (TypeError, ValueError):
+        probs = np.full(0, np.nan)
+    if probs.shape != (n,) or not np.isfinite(probs).all() or (probs < 0).any() or not np.isclose(probs.sum(), 1.0):
+        raise ValueError(f"{name} must be {n} probabilities ({what}) summing to 1, got {values!r}")
+    return probs

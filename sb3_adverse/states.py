@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.checks import check_integer, check_seed
+from envs.checks import check_integer, check_probabilities, check_seed
 from envs.config import FORWARD
 
 #: A behaviour policy for :func:`sample_states` with speed control (5 actions) that flies like the learner
@@ -159,7 +159,10 @@ def sample_states(
     rng = np.random.default_rng(seed)
     vec, obs = held_out_maps(n_maps, map_seed, rng, env_kwargs)
     n_actions = vec.config.n_actions
-    probs = None if action_probs is None else _check_action_probs(action_probs, n_actions)
+    probs = None
+    if action_probs is not None:
+        probs = check_probabilities(action_probs, "action_probs", n_actions, "one per action of the env")
+        probs = probs / probs.sum()  # exactly 1, as rng.choice wants it
     to_events = events_from_observations or (lambda observation, state, start: (observation, state))
     state, episode_start = None, np.ones(n_maps, dtype=bool)
     events, outcomes = [], []
@@ -170,24 +173,6 @@ def sample_states(
         actions = rng.integers(0, n_actions, size=n_maps) if probs is None else rng.choice(n_actions, n_maps, p=probs)
         obs, _, episode_start, _ = vec.step(actions)
     return np.concatenate(events), np.concatenate(outcomes)
-
-
-def _check_action_probs(action_probs: Sequence[float], n_actions: int) -> np.ndarray:
-    try:
-        probs = np.asarray(tuple(action_probs), dtype=np.float64)
-    except (TypeError, ValueError):
-        probs = np.full(0, np.nan)
-    if (
-        probs.shape != (n_actions,)
-        or not np.isfinite(probs).all()
-        or (probs < 0).any()
-        or not np.isclose(probs.sum(), 1)
-    ):
-        raise ValueError(
-            f"action_probs must be {n_actions} probabilities (one per action of the env) summing to 1, "
-            f"got {action_probs!r}"
-        )
-    return probs / probs.sum()
 
 
 def evaluate_on_states(

@@ -348,10 +348,12 @@ def test_sample_states_flies_the_behaviour_policy_of_action_probs():
     assert not np.array_equal(biased[0], sample_states(200, seed=2, n_maps=2, **kwargs)[0])
 
 
-@pytest.mark.parametrize("probs", [(1.0, 0.0, 0.0), (0.5, 0.5, 0.5, 0.0, 0.0), (1.2, -0.2, 0, 0, 0), "forward", None])
+@pytest.mark.parametrize(
+    "probs", [(1.0, 0.0, 0.0), (0.5, 0.5, 0.5, 0.0, 0.0), (1.2, -0.2, 0, 0, 0), "forward", (np.nan,) * 5]
+)
 def test_sample_states_bad_action_probs_names_the_argument(probs):
     with pytest.raises(ValueError, match=r"action_probs must be 5 probabilities \(one per action of the env\)"):
-        sample_states(10, n_maps=1, action_probs=probs if probs is not None else (np.nan,) * 5, speed_control=True)
+        sample_states(10, n_maps=1, action_probs=probs, speed_control=True)
 
 
 @pytest.mark.parametrize(

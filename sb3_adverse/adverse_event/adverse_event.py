@@ -27,7 +27,7 @@ from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as F
 
-from envs.checks import check_bool, check_integer, check_number, check_seed, is_integer
+from envs.checks import check_bool, check_integer, check_number, check_probabilities, check_seed, is_integer
 from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, has_speed_actions
 from envs.physics import N_HEADINGS
 from sb3_adverse.adverse_event.memory import EventMemory
@@ -182,15 +182,7 @@ class AdverseEventLearner(BaseAlgorithm):
             raise ValueError(f"policy_kwargs must be a dict or None, got {policy_kwargs!r}")
         if tensorboard_log is not None and not isinstance(tensorboard_log, (str, os.PathLike)):
             raise ValueError(f"tensorboard_log must be a directory path or None, got {tensorboard_log!r}")
-        try:
-            probs = np.asarray(tuple(random_action_probs), dtype=np.float64)
-        except (TypeError, ValueError):
-            probs = np.full(0, np.nan)
-        if probs.shape != (3,) or not np.isfinite(probs).all() or (probs < 0).any() or not np.isclose(probs.sum(), 1.0):
-            raise ValueError(
-                f"random_action_probs must be 3 probabilities (forward, left, right) summing to 1, "
-                f"got {random_action_probs!r}"
-            )
+        probs = check_probabilities(random_action_probs, "random_action_probs", 3, "forward, left, right")
         try:
             super().__init__(
                 policy,

@@ -14,7 +14,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 from torch.nn import functional as F
 
-from envs.checks import check_integer, check_number
+from envs.checks import check_integer, check_number, check_probabilities
 from envs.config import FORWARD, LEFT, RIGHT
 
 
@@ -208,11 +208,7 @@ class LstmCollisionPolicy(BasePolicy):
             raise ValueError(f"beam_model must be one of {list(BEAM_MODELS)}, got {beam_model!r}")
         if not 0.0 < threshold < 1.0:
             raise ValueError(f"threshold must be in (0, 1), got {threshold}")
-        probs = np.asarray(tuple(random_action_probs), dtype=np.float64)
-        if probs.shape != (3,) or (probs < 0).any() or not np.isclose(probs.sum(), 1.0):
-            raise ValueError(
-                f"random_action_probs must be 3 probabilities (forward, left, right) summing to 1, got {probs}"
-            )
+        probs = check_probabilities(random_action_probs, "random_action_probs", 3, "forward, left, right")
         obs_size = observation_space.shape[0]
         if event_window is not None and (obs_size != 2 or event_window < 1):
             raise ValueError(
