@@ -1,7 +1,7 @@
 """How few held-out collisions a one-step decision on the learner's event could reach: an optimistic bound.
 
     python benchmarks/event_policy_bound.py [--configs b1 b1_noise] [--seeds 1 2 3 4 5] [--jobs 2]
-    python benchmarks/event_policy_bound.py --quick --out /tmp/bound     # smoke run, seconds
+    python benchmarks/event_policy_bound.py --quick --out /tmp/bound     # smoke run (the first world), seconds
 
 dynamic.py asks the learner for an excess of collisions over the oracle's of at most 1/5 of the best RL
 baseline's, on its held-out flights. The learner decides one step at a time from its event (3 readings per beam
@@ -17,8 +17,10 @@ then to forward. The best threshold is picked on the same flights. Everything he
 oracle's labels on the test maps themselves): an evaluation tool, nothing reaches a learner; its figure is a
 bound a learner of the event would be lucky to reach, not a method.
 
-Three beams are left out: nearly every 3-beam event is met once in a sample of this size, so its table would
-be the window-1 fallback's.
+With three beams nearly every event is met once in a sample of this size, so a table would be its window-1
+fallback. There the table is replaced by mover_foresight_bound.py's reference, a classifier of the event fitted on
+the same labels (a perceptron of 2 x 256 units, ``--epochs`` passes), flown by the same rule on its
+probabilities: what a learner of the 3-beam event with ``--states`` labelled states of the test maps could do.
 
 The learner's, the RL baselines' and the oracle's figures are read from dynamic.py's ``--runs`` (runs.csv, of a
 run with the same ``--movers``, ``--eval-maps`` and ``--eval-steps``).
@@ -40,16 +42,19 @@ import numpy as np
 from common import claim_results_dir, mean_std, release_results_dir, run_grid
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--configs", nargs="+", default=["b1", "b1_noise"], help="dynamic.py's one-beam worlds")
+parser.add_argument(
+    "--configs", nargs="+", default=["b1", "b1_noise"], help="dynamic.py's worlds (b3, b3_noise: the reference)"
+)
 parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="dynamic.py's reporting seeds")
 parser.add_argument("--states", type=int, default=300_000, help="oracle-labelled states per world and seed")
 parser.add_argument("--thresholds", type=float, nargs="+", default=[0.5, 0.2, 0.1, 0.05, 0.02])
+parser.add_argument("--epochs", type=int, default=6, help="passes of the 3-beam worlds' reference over the states")
 parser.add_argument("--movers", type=int, default=4, help="dynamic.py's --movers")
 parser.add_argument("--eval-maps", type=int, default=10, help="dynamic.py's --eval-maps")
 parser.add_argument("--eval-steps", type=int, default=1_000, help="dynamic.py's --eval-steps")
 parser.add_argument("--runs", type=Path, default=Path("results/dynamic/runs.csv"), help="dynamic.py's runs.csv")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
-parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 2 maps, a few thousand states")
+parser.add_argument("--quick", action="store_true", help="smoke run: the first world, 1 seed, 2 maps, a few thousand states")
 parser.add_argument("--out", type=Path, default=Path("results/event_policy_bound"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -85,6 +90,20 @@ class EventTablePolicy:
         return np.asarray(actions), state
 
 
+class ReferencePolicy:
+    """SB3's ``predict`` with :class:`EventTablePolicy`'s rule over the collision probabilities of ``net``, a
+    classifier of the event fitted on the oracle's labels (``mover_foresight_bound.fit``): an evaluation tool."""
+
+    def __init__(self, net: Any, threshold: float) -> None:
+        self.net, self.threshold = net, threshold
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        from mover_foresight_bound import probabilities
+
+        risks = probabilities(self.net, np.asarray(obs))
+        return np.where(risks[:, 0] < self.threshold, 0, np.argmin(risks, axis=1)), state
+
+
 def _frequencies(events: np.ndarray, outcomes: np.ndarray) -> dict[tuple[int, ...], np.ndarray]:
     """Per distinct row of ``events``, the fraction of its states in which each action collided."""
     keys, inverse = np.unique(events, axis=0, return_inverse=True)
@@ -109,21 +128,33 @@ def run(config: str, seed: int, settings: dict[str, Any]) -> list[dict[str, Any]
     biased = sample_states(2 * n // 3, BIASED_SEED + seed, maps, action_probs=FORWARD_BIASED, **world)
     uniform = sample_states(n - 2 * n // 3, UNIFORM_SEED + seed, maps, **world)
     events, outcomes = (np.concatenate(pair) for pair in zip(biased, uniform))
+    net = None
+    if world["beams"] > 1:
+        import torch as th
+        from mover_foresight_bound import fit
+
+        th.set_num_threads(1)
+        net = fit(events, outcomes, settings["epochs"], seed=seed)
     records = []
     for threshold in settings["thresholds"]:
-        policy = EventTablePolicy(events, outcomes, window=3, threshold=threshold)
+        if net is None:
+            policy = EventTablePolicy(events, outcomes, window=3, threshold=threshold)
+        else:
+            policy = ReferencePolicy(net, threshold)
         flights = evaluate_flights(policy, maps, steps=settings["eval_steps"], seed=seed, env_kwargs=world)
+        table = isinstance(policy, EventTablePolicy)
         records.append(
             {
                 "config": config,
                 "seed": seed,
+                "policy": "table" if table else "reference",
                 "threshold": threshold,
                 "states": len(events),
-                "events": len(policy.tables[0]),
+                "events": len(policy.tables[0]) if table else len(np.unique(events, axis=0)),
                 "collisions_per_1000_steps": flights.collisions_per_1000_steps,
                 "forward_fraction": flights.forward_fraction,
-                "fallback_fraction": policy.fallbacks / policy.decisions,
-                "unknown_fraction": policy.unknown / policy.decisions,
+                "fallback_fraction": policy.fallbacks / policy.decisions if table else 0.0,
+                "unknown_fraction": policy.unknown / policy.decisions if table else 0.0,
                 "wall_s": time.perf_counter() - start,
             }
         )
@@ -153,7 +184,8 @@ def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespac
         "# A bound on one-step decisions from the learner's event, on dynamic.py's held-out flights",
         "",
         f"Per world and seed: {args.states:,} oracle-labelled states sampled on the {args.eval_maps} held-out maps "
-        "themselves (2/3 forward-biased flight, 1/3 uniform), tabulated per event and action, and flown on "
+        "themselves (2/3 forward-biased flight, 1/3 uniform), tabulated per event and action (with 3 beams: a "
+        "classifier of the event fitted on them, the reference), and flown on "
         f"dynamic.py's held-out flights ({args.eval_maps} maps x {args.eval_steps:,} steps, {args.movers} movers). "
         "It reads the truth on the test maps: an evaluation tool and an optimistic bound, not a method. "
         "Fallback: decisions on an event the table had not met (judged by the latest reading and speed). "
@@ -170,6 +202,7 @@ def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespac
             return [figures.get((method, config, s), {}).get(key) for s in seeds]
 
         learner, oracle = of("AdverseEventLearner", "collisions"), of("oracle", "collisions")
+        kind = next(r.get("policy", "table") for r in rows if r["config"] == config)
         best = None
         for threshold in args.thresholds:
             mine = [r for r in rows if r["config"] == config and r["threshold"] == threshold]
@@ -188,7 +221,7 @@ def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespac
         rl = {m: float(np.mean(v)) for m, v in rl.items() if all(x is not None for x in v)}
         ceiling = float(np.mean(oracle))
         text = (
-            f"**{config}**: the table's best (threshold {best[0]}, forward >= 0.5) collides {best[1]:.2f} times per "
+            f"**{config}**: the {kind}'s best (threshold {best[0]}, forward >= 0.5) collides {best[1]:.2f} times per "
             f"1000 steps, {best[1] - ceiling:.2f} above the oracle's {ceiling:.2f}"
         )
         if rl:
@@ -206,11 +239,12 @@ def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespac
 def main() -> None:
     args = parser.parse_args()
     if args.quick:
-        args.seeds, args.configs, args.states, args.eval_maps, args.eval_steps = args.seeds[:1], ["b1"], 3_000, 2, 200
+        args.seeds, args.configs, args.states, args.eval_maps, args.eval_steps = args.seeds[:1], args.configs[:1], 3_000, 2, 200
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "bounds.csv", "tensorboard"))
     start = time.perf_counter()
     try:
-        settings = {k: getattr(args, k) for k in ("states", "thresholds", "movers", "eval_maps", "eval_steps")}
+        keys = ("states", "thresholds", "epochs", "movers", "eval_maps", "eval_steps")
+        settings = {k: getattr(args, k) for k in keys}
         settings["out"] = str(args.out)
         grid = [(config, seed) for config in args.configs for seed in args.seeds]
         rows = [r for records in run_grid(run, grid, settings, args.jobs, None) for r in records]

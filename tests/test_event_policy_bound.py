@@ -11,7 +11,7 @@ import pytest
 SCRIPT = Path(__file__).parent.parent / "benchmarks" / "event_policy_bound.py"
 sys.path.insert(0, str(SCRIPT.parent))
 
-from event_policy_bound import EventTablePolicy  # noqa: E402
+from event_policy_bound import EventTablePolicy, ReferencePolicy  # noqa: E402
 
 
 def test_the_table_flies_forward_below_the_threshold_else_the_least_colliding_action_and_falls_back():
@@ -27,6 +27,19 @@ def test_the_table_flies_forward_below_the_threshold_else_the_least_colliding_ac
     # Unmet event, met (latest reading, speed): judged by that table; neither met: forward.
     assert policy.predict(np.array([[7, 7, 2, 1], [7, 7, 6, 2]]))[0].tolist() == [2, 0]
     assert (policy.decisions, policy.fallbacks, policy.unknown) == (5, 2, 1)
+
+
+def test_the_reference_flies_forward_below_the_threshold_else_its_least_risky_action():
+    import torch as th
+
+    # A stand-in for the fitted network: fixed logits per row (forward, left, right), whatever the event.
+    logits = th.logit(th.tensor([[0.3, 0.1, 0.2], [0.7, 0.4, 0.2], [0.9, 0.95, 0.99]], dtype=th.float32))
+    policy = ReferencePolicy(lambda x: logits[: len(x)], threshold=0.5)
+    actions, state = policy.predict(np.zeros((3, 10)), state="kept")
+    # Forward's 0.3 is below 0.5; 0.7 is not: right (0.2); every action riskier than forward: forward.
+    assert actions.tolist() == [0, 2, 0] and state == "kept"
+    policy.threshold = 0.25
+    assert policy.predict(np.zeros((1, 10)))[0].tolist() == [1]  # forward's 0.3 is now too much: left's 0.1
 
 
 def test_in_the_static_world_the_table_of_the_flown_maps_never_collides():
@@ -55,3 +68,13 @@ def test_quick_run_writes_its_bounds(tmp_path):
     assert len(list((tmp_path / "tensorboard").iterdir())) == 1 and not (tmp_path / ".run-in-progress").exists()
     again = subprocess.run(command, capture_output=True, text=True)
     assert again.returncode != 0 and "holds an earlier run" in again.stderr
+
+
+@pytest.mark.slow
+def test_quick_run_of_a_three_beam_world_flies_the_reference(tmp_path):
+    command = [sys.executable, str(SCRIPT), "--quick", "--configs", "b3", "--jobs", "1", "--out", str(tmp_path)]
+    subprocess.run(command, check=True)
+    with open(tmp_path / "bounds.csv") as file:
+        rows = list(csv.DictReader(file))
+    assert {r["policy"] for r in rows} == {"reference"} and {r["config"] for r in rows} == {"b3"}
+    assert all(float(r["fallback_fraction"]) == 0 for r in rows)
