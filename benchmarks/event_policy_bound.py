@@ -54,7 +54,9 @@ parser.add_argument("--eval-maps", type=int, default=10, help="dynamic.py's --ev
 parser.add_argument("--eval-steps", type=int, default=1_000, help="dynamic.py's --eval-steps")
 parser.add_argument("--runs", type=Path, default=Path("results/dynamic/runs.csv"), help="dynamic.py's runs.csv")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
-parser.add_argument("--quick", action="store_true", help="smoke run: the first world, 1 seed, 2 maps, a few thousand states")
+parser.add_argument(
+    "--quick", action="store_true", help="smoke run: the first world, 1 seed, 2 maps, a few thousand states"
+)
 parser.add_argument("--out", type=Path, default=Path("results/event_policy_bound"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -239,7 +241,8 @@ def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespac
 def main() -> None:
     args = parser.parse_args()
     if args.quick:
-        args.seeds, args.configs, args.states, args.eval_maps, args.eval_steps = args.seeds[:1], args.configs[:1], 3_000, 2, 200
+        args.seeds, args.configs = args.seeds[:1], args.configs[:1]
+        args.states, args.eval_maps, args.eval_steps = 3_000, 2, 200
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "bounds.csv", "tensorboard"))
     start = time.perf_counter()
     try:

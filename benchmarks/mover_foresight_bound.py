@@ -11,10 +11,11 @@ and a one-step decision allow, with two evaluation tools that read the truth; no
 - *The reference*: a classifier of the learner's very event (every beam's 3 readings and the speed) fitted on
   ``--states`` oracle-labelled states (``sb3_adverse.sample_states``: flown ``FORWARD_BIASED`` like the learner
   explores, on random maps of seeds ``--map-seed``+, which are not the episodes' maps; every action of every state
-  labelled by ``envs.action_outcomes``), about 100 times the learner's experience and with labels the learner
-  never gets (every action, in every state). A multilayer perceptron of 2 x 256 units over the readings, the
-  speed and an indicator of each reading 1-4, per action; a second one of the forward beam's window and the
-  speed judges a diagonal "as if facing it", as the per-beam learner's forward term does. It is scored on a
+  labelled by ``envs.action_outcomes``): 600,000 states are 12 times the learner's 50,000 steps and, with every
+  action labelled, 60 times its labelled outcomes, including actions it did not take. A multilayer perceptron
+  of 2 x 256 units over the readings, the speed and an indicator of each reading 1-4, per action; a second one
+  of the forward beam's window and the speed judges a diagonal "as if facing it", as the per-beam learner's
+  forward term does. It is scored on a
   held-out sample (maps of seeds 10,000+): AUC, and at each threshold the share of collisions foreseen and of
   safe states called collisions, for forward moves past the static range (the latest reading beyond the speed,
   where only a mover collides) and for actions in place (a rotation; every action in place is hit alike).
