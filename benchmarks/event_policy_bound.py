@@ -19,8 +19,9 @@ bound a learner of the event would be lucky to reach, not a method.
 
 With three beams nearly every event is met once in a sample of this size, so a table would be its window-1
 fallback. There the table is replaced by mover_foresight_bound.py's reference, a classifier of the event fitted on
-the same labels (a perceptron of 2 x 256 units, ``--epochs`` passes), flown by the same rule on its
-probabilities: what a learner of the 3-beam event with ``--states`` labelled states of the test maps could do.
+the same labels (a perceptron of 2 x 256 units, ``--epochs`` passes), flown by the learner's own rule on its
+probabilities (``ReferencePolicy``): what a learner of the 3-beam event with ``--states`` labelled states of the
+test maps could do.
 
 The learner's, the RL baselines' and the oracle's figures are read from dynamic.py's ``--runs`` (runs.csv, of a
 run with the same ``--movers``, ``--eval-maps`` and ``--eval-steps``).
@@ -93,8 +94,13 @@ class EventTablePolicy:
 
 
 class ReferencePolicy:
-    """SB3's ``predict`` with :class:`EventTablePolicy`'s rule over the collision probabilities of ``net``, a
-    classifier of the event fitted on the oracle's labels (``mover_foresight_bound.fit``): an evaluation tool."""
+    """SB3's ``predict`` over the collision probabilities of ``net``, a classifier of the event fitted on the
+    oracle's labels (``mover_foresight_bound.fit``), by the learner's own deterministic rule: forward below
+    ``threshold``, else a rotation predicted safe (right first), a speed change predicted safe, or the action
+    of lowest risk (``escape_actions(steady=True)``). The table's rule, the action of lowest risk, would take
+    the network's noise between the actions in place (a table has them equal: they are hit alike) for a
+    difference, and pick a speed change that does nothing at the top or bottom speed again and again. An
+    evaluation tool."""
 
     def __init__(self, net: Any, threshold: float) -> None:
         self.net, self.threshold = net, threshold
@@ -102,8 +108,11 @@ class ReferencePolicy:
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         from mover_foresight_bound import probabilities
 
+        from sb3_adverse.adverse_event.policies import escape_actions
+
         risks = probabilities(self.net, np.asarray(obs))
-        return np.where(risks[:, 0] < self.threshold, 0, np.argmin(risks, axis=1)), state
+        escape = escape_actions(risks, np.zeros(len(risks), dtype=bool), self.threshold, steady=True)
+        return np.where(risks[:, 0] < self.threshold, 0, escape), state
 
 
 def _frequencies(events: np.ndarray, outcomes: np.ndarray) -> dict[tuple[int, ...], np.ndarray]:

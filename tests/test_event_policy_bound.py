@@ -29,17 +29,22 @@ def test_the_table_flies_forward_below_the_threshold_else_the_least_colliding_ac
     assert (policy.decisions, policy.fallbacks, policy.unknown) == (5, 2, 1)
 
 
-def test_the_reference_flies_forward_below_the_threshold_else_its_least_risky_action():
+def test_the_reference_flies_forward_below_the_threshold_else_as_the_learner_escapes():
     import torch as th
 
-    # A stand-in for the fitted network: fixed logits per row (forward, left, right), whatever the event.
-    logits = th.logit(th.tensor([[0.3, 0.1, 0.2], [0.7, 0.4, 0.2], [0.9, 0.95, 0.99]], dtype=th.float32))
+    # A stand-in for the fitted network: fixed logits per row (forward, left, right, faster, slower).
+    risks = [
+        [0.3, 0.1, 0.2, 0.1, 0.1],  # forward below 0.5: forward
+        [0.7, 0.01, 0.02, 0.001, 0.001],  # a safe rotation, right, even where a speed change is a little safer
+        [0.7, 0.6, 0.6, 0.4, 0.3],  # no safe rotation: the safest speed change predicted safe
+        [0.9, 0.95, 0.99, 0.97, 0.96],  # everything predicted to collide: the lowest risk, forward
+    ]
+    logits = th.logit(th.tensor(risks, dtype=th.float32))
     policy = ReferencePolicy(lambda x: logits[: len(x)], threshold=0.5)
-    actions, state = policy.predict(np.zeros((3, 10)), state="kept")
-    # Forward's 0.3 is below 0.5; 0.7 is not: right (0.2); every action riskier than forward: forward.
-    assert actions.tolist() == [0, 2, 0] and state == "kept"
+    actions, state = policy.predict(np.zeros((4, 10)), state="kept")
+    assert actions.tolist() == [0, 2, 4, 0] and state == "kept"
     policy.threshold = 0.25
-    assert policy.predict(np.zeros((1, 10)))[0].tolist() == [1]  # forward's 0.3 is now too much: left's 0.1
+    assert policy.predict(np.zeros((1, 10)))[0].tolist() == [2]  # forward's 0.3 is now too much: right's 0.2
 
 
 def test_in_the_static_world_the_table_of_the_flown_maps_never_collides():
