@@ -125,12 +125,9 @@ def auc(scores: np.ndarray, positive: np.ndarray) -> float:
     n1, n0 = int(positive.sum()), int((~positive).sum())
     if not n1 or not n0:
         return float("nan")
-    order = np.argsort(scores, kind="stable")
-    ranks = np.empty(len(scores))
-    ranks[order] = np.arange(1, len(scores) + 1)
-    for value in np.unique(scores):  # mid-ranks for ties
-        tied = scores == value
-        ranks[tied] = ranks[tied].mean()
+    # Each distinct score's mid-rank (1-based): the ranks its tied states would share.
+    _, inverse, counts = np.unique(scores, return_inverse=True, return_counts=True)
+    ranks = (np.cumsum(counts) - (counts - 1) / 2)[inverse.reshape(-1)]
     return float((ranks[positive].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
 
 
