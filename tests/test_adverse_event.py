@@ -248,7 +248,10 @@ def test_warns_when_the_speed_schedule_has_no_speed_actions():
 
 def test_test_decay_spends_fewer_crashes_on_confirmed_predictions(tmp_path):
     def run(decay: float) -> AdverseEventLearner:
-        return AdverseEventLearner("LstmCollisionPolicy", make_env(), seed=0, test_decay=decay).learn(1_500)
+        # Few epochs keep it fast; the halving and the saving in crashes do not depend on them.
+        return AdverseEventLearner("LstmCollisionPolicy", make_env(), seed=0, train_epochs=5, test_decay=decay).learn(
+            800
+        )
 
     constant, decaying = run(1.0), run(0.5)
     assert constant.test_probability == 0.1
