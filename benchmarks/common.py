@@ -1,9 +1,10 @@
 """What the benchmark scripts share: the SB3 baselines' settings and how every method's model is made, claiming
-a results folder without replacing anyone's run, running a grid of runs in worker processes or as Ray tasks,
-and the "mean +- std over seeds" cells of their tables."""
+a results folder without replacing anyone's run, writing its tables (CSV, summary.md), running a grid of runs in
+worker processes or as Ray tasks, and the "mean +- std over seeds" cells of their tables."""
 
 from __future__ import annotations
 
+import csv
 import multiprocessing
 import os
 import shutil
@@ -122,6 +123,22 @@ def claim_results_dir(out: Path, overwrite: bool, earlier: Iterable[str] = ("sum
 
 def release_results_dir(out: Path) -> None:
     (out / CLAIM).unlink(missing_ok=True)
+
+
+def write_csv(path: Path, rows: Iterable[dict[str, Any]], fieldnames: Sequence[str] | None = None) -> None:
+    """Write ``rows`` to ``path`` with a header; the columns are ``fieldnames``, or the first row's keys."""
+    rows = list(rows)
+    with open(path, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(fieldnames or rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def write_summary(out: Path, lines: Sequence[str]) -> None:
+    """Write ``lines`` to ``out / "summary.md"`` and print them: every benchmark shows what it wrote."""
+    text = "\n".join(lines)
+    (out / "summary.md").write_text(text + "\n")
+    print(text)
 
 
 def mean_std(values: Sequence[float | None], digits: int = 1) -> str:

@@ -324,20 +324,14 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, config: 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from common import mean_std
+    from common import mean_std, write_csv, write_summary
 
     out = args.out
     methods = [m for m in args.methods if any(r["method"] == m for r in runs)]
     evaluations = [{**row, "method": LABELS[row["method"]]} for r in runs for row in r["evaluations"]]
-    with open(out / "evaluations.csv", "w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(evaluations[0]))
-        writer.writeheader()
-        writer.writerows(evaluations)
+    write_csv(out / "evaluations.csv", evaluations)
     per_run = [{k: v for k, v in r.items() if k != "evaluations"} | {"method": LABELS[r["method"]]} for r in runs]
-    with open(out / "runs.csv", "w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(per_run[0]))
-        writer.writeheader()
-        writer.writerows(per_run)
+    write_csv(out / "runs.csv", per_run)
     table = {
         m: {c: mean_std([r[c] for r in runs if r["method"] == m], digits) for c, digits in SUMMARY_COLUMNS.items()}
         for m in methods
@@ -358,8 +352,7 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, config: 
         *(f"| {LABELS[m]} | " + " | ".join(table[m].values()) + " |" for m in methods),
     ]
     lines += ["", *target_check(runs)]
-    (out / "summary.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_summary(out, lines)
 
     for key, title in (
         ("train_crashes", "training crashes"),

@@ -356,15 +356,12 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, settings
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from common import mean_std
+    from common import mean_std, write_csv, write_summary
 
     out = args.out
     add_excess(runs)
     columns = sorted({key for r in runs for key in r}, key=lambda k: (k not in ("method", "config", "seed"), k))
-    with open(out / "runs.csv", "w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=columns)
-        writer.writeheader()
-        writer.writerows({**r, "method": LABELS[r["method"]]} for r in runs)
+    write_csv(out / "runs.csv", [{**r, "method": LABELS[r["method"]]} for r in runs], columns)
     methods = [m for m in args.methods if any(r["method"] == m for r in runs)]
     rows = []
     for config in args.configs:
@@ -393,8 +390,7 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, settings
         "",
         *target_check(runs, args.configs),
     ]
-    (out / "summary.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_summary(out, lines)
     for key, title in (
         ("excess_collisions_per_1000_steps", "collisions per 1000 held-out steps above the oracle's"),
         ("band_balanced_error", "balanced error of the forward decision in the band"),

@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, mean_std, release_results_dir, run_grid
+from common import claim_results_dir, mean_std, release_results_dir, run_grid, write_csv, write_summary
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument(
@@ -95,9 +95,9 @@ class EventTablePolicy:
 
 class ReferencePolicy:
     """SB3's ``predict`` over the collision probabilities of ``net``, a classifier of the event fitted on the
-    oracle's labels (``mover_foresight_bound.fit``), by the learner's own deterministic rule: forward below
-    ``threshold``, else a rotation predicted safe (right first), a speed change predicted safe, or the action
-    of lowest risk (``escape_actions(steady=True)``). The table's rule, the action of lowest risk, would take
+    oracle's labels (``mover_foresight_bound.fit``), by the learner's own deterministic rule
+    (``deterministic_actions``): forward below ``threshold``, else a rotation predicted safe (right first), a
+    speed change predicted safe, or the action of lowest risk. The table's rule, the action of lowest risk, would take
     the network's noise between the actions in place (a table has them equal: they are hit alike) for a
     difference, and pick a speed change that does nothing at the top or bottom speed again and again. An
     evaluation tool."""
@@ -108,11 +108,9 @@ class ReferencePolicy:
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         from mover_foresight_bound import probabilities
 
-        from sb3_adverse.adverse_event.policies import escape_actions
+        from sb3_adverse.adverse_event.policies import deterministic_actions
 
-        risks = probabilities(self.net, np.asarray(obs))
-        escape = escape_actions(risks, np.zeros(len(risks), dtype=bool), self.threshold, steady=True)
-        return np.where(risks[:, 0] < self.threshold, 0, escape), state
+        return deterministic_actions(probabilities(self.net, np.asarray(obs)), self.threshold), state
 
 
 def _frequencies(events: np.ndarray, outcomes: np.ndarray) -> dict[tuple[int, ...], np.ndarray]:
@@ -260,15 +258,11 @@ def main() -> None:
         settings["out"] = str(args.out)
         grid = [(config, seed) for config in args.configs for seed in args.seeds]
         rows = [r for records in run_grid(run, grid, settings, args.jobs, None) for r in records]
-        with open(args.out / "bounds.csv", "w", newline="") as file:
-            writer = csv.DictWriter(file, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
+        write_csv(args.out / "bounds.csv", rows)
         # A quick run's flights are not dynamic.py's, so its figures are not set beside them.
         figures = {} if args.quick else dynamic_figures(args.runs)
         lines = summarise(rows, figures, args, time.perf_counter() - start)
-        (args.out / "summary.md").write_text("\n".join(lines) + "\n")
-        print("\n".join(lines))
+        write_summary(args.out, lines)
     finally:
         release_results_dir(args.out)
 

@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from common import claim_results_dir, mean_std, release_results_dir
+from common import claim_results_dir, mean_std, release_results_dir, write_csv, write_summary
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--runs", type=Path, default=Path("results/dynamic/runs.csv"), help="dynamic.py's runs.csv")
@@ -79,10 +79,7 @@ def main() -> None:
                 }
             )
             print(rows[-1], f"{time.perf_counter() - start:.0f} s", flush=True)
-        with open(args.out / "references.csv", "w", newline="") as file:
-            writer = csv.DictWriter(file, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
+        write_csv(args.out / "references.csv", rows)
         lines = [
             "# The band's best event-only classifier: in sample and cross-fitted",
             "",
@@ -108,8 +105,7 @@ def main() -> None:
                 f"{learner / np.mean(col('in_sample_best')):.2f} | {learner / np.mean(col('cross_fitted_best')):.2f} |"
             )
         lines += ["", f"Wall time {time.perf_counter() - start:.0f} s."]
-        (args.out / "summary.md").write_text("\n".join(lines) + "\n")
-        print("\n".join(lines))
+        write_summary(args.out, lines)
     finally:
         release_results_dir(args.out)
 

@@ -41,14 +41,21 @@ Writes to ``--out``: ``summary.md``, ``episodes.csv`` (one row per episode), ``e
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import MOVING_LEARNER, claim_results_dir, learn_goal_learner, release_results_dir, run_grid
+from common import (
+    MOVING_LEARNER,
+    claim_results_dir,
+    learn_goal_learner,
+    release_results_dir,
+    run_grid,
+    write_csv,
+    write_summary,
+)
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
@@ -253,15 +260,11 @@ def main() -> None:
         per_seed = run_grid(run_seed, [(seed,) for seed in args.seeds], config, args.jobs, None, on_result=report)
         records = [r for seed_records, _ in per_seed for r in seed_records]
         pictures = per_seed[0][1]  # the first seed's
-        with open(args.out / "episodes.csv", "w", newline="") as file:
-            writer = csv.DictWriter(file, fieldnames=list(records[0]))
-            writer.writeheader()
-            writer.writerows(records)
+        write_csv(args.out / "episodes.csv", records)
         save_flights(pictures, args.out / "escape.png", columns=2)
         lines = summarize(records, args, config)
         lines += ["", f"Wall time {time.perf_counter() - start:.0f} s."]
-        (args.out / "summary.md").write_text("\n".join(lines) + "\n")
-        print("\n".join(lines))
+        write_summary(args.out, lines)
     finally:
         release_results_dir(args.out)
 

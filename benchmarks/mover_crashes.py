@@ -21,13 +21,12 @@ from __future__ import annotations
 
 import argparse
 import copy
-import csv
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, learn_goal_learner, release_results_dir
+from common import claim_results_dir, learn_goal_learner, release_results_dir, write_csv, write_summary
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="learner seeds (goal_seeker's tuning set)")
@@ -113,10 +112,7 @@ def main() -> None:
             crashes, successes, episodes = crashes + rows, successes + won, episodes + flown
             print(f"seed {seed}: {len(rows)} crashes, {time.perf_counter() - start:.0f} s", flush=True)
         fields = ["seed", "episode", "step", "cause", "action", "foreseen", "avoidable", "risk_of_action", "risks"]
-        with open(args.out / "crashes.csv", "w", newline="") as file:
-            writer = csv.DictWriter(file, fieldnames=[*fields, "safe_actions", "observation"])
-            writer.writeheader()
-            writer.writerows(crashes)
+        write_csv(args.out / "crashes.csv", crashes, [*fields, "safe_actions", "observation"])
         risks = np.array([row["risk_of_action"] for row in crashes])
         n = len(crashes)
         lines = [
@@ -139,8 +135,7 @@ def main() -> None:
             + ", ".join(f"{a} {sum(r['action'] == a for r in crashes)}" for a in ACTION_NAMES)
             + f". Wall time {time.perf_counter() - start:.0f} s.",
         ]
-        (args.out / "summary.md").write_text("\n".join(lines) + "\n")
-        print("\n".join(lines))
+        write_summary(args.out, lines)
     finally:
         release_results_dir(args.out)
 

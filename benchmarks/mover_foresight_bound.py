@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, release_results_dir, run_grid
+from common import claim_results_dir, release_results_dir, run_grid, write_csv, write_summary
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--beams", type=int, default=3, help="beams of the env (odd, >= 3)")
@@ -347,10 +347,7 @@ def main() -> None:
         cells = [(t, mode) for mode in ("seeker", "shield") for t in args.thresholds] + [(0.5, "oracle_veto")]
         flights = run_grid(fly_with, cells, settings, jobs, None)
         for name, rows in (("flights.csv", flights), ("classifier.csv", scores)):
-            with open(args.out / name, "w", newline="") as file:
-                writer = csv.DictWriter(file, fieldnames=list(rows[0]))
-                writer.writeheader()
-                writer.writerows(rows)
+            write_csv(args.out / name, rows)
         with SummaryWriter(str(args.out / "tensorboard")) as writer:
             for r in flights:
                 for key in ("success_rate", "crashes_per_episode"):
@@ -361,8 +358,7 @@ def main() -> None:
                     writer.add_scalar(f"eval/reference_{kind}/{key}", r[key], int(r["threshold"] * 1000))
         target = None if args.quick else ppo_shielded_crashes(args.ppo_runs)
         lines = summarise(flights, scores, target, args, time.perf_counter() - start)
-        (args.out / "summary.md").write_text("\n".join(lines) + "\n")
-        print("\n".join(lines))
+        write_summary(args.out, lines)
     finally:
         release_results_dir(args.out)
 

@@ -179,17 +179,20 @@ def main() -> None:
         args.settings = list(dict.fromkeys(r["settings"] for r in rows))
         args.seeds = list(dict.fromkeys(r["seed"] for r in rows))
     else:
-        from common import claim_results_dir, release_results_dir
+        from common import claim_results_dir, release_results_dir, write_csv
 
         claim_results_dir(args.out, args.overwrite, earlier=("per_event.csv", "table4.md", "tensorboard"))
-        try:
+        try:  # the claim lasts until the tables are written, so that no run started meanwhile writes them too
             rows = [row for settings in args.settings for seed in args.seeds for row in trial(settings, seed, args)]
+            write_csv(args.out / "per_event.csv", rows)
+            report(rows, args)
         finally:
             release_results_dir(args.out)
-        with open(args.out / "per_event.csv", "w", newline="") as file:
-            writer = csv.DictWriter(file, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
+        return
+    report(rows, args)
+
+
+def report(rows: list[dict], args: argparse.Namespace) -> None:
     text = table(rows, args)
     (args.out / "table4.md").write_text(text)
     figures(rows, args)

@@ -35,7 +35,6 @@ Writes to ``--out``: ``summary.md`` (mean +- std over seeds), ``runs.csv`` (one 
 from __future__ import annotations
 
 import argparse
-import csv
 import multiprocessing
 import os
 import time
@@ -44,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import MOVING_LEARNER, claim_results_dir, mean_std, release_results_dir
+from common import MOVING_LEARNER, claim_results_dir, mean_std, release_results_dir, write_csv, write_summary
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
@@ -243,10 +242,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
 
 def write_results(records: list[dict[str, Any]], args: argparse.Namespace, config: dict[str, Any]) -> None:
     out = args.out
-    with open(out / "runs.csv", "w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(records[0]))
-        writer.writeheader()
-        writer.writerows(records)
+    write_csv(out / "runs.csv", records)
     methods = list(dict.fromkeys(r["method"] for r in records))
     lines = [
         f"# Goal reaching: PPO alone vs PPO behind the adverse-event shield vs GoalSeeker and BugSeeker "
@@ -292,8 +288,7 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
                 f"{mean_of(seeker, 'crashes_per_episode') / max(bar, 1e-9):.2f}x shielded PPO's {bar:.3f} "
                 "(target <= 0.2x)."
             )
-    (out / "summary.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_summary(out, lines)
 
 
 def main() -> None:

@@ -34,7 +34,6 @@ overwrite an earlier run without ``--overwrite``. One process, one torch thread.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import time
 from dataclasses import dataclass
@@ -42,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
+from common import claim_results_dir, release_results_dir, write_csv
 
 import envs
 from sb3_adverse import THESIS_HYPERPARAMS, AdverseEventLearner, EventClassifierEvalCallback
@@ -209,8 +209,15 @@ def summary(rows: list[dict[str, Any]], args: argparse.Namespace, command: str) 
 
 def main() -> None:
     args = parser.parse_args()
-    if (args.out / "summary.md").exists() and not args.overwrite:
-        raise SystemExit(f"--out: {args.out} holds an earlier run; pass --overwrite to replace it")
+    # Claimed before the runs, so that a run started at the same time cannot write the same folder.
+    claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "summary.csv", "per_event.csv", "runs.json"))
+    try:
+        run_protocols(args)
+    finally:
+        release_results_dir(args.out)
+
+
+def run_protocols(args: argparse.Namespace) -> None:
     th.set_num_threads(1)
     if args.quick:
         args.seeds, args.events = args.seeds[:1], 6
@@ -237,18 +244,11 @@ def main() -> None:
                 f"[{time.perf_counter() - start:.0f} s]",
                 flush=True,
             )
-    args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "runs.json").write_text(json.dumps({"command": command, "runs": results}, indent=1))
-    with open(args.out / "per_event.csv", "w", newline="") as file:
-        audits = [{"protocol": r["protocol"], "seed": r["seed"], **row} for r in results for row in r["history"]]
-        writer = csv.DictWriter(file, fieldnames=list(audits[0]))
-        writer.writeheader()
-        writer.writerows(audits)
-    with open(args.out / "summary.csv", "w", newline="") as file:
-        fields = list(dict.fromkeys(key for row in rows for key in row))
-        writer = csv.DictWriter(file, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(rows)
+    audits = [{"protocol": r["protocol"], "seed": r["seed"], **row} for r in results for row in r["history"]]
+    write_csv(args.out / "per_event.csv", audits)
+    fields = list(dict.fromkeys(key for row in rows for key in row))
+    write_csv(args.out / "summary.csv", rows, fields)
     text = summary(rows, args, command)
     (args.out / "summary.md").write_text(text)
     print("\n" + text + f"\nwrote {args.out}")

@@ -128,6 +128,14 @@ def escape_actions(
     return order[np.arange(len(risks)), np.argmin(score, axis=1)]
 
 
+def deterministic_actions(risks: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+    """A deterministic policy's actions for rows of collision probabilities ``risks`` ``(n, n_actions)``:
+    forward while its probability is below ``threshold``, else :func:`escape_actions` with the right rotation
+    drawn and ``steady=True``, so that a UAV facing a wall sweeps every heading one way."""
+    escape = escape_actions(risks, np.zeros(len(risks), dtype=bool), threshold, steady=True)
+    return np.where(risks[:, FORWARD] < threshold, FORWARD, escape)
+
+
 class LstmCollisionPolicy(BasePolicy):
     """
     The collision classifier of Han (2018), section 5.4: a many-to-one LSTM over an event
@@ -433,16 +441,12 @@ class LstmCollisionPolicy(BasePolicy):
         ``threshold``, else the action of lowest risk (:func:`escape_actions`: a rotation in the thesis's
         world). Unless deterministic, as the thesis flies: a random rotation wins ties, and a safe event gets a
         random movement drawn with ``random_action_probs``."""
+        if deterministic:
+            return th.as_tensor(deterministic_actions(risks.cpu().numpy(), self.threshold), device=risks.device)
         danger = risks[:, FORWARD] >= self.threshold
-        if deterministic:
-            left = th.zeros_like(danger)
-        else:
-            left = th.randint(LEFT, RIGHT + 1, danger.shape, device=danger.device) == LEFT
-        # A deterministic policy turns one way, so that it sweeps every heading; a random one draws the way.
-        escape = escape_actions(risks.cpu().numpy(), left.cpu().numpy(), self.threshold, steady=deterministic)
+        left = th.randint(LEFT, RIGHT + 1, danger.shape, device=danger.device) == LEFT
+        escape = escape_actions(risks.cpu().numpy(), left.cpu().numpy(), self.threshold, steady=False)
         escape = th.as_tensor(escape, device=danger.device)
-        if deterministic:
-            return th.where(danger, escape, th.full_like(escape, FORWARD))
         probs = th.tensor(self.random_action_probs, device=danger.device)
         choice = th.multinomial(probs, danger.numel(), replacement=True).reshape(danger.shape)
         movement = th.tensor((FORWARD, LEFT, RIGHT), device=danger.device)[choice]
