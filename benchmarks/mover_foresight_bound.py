@@ -2,6 +2,8 @@
 
     python benchmarks/mover_foresight_bound.py [--beams 3] [--states 600000] [--episodes 600] [--jobs 2]
     python benchmarks/mover_foresight_bound.py --quick --out /tmp/foresight     # smoke run, seconds
+    python benchmarks/mover_foresight_bound.py --reference results/mover_foresight_bound/reference.pt \
+        --thresholds 0.5 --lookahead 1 2 3 --out results/mover_foresight_lookahead  # refly a fitted reference
 
 Issue 11 asks BugSeeker among 4 movers for >= 95 % of random-map goals and at most 1/5 of the crashes per episode
 of PPO behind the shield. Its per-beam learner crashes about as often as PPO does (goal_seeker.py), and foresees
@@ -25,9 +27,13 @@ and a one-step decision allow, with two evaluation tools that read the truth; no
 - *The one-step ceiling*: BugSeeker with the reference at threshold 0.5, each action that would collide replaced
   by a safe one where one exists (``envs.action_outcomes``, before every step). Its crashes are those no
   decision of one step could avoid: every action collides.
+- *Looking further* (``--lookahead 2 3 ...``): the same, with each action kept only where some choice of the next
+  actions survives that many steps (:func:`survives`, on copies of the env, movers and all), else replaced by the
+  first that does. Its crashes tell whether decisions that look further ahead could meet the target at all.
 
 The target's figure, PPO behind the shield's crashes per episode, is read from shielded_navigation.py's
-``--ppo-runs`` (its run among the same movers).
+``--ppo-runs`` (its run among the same movers). ``--reference`` flies the networks of an earlier run's
+``reference.pt`` instead of fitting them (the fitting sample is not drawn; the held-out one still scores them).
 
 Writes to ``--out``: ``summary.md``, ``flights.csv`` (one row per threshold and shield), ``classifier.csv`` (one
 row per action kind and threshold), ``reference.pt`` (the two networks' weights) and TensorBoard scalars
@@ -54,6 +60,10 @@ parser.add_argument("--test-states", type=int, default=100_000, help="held-out s
 parser.add_argument("--map-seed", type=int, default=20_000, help="first map seed of the fitting sample")
 parser.add_argument("--epochs", type=int, default=6, help="passes over the fitting sample")
 parser.add_argument("--thresholds", type=float, nargs="+", default=[0.5, 0.2, 0.1, 0.05, 0.02])
+parser.add_argument(
+    "--lookahead", type=int, nargs="+", default=[1, 2], help="steps the oracle veto looks ahead (one flight each)"
+)
+parser.add_argument("--reference", type=Path, help="an earlier run's reference.pt to fly instead of fitting one")
 parser.add_argument("--episodes", type=int, default=600, help="random-map goal episodes per flight")
 parser.add_argument("--episode-seed", type=int, default=200_000, help="first episode seed (goal_seeker's report)")
 parser.add_argument("--max-steps", type=int, default=300, help="steps per episode")
@@ -131,27 +141,51 @@ def auc(scores: np.ndarray, positive: np.ndarray) -> float:
     return float((ranks[positive].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
 
 
-class OracleVeto:
-    """Evaluation only: ``agent``'s action, replaced by the first safe action (forward, left, right, faster,
-    slower) where ``envs.action_outcomes`` says it collides and some action does not. ``env`` is the env being
-    flown (the oracle steps copies of it). ``vetoes`` counts the replacements, ``unavoidable`` the steps where
-    every action collides."""
+def survives(env: Any, action: int, depth: int) -> bool:
+    """Evaluation only: whether taking ``action`` in ``env`` now (a copy of it) collides in none of the next
+    ``depth`` steps for some choice of the later actions: it does not collide, and the episode ends, or ``depth``
+    is 1, or some action survives ``depth - 1`` from the state it leads to. Depth 1 is ``envs.action_outcomes``'s
+    verdict; the movers' moves are part of the env, so a deeper look sees where they will be."""
+    import copy
 
-    def __init__(self, agent: Any, env: Any) -> None:
-        self.agent, self.env = agent, env
-        self.vetoes = self.unavoidable = 0
+    after = copy.deepcopy(env.unwrapped)
+    _, _, terminated, truncated, info = after.step(action)
+    if info["collision"]:
+        return False
+    if depth == 1 or terminated or truncated:
+        return True
+    return any(survives(after, a, depth - 1) for a in range(after.config.n_actions))
+
+
+class OracleVeto:
+    """Evaluation only: ``agent``'s action, kept where it survives ``depth`` steps (:func:`survives`: depth 1, it
+    does not collide now), else replaced by the first action (forward, left, right, faster, slower) that does;
+    where none does, by the first that survives the most steps. ``env`` is the env being flown (the oracle steps
+    copies of it). ``vetoes`` counts the replacements, ``unavoidable`` the steps where every action collides now,
+    ``cornered`` those where some action survives this step but none ``depth`` steps."""
+
+    def __init__(self, agent: Any, env: Any, depth: int = 1) -> None:
+        if depth < 1:
+            raise ValueError(f"depth must be >= 1, got {depth}")
+        self.agent, self.env, self.depth = agent, env, depth
+        self.vetoes = self.unavoidable = self.cornered = 0
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        from envs import action_outcomes
-
         actions, state = self.agent.predict(observation, state, episode_start, deterministic)
-        action = int(np.asarray(actions).reshape(-1)[0])
-        collides = action_outcomes(self.env)
-        if collides.all():
-            self.unavoidable += 1
-        elif collides[action]:
-            self.vetoes += 1
-            action = int(np.flatnonzero(~collides)[0])
+        asked = action = int(np.asarray(actions).reshape(-1)[0])
+        n_actions = self.env.unwrapped.config.n_actions
+        for depth in range(self.depth, 0, -1):
+            if survives(self.env, asked, depth):
+                break
+            safe = [a for a in range(n_actions) if a != asked and survives(self.env, a, depth)]
+            if safe:
+                action = safe[0]
+                break
+        else:
+            depth = 0
+        self.vetoes += action != asked
+        self.unavoidable += depth == 0
+        self.cornered += 0 < depth < self.depth
         return (np.array([action]) if np.ndim(actions) else action), state
 
 
@@ -187,9 +221,9 @@ def sample(kind: str, part: int, settings: dict[str, Any]) -> dict[str, Any]:
     return {"kind": kind, "part": part, "events": events, "outcomes": outcomes}
 
 
-def fly_with(threshold: float, mode: str, settings: dict[str, Any]) -> dict[str, Any]:
+def fly_with(threshold: float, mode: str, lookahead: int, settings: dict[str, Any]) -> dict[str, Any]:
     """BugSeeker with the reference at ``threshold``: ``mode`` ``"seeker"``, ``"shield"`` (``shield=True``) or
-    ``"oracle_veto"`` (:class:`OracleVeto` around the seeker)."""
+    ``"oracle_veto"`` (:class:`OracleVeto` of depth ``lookahead`` around the seeker)."""
     import torch as th
     from goal_seeker import fly_set
 
@@ -208,12 +242,13 @@ def fly_with(threshold: float, mode: str, settings: dict[str, Any]) -> dict[str,
     agent = BugSeeker(shapes, shield=mode == "shield")
     agent.model = reference_model(shapes, nets, threshold)
     env = envs.UavGridEnv(goal="random", randomize_map=True, max_episode_steps=settings["max_steps"], **world(settings))
-    flown = OracleVeto(agent, env) if mode == "oracle_veto" else agent
+    flown = OracleVeto(agent, env, lookahead) if mode == "oracle_veto" else agent
     rows = fly_set(flown, env, settings["episodes"], settings["episode_seed"], None)
     n = len(rows)
     return {
         "mode": mode,
         "threshold": threshold,
+        "lookahead": lookahead,
         "episodes": n,
         "success_rate": sum(r["success"] for r in rows) / n,
         "crashes": sum(r["crashes"] for r in rows),
@@ -224,6 +259,7 @@ def fly_with(threshold: float, mode: str, settings: dict[str, Any]) -> dict[str,
         "mean_steps": float(np.mean([r["steps"] for r in rows])),
         "vetoes": getattr(flown, "vetoes", 0),
         "unavoidable_steps": getattr(flown, "unavoidable", 0),
+        "cornered_steps": getattr(flown, "cornered", 0),
         "wall_s": time.perf_counter() - start,
     }
 
@@ -253,6 +289,26 @@ def score(nets: dict[str, Any], events: np.ndarray, outcomes: np.ndarray, thresh
     return rows
 
 
+def read_reference(path: Path, beams: int) -> dict[str, Any]:
+    """The two networks of an earlier run's ``reference.pt``; ``SystemExit`` naming ``--reference`` when the file
+    is missing or holds networks of another event size (another ``--beams``)."""
+    import torch as th
+
+    if not path.is_file():
+        raise SystemExit(f"--reference: {path} does not exist")
+    nets = {"full": network(3 * beams + 1, 5), "beam": network(4, 1)}
+    try:
+        states = th.load(path)
+        for key, net in nets.items():
+            net.load_state_dict(states[key])
+    except Exception as error:  # a corrupt file, another format, or another --beams
+        raise SystemExit(
+            f"--reference: {path} is not a reference.pt of this script with --beams {beams} "
+            f"({str(error).splitlines()[0][:200]})"
+        ) from None
+    return nets
+
+
 def ppo_shielded_crashes(path: Path) -> float | None:
     """PPO behind the shield's mean crashes per held-out episode in shielded_navigation.py's ``runs.csv``."""
     if not path.is_file():
@@ -262,16 +318,29 @@ def ppo_shielded_crashes(path: Path) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+def name(flight: dict[str, Any]) -> str:
+    if flight["mode"] == "oracle_veto":
+        return f"reference + oracle veto of {flight['lookahead']} step{'s' * (flight['lookahead'] > 1)}"
+    return {"seeker": "reference", "shield": "reference, shield=True"}[flight["mode"]]
+
+
 def summarise(flights: list[dict], scores: list[dict], target: float | None, args, wall: float) -> list[str]:
     lines = [
         f"# What foresight of movers the {args.beams}-beam event allows BugSeeker ({args.movers} movers)",
         "",
-        f"Evaluation tools that read the truth. The reference: a classifier of the learner's event fitted on "
-        f"{args.states:,} oracle-labelled states (forward-biased flight, maps of seeds {args.map_seed}+, every "
-        f"action labelled), scored on {args.test_states:,} held-out states (maps of seeds {TEST_MAP_SEED}+). "
+        "Evaluation tools that read the truth. The reference: a classifier of the learner's event fitted on "
+        + (
+            f"{args.states:,} oracle-labelled states (forward-biased flight, maps of seeds {args.map_seed}+, every "
+            "action labelled)"
+            if args.reference is None
+            else f"an earlier run's sample ({args.reference})"
+        )
+        + f", scored on {args.test_states:,} held-out states (maps of seeds {TEST_MAP_SEED}+). "
         f"Flights: BugSeeker with the reference as its collision model on {args.episodes} random-map goal episodes "
-        f"(seeds {args.episode_seed}+, at most {args.max_steps} steps); the one-step ceiling replaces each action "
-        "that would collide by a safe one where one exists.",
+        f"(seeds {args.episode_seed}+, at most {args.max_steps} steps); the oracle veto of k steps keeps an action "
+        "only where some choice of the next ones survives k steps (k = 1: it does not collide now), else takes the "
+        "first that does (the one-step ceiling: k = 1). Cornered: steps where an action survives this step but none "
+        "survives k.",
         "",
         "| actions | threshold | collisions / states | AUC | foreseen | safe states called collisions |",
         "|---|---|---|---|---|---|",
@@ -283,14 +352,16 @@ def summarise(flights: list[dict], scores: list[dict], target: float | None, arg
         )
     lines += [
         "",
-        "| BugSeeker | threshold | success | crashes per episode | by movers (unseen) | time-outs | mean steps |",
-        "|---|---|---|---|---|---|---|",
+        "| BugSeeker | threshold | success | crashes per episode | by movers (unseen) | time-outs | mean steps | "
+        "steps where every action collides | cornered |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    names = {"seeker": "reference", "shield": "reference, shield=True", "oracle_veto": "reference + oracle veto"}
     for r in flights:
+        veto = r["mode"] == "oracle_veto"
         lines.append(
-            f"| {names[r['mode']]} | {r['threshold']} | {r['success_rate']:.3f} | {r['crashes_per_episode']:.4f} | "
-            f"{r['mover_crashes']} ({r['unseen_mover_crashes']}) | {r['truncated']} | {r['mean_steps']:.1f} |"
+            f"| {name(r)} | {r['threshold']} | {r['success_rate']:.3f} | {r['crashes_per_episode']:.4f} | "
+            f"{r['mover_crashes']} ({r['unseen_mover_crashes']}) | {r['truncated']} | {r['mean_steps']:.1f} | "
+            + (f"{r['unavoidable_steps']} | {r['cornered_steps']} |" if veto else "- | - |")
         )
     lines.append("")
     if target is not None:
@@ -299,13 +370,12 @@ def summarise(flights: list[dict], scores: list[dict], target: float | None, arg
         text = (
             f"Target: crashes per episode <= 1/5 of PPO behind the shield's {target:.4f} ({args.ppo_runs}), so "
             f"<= {target / 5:.4f}, and success >= 0.95. The reference's fewest: {best['crashes_per_episode']:.4f} "
-            f"({names[best['mode']]}, threshold {best['threshold']}, success {best['success_rate']:.3f})"
+            f"({name(best)}, threshold {best['threshold']}, success {best['success_rate']:.3f})"
         )
-        if ceiling:
+        for r in ceiling:
             text += (
-                f"; the one-step ceiling: {ceiling[0]['crashes_per_episode']:.4f} (success "
-                f"{ceiling[0]['success_rate']:.3f}, {ceiling[0]['unavoidable_steps']} steps where every action "
-                "collides)"
+                f"; the oracle veto of {r['lookahead']} step{'s' * (r['lookahead'] > 1)}: "
+                f"{r['crashes_per_episode']:.4f} (success {r['success_rate']:.3f})"
             )
         lines += [text + ".", ""]
     return [*lines, f"Wall time {wall:.0f} s."]
@@ -315,8 +385,12 @@ def main() -> None:
     args = parser.parse_args()
     if args.beams < 3 or args.beams % 2 == 0:
         raise SystemExit(f"--beams must be odd and >= 3 (BugSeeker judges the diagonals), got {args.beams}")
+    if min(args.lookahead) < 1:
+        raise SystemExit(f"--lookahead: steps must be >= 1, got {args.lookahead}")
     if args.quick:
         args.states, args.test_states, args.epochs, args.episodes, args.thresholds = 2_000, 1_000, 1, 4, [0.5]
+    # Read before the claim: with --overwrite the claim removes this folder's own reference.pt.
+    fitted = read_reference(args.reference, args.beams) if args.reference is not None else None
     claim_results_dir(args.out, args.overwrite, EARLIER)
     start = time.perf_counter()
     try:
@@ -334,17 +408,25 @@ def main() -> None:
             max_steps=args.max_steps,
             reference=str(args.out / "reference.pt"),
         )
-        parts = run_grid(sample, [(kind, j) for kind in ("fit", "test") for j in range(jobs)], settings, jobs, None)
+        kinds = ("fit", "test") if fitted is None else ("test",)
+        parts = run_grid(sample, [(kind, j) for kind in kinds for j in range(jobs)], settings, jobs, None)
         data = {
             kind: [np.concatenate([p[key] for p in parts if p["kind"] == kind]) for key in ("events", "outcomes")]
-            for kind in ("fit", "test")
+            for kind in kinds
         }
         th.set_num_threads(jobs)
-        events, outcomes = data["fit"]
-        nets = {"full": fit(events, outcomes, args.epochs), "beam": fit(events[:, :4], outcomes[:, :1], args.epochs)}
+        if fitted is None:
+            events, outcomes = data["fit"]
+            nets = {
+                "full": fit(events, outcomes, args.epochs),
+                "beam": fit(events[:, :4], outcomes[:, :1], args.epochs),
+            }
+        else:
+            nets = fitted
         th.save({name: net.state_dict() for name, net in nets.items()}, args.out / "reference.pt")
         scores = score(nets, *data["test"], args.thresholds)
-        cells = [(t, mode) for mode in ("seeker", "shield") for t in args.thresholds] + [(0.5, "oracle_veto")]
+        cells = [(t, mode, 0) for mode in ("seeker", "shield") for t in args.thresholds]
+        cells += [(0.5, "oracle_veto", depth) for depth in args.lookahead]
         flights = run_grid(fly_with, cells, settings, jobs, None)
         for name, rows in (("flights.csv", flights), ("classifier.csv", scores)):
             write_csv(args.out / name, rows)

@@ -1,5 +1,6 @@
 """mover_foresight_bound.py's evaluation tools (the oracle veto, the AUC, the reference's input) and its smoke run."""
 
+import copy
 import csv
 import itertools
 import subprocess
@@ -12,7 +13,7 @@ import pytest
 SCRIPT = Path(__file__).parent.parent / "benchmarks" / "mover_foresight_bound.py"
 sys.path.insert(0, str(SCRIPT.parent))
 
-from mover_foresight_bound import OracleVeto, auc, encode  # noqa: E402
+from mover_foresight_bound import OracleVeto, auc, encode, read_reference, survives  # noqa: E402
 
 import envs  # noqa: E402
 from envs import FORWARD, LEFT, RIGHT, SLOWER  # noqa: E402
@@ -61,6 +62,43 @@ def test_the_oracle_veto_counts_the_steps_where_every_action_collides():
     assert veto.predict(np.zeros((1, 4)))[0].tolist() == [FORWARD] and (veto.vetoes, veto.unavoidable) == (0, 1)
 
 
+def test_a_deeper_veto_turns_away_before_the_uav_is_cornered():
+    # The same state two steps earlier (step 5 of waiting): every action survives this step and the next, but
+    # after a speed change (a wait) no action survives the step after, so only a rotation survives three steps.
+    env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, start=(0, 12), movers=8, speed_control=True)
+    env.reset(seed=5)
+    for _ in range(5):
+        env.step(SLOWER)
+    before = copy.deepcopy(env)
+    assert [survives(env, a, 1) for a in range(5)] == [False, True, True, True, True]
+    assert [survives(env, a, 2) for a in range(5)] == [False, True, True, True, True]
+    assert [survives(env, a, 3) for a in range(5)] == [False, True, True, False, False]
+    deep = OracleVeto(Always(SLOWER), env, depth=3)
+    assert deep.predict(np.zeros((1, 4)))[0].tolist() == [LEFT] and (deep.vetoes, deep.cornered) == (1, 0)
+    shallow = OracleVeto(Always(SLOWER), env, depth=2)
+    assert shallow.predict(np.zeros((1, 4)))[0].tolist() == [SLOWER] and shallow.vetoes == 0
+    # Asking moved nothing: the env steps on as its copy taken before does.
+    assert all(np.array_equal(a, b) for a, b in zip(env.step(SLOWER)[:2], before.step(SLOWER)[:2]))
+    # One wait later the UAV is cornered: no action survives two steps, so the veto keeps what survives one.
+    cornered = OracleVeto(Always(SLOWER), env, depth=2)
+    assert cornered.predict(np.zeros((1, 4)))[0].tolist() == [SLOWER]
+    assert (cornered.vetoes, cornered.cornered, cornered.unavoidable) == (0, 1, 0)
+    with pytest.raises(ValueError, match="depth must be >= 1"):
+        OracleVeto(Always(SLOWER), env, depth=0)
+
+
+def test_a_reference_of_another_beam_count_is_refused_by_name(tmp_path):
+    import torch as th
+    from mover_foresight_bound import network
+
+    th.save({"full": network(10, 5).state_dict(), "beam": network(4, 1).state_dict()}, tmp_path / "reference.pt")
+    assert read_reference(tmp_path / "reference.pt", 3)["full"][0].in_features == 5 * 10
+    with pytest.raises(SystemExit, match="--reference: .* with --beams 5"):
+        read_reference(tmp_path / "reference.pt", 5)
+    with pytest.raises(SystemExit, match="--reference: .* does not exist"):
+        read_reference(tmp_path / "nope.pt", 3)
+
+
 def test_auc_is_the_share_of_positive_negative_pairs_ranked_right_ties_half():
     rng = np.random.default_rng(0)
     scores = rng.integers(0, 5, size=40).astype(float)  # many ties
@@ -86,7 +124,12 @@ def test_quick_run_writes_its_tables(tmp_path):
     subprocess.run(command, check=True)
     with open(tmp_path / "flights.csv") as file:
         flights = list(csv.DictReader(file))
-    assert [r["mode"] for r in flights] == ["seeker", "shield", "oracle_veto"]
+    assert [(r["mode"], r["lookahead"]) for r in flights] == [
+        ("seeker", "0"),
+        ("shield", "0"),
+        ("oracle_veto", "1"),
+        ("oracle_veto", "2"),
+    ]
     assert all(int(r["episodes"]) == 4 and 0 <= float(r["success_rate"]) <= 1 for r in flights)
     with open(tmp_path / "classifier.csv") as file:
         assert len(list(csv.DictReader(file))) == 2  # two kinds of action, one threshold
@@ -95,3 +138,9 @@ def test_quick_run_writes_its_tables(tmp_path):
     assert not (tmp_path / ".run-in-progress").exists()
     again = subprocess.run(command, capture_output=True, text=True)
     assert again.returncode != 0 and "holds an earlier run" in again.stderr
+    # An earlier run's reference flies again without a fitting sample; its own folder's file survives --overwrite.
+    refly = [*command, "--reference", str(tmp_path / "reference.pt"), "--lookahead", "3", "--overwrite"]
+    subprocess.run(refly, check=True)
+    with open(tmp_path / "flights.csv") as file:
+        assert [r["lookahead"] for r in csv.DictReader(file)] == ["0", "0", "3"]
+    assert "an earlier run's sample" in (tmp_path / "summary.md").read_text()

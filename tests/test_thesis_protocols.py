@@ -29,4 +29,14 @@ def test_quick_run(tmp_path):
         assert len(list(csv.DictReader(file))) == 6
     assert "Table IV" in (tmp_path / "summary.md").read_text()
     again = subprocess.run(command, capture_output=True, text=True)
-    assert again.returncode != 0 and "holds an earlier run; pass --overwrite" in again.stderr
+    assert again.returncode != 0 and "holds an earlier run (summary.md" in again.stderr
+    # A folder another run is writing is refused before any learning, even when it holds no summary yet.
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    sys.path.insert(0, str(SCRIPT.parent))
+    from common import CLAIM
+
+    (busy / CLAIM).write_text("pid 1\n")
+    taken = subprocess.run([*command[:-1], str(busy)], capture_output=True, text=True)
+    assert taken.returncode != 0 and "is being written by another run" in taken.stderr
+    assert sorted(p.name for p in busy.iterdir()) == [CLAIM]
