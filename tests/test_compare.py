@@ -59,6 +59,22 @@ def test_a_results_folder_is_claimed_exclusively(tmp_path):
     assert not (out / "summary.md").exists()
 
 
+def test_the_tables_are_written_with_their_header_and_the_summary_is_printed(tmp_path, capsys):
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        from common import write_csv, write_summary
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    write_csv(tmp_path / "a.csv", [{"seed": 1, "x": 0.5}, {"seed": 2, "x": 1.5}])
+    with open(tmp_path / "a.csv") as file:
+        assert list(csv.DictReader(file)) == [{"seed": "1", "x": "0.5"}, {"seed": "2", "x": "1.5"}]
+    write_csv(tmp_path / "none.csv", [], ["seed", "cause"])  # no crashes: the header alone
+    assert (tmp_path / "none.csv").read_text().splitlines() == ["seed,cause"]
+    write_summary(tmp_path, ["# Title", "", "| a |"])
+    assert (tmp_path / "summary.md").read_text() == "# Title\n\n| a |\n"
+    assert capsys.readouterr().out == "# Title\n\n| a |\n"
+
+
 @pytest.mark.slow
 def test_the_grid_runs_as_ray_tasks(tmp_path):
     ray = pytest.importorskip("ray")
