@@ -17,14 +17,16 @@ from typing import Any
 import numpy as np
 
 #: The SB3 and sb3-contrib baselines' settings besides ``seed`` (the libraries' defaults where a key is absent),
-#: the same in every benchmark. ``--quick`` shrinks the on-policy rollouts to 128 steps and the off-policy
-#: warm-up to 200 steps.
+#: the same in every benchmark. ``--quick`` shrinks the on-policy rollouts to 128 steps of one epoch, the
+#: off-policy warm-up to 200 steps and the learner's retraining to :data:`QUICK_TRAIN_EPOCHS` epochs: a smoke
+#: run checks that every method runs and is recorded, not what it learns.
 _OFF_POLICY = {
     "learning_starts": 1000,
     "buffer_size": 50_000,
     "target_update_interval": 500,
     "exploration_fraction": 0.2,
 }
+QUICK_TRAIN_EPOCHS = 20
 BASELINE_HYPERPARAMS: dict[str, dict[str, Any]] = {
     "dqn": _OFF_POLICY,
     "qrdqn": _OFF_POLICY,
@@ -61,12 +63,14 @@ def make_model(method: str, env, seed: int, hyperparams: dict[str, Any], quick: 
     from sb3_adverse import THESIS_HYPERPARAMS, AdverseEventLearner
 
     kwargs = dict(hyperparams)
-    if quick and "n_steps" in kwargs:
-        kwargs["n_steps"] = 128
-    if quick and "learning_starts" in kwargs:
-        kwargs["learning_starts"] = 200
     if kwargs.pop("preset", None) == "THESIS_HYPERPARAMS":
         kwargs.update(THESIS_HYPERPARAMS)
+    if quick and "n_steps" in kwargs:
+        kwargs.update(n_steps=128, n_epochs=1)
+    if quick and "learning_starts" in kwargs:
+        kwargs["learning_starts"] = 200
+    if quick and method.startswith("adverse"):
+        kwargs["train_epochs"] = min(kwargs.get("train_epochs", 200), QUICK_TRAIN_EPOCHS)
     classes = {
         "dqn": (DQN, "MlpPolicy"),
         "qrdqn": (QRDQN, "MlpPolicy"),

@@ -75,6 +75,24 @@ def test_the_tables_are_written_with_their_header_and_the_summary_is_printed(tmp
     assert capsys.readouterr().out == "# Title\n\n| a |\n"
 
 
+def test_a_quick_run_shrinks_every_method_and_a_full_one_keeps_its_settings():
+    import envs
+
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        from common import BASELINE_HYPERPARAMS, QUICK_TRAIN_EPOCHS, make_model
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True)
+    quick = make_model("recurrent_ppo", env, 0, BASELINE_HYPERPARAMS["recurrent_ppo"], quick=True)
+    full = make_model("recurrent_ppo", env, 0, BASELINE_HYPERPARAMS["recurrent_ppo"], quick=False)
+    assert (quick.n_steps, quick.n_epochs) == (128, 1) and (full.n_steps, full.n_epochs) == (1024, 10)
+    assert make_model("dqn", env, 0, BASELINE_HYPERPARAMS["dqn"], quick=True).learning_starts == 200
+    thesis = make_model("adverse_thesis", env, 0, {"preset": "THESIS_HYPERPARAMS"}, quick=True)
+    assert thesis.train_epochs == QUICK_TRAIN_EPOCHS
+    assert make_model("adverse", env, 0, {}, quick=False).train_epochs == 200
+
+
 @pytest.mark.slow
 def test_the_grid_runs_as_ray_tasks(tmp_path):
     ray = pytest.importorskip("ray")
