@@ -141,20 +141,31 @@ def auc(scores: np.ndarray, positive: np.ndarray) -> float:
     return float((ranks[positive].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
 
 
-def survives(env: Any, action: int, depth: int) -> bool:
-    """Evaluation only: whether taking ``action`` in ``env`` now (a copy of it) collides in none of the next
-    ``depth`` steps for some choice of the later actions: it does not collide, and the episode ends, or ``depth``
-    is 1, or some action survives ``depth - 1`` from the state it leads to. Depth 1 is ``envs.action_outcomes``'s
-    verdict; the movers' moves are part of the env, so a deeper look sees where they will be."""
+def steps_survived(env: Any, action: int, depth: int) -> int:
+    """Evaluation only: how many of the next ``depth`` steps taking ``action`` in ``env`` now (a copy of it) can
+    go without a collision, for the best choice of the later actions: 0 if it collides now, ``depth`` if the
+    episode ends first. Depth 1 is ``envs.action_outcomes``'s verdict; the movers' moves are part of the env, so a
+    deeper look sees where they will be."""
     import copy
 
     after = copy.deepcopy(env.unwrapped)
     _, _, terminated, truncated, info = after.step(action)
     if info["collision"]:
-        return False
+        return 0
     if depth == 1 or terminated or truncated:
-        return True
-    return any(survives(after, a, depth - 1) for a in range(after.config.n_actions))
+        return depth
+    best = 0
+    for later in range(after.config.n_actions):
+        best = max(best, steps_survived(after, later, depth - 1))
+        if best == depth - 1:  # no continuation can do better
+            break
+    return 1 + best
+
+
+def survives(env: Any, action: int, depth: int) -> bool:
+    """Whether taking ``action`` now collides in none of the next ``depth`` steps for some choice of the later
+    actions (:func:`steps_survived`)."""
+    return steps_survived(env, action, depth) == depth
 
 
 class OracleVeto:
@@ -173,19 +184,17 @@ class OracleVeto:
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         actions, state = self.agent.predict(observation, state, episode_start, deterministic)
         asked = action = int(np.asarray(actions).reshape(-1)[0])
-        n_actions = self.env.unwrapped.config.n_actions
-        for depth in range(self.depth, 0, -1):
-            if survives(self.env, asked, depth):
-                break
-            safe = [a for a in range(n_actions) if a != asked and survives(self.env, a, depth)]
-            if safe:
-                action = safe[0]
-                break
-        else:
-            depth = 0
+        survived = {asked: steps_survived(self.env, asked, self.depth)}
+        if survived[asked] < self.depth:  # only then do the other actions matter
+            for other in range(self.env.unwrapped.config.n_actions):
+                survived.setdefault(other, steps_survived(self.env, other, self.depth))
+            best = max(survived.values())
+            if survived[asked] < best:
+                action = min(a for a, steps in survived.items() if steps == best)
+        reached = survived[action]
         self.vetoes += action != asked
-        self.unavoidable += depth == 0
-        self.cornered += 0 < depth < self.depth
+        self.unavoidable += reached == 0
+        self.cornered += 0 < reached < self.depth
         return (np.array([action]) if np.ndim(actions) else action), state
 
 
@@ -232,10 +241,7 @@ def fly_with(threshold: float, mode: str, lookahead: int, settings: dict[str, An
 
     th.set_num_threads(1)
     start = time.perf_counter()
-    size = 3 * settings["beams"] + 1
-    nets = {"full": network(size, 5), "beam": network(4, 1)}
-    for name, state in th.load(settings["reference"]).items():
-        nets[name].load_state_dict(state)
+    nets = read_reference(Path(settings["reference"]), settings["beams"])
     # A learner only for the shapes (event size, speeds, beams): every verdict is the reference's.
     shapes = AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv(**world(settings)), seed=0)
     shapes.policy.risky_actions = (1, 2, 3, 4)  # the shield asks about every action, as the reference judges all
@@ -318,9 +324,13 @@ def ppo_shielded_crashes(path: Path) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+def veto_name(lookahead: int) -> str:
+    return f"oracle veto of {lookahead} step{'s' * (lookahead > 1)}"
+
+
 def name(flight: dict[str, Any]) -> str:
     if flight["mode"] == "oracle_veto":
-        return f"reference + oracle veto of {flight['lookahead']} step{'s' * (flight['lookahead'] > 1)}"
+        return f"reference + {veto_name(flight['lookahead'])}"
     return {"seeker": "reference", "shield": "reference, shield=True"}[flight["mode"]]
 
 
@@ -374,8 +384,7 @@ def summarise(flights: list[dict], scores: list[dict], target: float | None, arg
         )
         for r in ceiling:
             text += (
-                f"; the oracle veto of {r['lookahead']} step{'s' * (r['lookahead'] > 1)}: "
-                f"{r['crashes_per_episode']:.4f} (success {r['success_rate']:.3f})"
+                f"; the {veto_name(r['lookahead'])}: {r['crashes_per_episode']:.4f} (success {r['success_rate']:.3f})"
             )
         lines += [text + ".", ""]
     return [*lines, f"Wall time {wall:.0f} s."]
