@@ -70,7 +70,7 @@ def make_model(method: str, env, seed: int, hyperparams: dict[str, Any], quick: 
     if quick and "learning_starts" in kwargs:
         kwargs["learning_starts"] = 200
     if quick and method.startswith("adverse"):
-        kwargs["train_epochs"] = min(kwargs.get("train_epochs", 200), QUICK_TRAIN_EPOCHS)
+        kwargs["train_epochs"] = min(kwargs.get("train_epochs", QUICK_TRAIN_EPOCHS), QUICK_TRAIN_EPOCHS)
     classes = {
         "dqn": (DQN, "MlpPolicy"),
         "qrdqn": (QRDQN, "MlpPolicy"),
