@@ -139,6 +139,8 @@ LEARNER_ARGUMENTS = [
     ({"train_epochs": "1"}, "train_epochs must be an integer >= 1, got '1'"),
     ({"test_predicted_collisions": "a"}, "test_predicted_collisions must be a finite number, got 'a'"),
     ({"test_decay": 2}, r"test_decay must be in \[0, 1\], got 2"),
+    ({"forward_term_weight": -0.5}, "forward_term_weight must be a finite number >= 0, got -0.5"),
+    ({"forward_term_weight": "high"}, "forward_term_weight must be a finite number >= 0, got 'high'"),
     ({"random_action_probs": "abc"}, "random_action_probs must be 3 probabilities .* got 'abc'"),
     ({"initial_rotation_steps": -1}, "initial_rotation_steps must be an integer >= 0, got -1"),
     ({"speed_schedule": "yes"}, "speed_schedule must be True or False, got 'yes'"),

@@ -557,3 +557,41 @@ def test_the_seekers_fly_no_action_predicted_to_collide_where_another_is_predict
     plain = getattr(sb3_adverse, agent)(learner)
     fly_to_goals(plain, env, 3, seed=0)
     assert plain.interventions == 0
+
+
+@pytest.mark.parametrize("weight", [0.0, 0.5])
+def test_forward_term_weight_adds_the_forward_terms_own_loss_on_forward_moves(weight):
+    env = UavGridEnv(**CROWDED, beams=3)
+    model = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, forward_term_weight=weight, **FAST).learn(2_000)
+    assert model.policy.terms == 3 and model.risky_actions and model.forward_term_weight == weight
+    events, actions, flown, collided = model.memory.pairs()
+    rows = np.isin(actions, [FORWARD, *model.risky_actions])
+    events, actions, labels = events[rows], actions[rows], (collided / flown)[rows]
+    # The loss at the current weights, from the NumPy classifiers: each action's class weight on the noisy-OR of
+    # its terms, plus the forward term alone (on the forward beam's window and the speed) on the forward moves.
+    risks = model.policy.numpy_classifier(all_actions=True)(events)[np.arange(len(events)), actions]
+    term = model.policy.numpy_classifier(forward_term=True)(events[:, : model.policy.window + 1])
+    pos_weight = np.ones(len(events))
+    for action in np.unique(actions):
+        mine = actions == action
+        hits = labels[mine].sum()
+        pos_weight[mine] = ((mine.sum() - hits) / hits) ** 0.5 if 0 < hits < mine.sum() else 1.0
+
+    def bce(p, y, w):
+        return float(np.mean(-(w * y * np.log(p) + (1 - y) * np.log(1 - p))))
+
+    forward = actions == FORWARD
+    expected = bce(risks, labels, pos_weight) + weight * bce(term[forward], labels[forward], pos_weight[forward])
+    model.train_epochs = 1  # the logged loss is the one of the first step, at these weights
+    model.train()
+    assert model.logger.name_to_value["train/loss"] == pytest.approx(expected, rel=1e-4)
+
+
+def test_forward_term_weight_changes_nothing_with_one_beam():
+    weights = []
+    for weight in (0.0, 1.0):
+        env = UavGridEnv(**CROWDED)
+        model = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, forward_term_weight=weight, **FAST)
+        model.learn(1_500)
+        weights.append([p.detach().clone() for p in model.policy.parameters()])
+    assert all(th.equal(a, b) for a, b in zip(*weights, strict=True))

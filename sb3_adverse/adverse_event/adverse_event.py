@@ -101,6 +101,10 @@ class AdverseEventLearner(BaseAlgorithm):
         once and the classifier is the maximum-likelihood estimate of the collision probability per flight
         (the class weight then counts flights too). In a world where the event decides the outcome the two
         differ only in how often an event was flown.
+    :param forward_term_weight: with several beams judged each on its own (``beam_model="per_beam"``), the
+        weight in the loss of the forward beam's own term fitted, by itself, to the forward moves' outcomes
+        (the term the seekers judge each beam's window by). 0 trains only the terms' noisy-OR, where a crash
+        the side beams' terms explain teaches the forward term nothing. No effect with one beam.
     :param test_predicted_collisions: probability of flying forward into an *unknown* event that the
         classifier already calls a collision (1.0 in the thesis: every unknown event is flown); otherwise the
         UAV rotates, so that collisions are spent where the classifier is wrong.
@@ -139,6 +143,7 @@ class AdverseEventLearner(BaseAlgorithm):
         train_epochs: int = 200,
         class_weight: str | None = "sqrt",
         pair_weight: str = "pair",
+        forward_term_weight: float = 0.0,
         test_predicted_collisions: float = 0.1,
         test_decay: float = 0.1,
         random_action_probs: Iterable[float] = (1 / 3, 1 / 3, 1 / 3),
@@ -166,6 +171,7 @@ class AdverseEventLearner(BaseAlgorithm):
             if learning_rate <= 0:
                 raise ValueError(f"learning_rate must be a number > 0 or a schedule, got {learning_rate!r}")
         check_integer(train_epochs, "train_epochs", 1)
+        check_number(forward_term_weight, "forward_term_weight", minimum=0)
         check_number(test_predicted_collisions, "test_predicted_collisions")
         check_number(test_decay, "test_decay")
         check_integer(initial_rotation_steps, "initial_rotation_steps", 0)
@@ -210,6 +216,7 @@ class AdverseEventLearner(BaseAlgorithm):
         self.train_epochs = train_epochs
         self.class_weight = class_weight
         self.pair_weight = pair_weight
+        self.forward_term_weight = float(forward_term_weight)
         self.test_predicted_collisions = test_predicted_collisions
         self.test_decay = test_decay
         self.random_action_probs = tuple(float(p) for p in probs)
@@ -576,13 +583,27 @@ class AdverseEventLearner(BaseAlgorithm):
             pos_weight = weights[columns]
         example_weight = None if self.pair_weight == "pair" else counts / counts.mean()
 
-        def logits() -> th.Tensor:
-            if not self.risky_actions:
-                return self.policy(events)  # forward alone: the thesis's classifier
-            return self.policy.action_logits(events).gather(1, columns[:, None]).squeeze(1)
+        # The forward beam's own term is also fitted as a classifier of forward moves by itself: under the
+        # noisy-OR a crash the side beams' terms already explain teaches it nothing, and a reading at the speed
+        # with clear diagonals was then called safe (dynamic.py's b3 seed 3 in the README).
+        term_rows = columns == FORWARD if self.forward_term_weight and self.policy.terms > 1 else None
+
+        def loss_of(logits: th.Tensor, rows: th.Tensor | slice) -> th.Tensor:
+            def pick(t: th.Tensor | None) -> th.Tensor | None:
+                return t if t is None or t.dim() == 0 else t[rows]
+
+            return F.binary_cross_entropy_with_logits(
+                logits, labels[rows], weight=pick(example_weight), pos_weight=pick(pos_weight)
+            )
 
         for _ in range(self.train_epochs):
-            loss = F.binary_cross_entropy_with_logits(logits(), labels, weight=example_weight, pos_weight=pos_weight)
+            if not self.risky_actions and term_rows is None:
+                loss = loss_of(self.policy(events), slice(None))  # forward alone: the thesis's classifier
+            else:
+                action_logits, forward_term = self.policy.logits_and_forward_term(events)
+                loss = loss_of(action_logits.gather(1, columns[:, None]).squeeze(1), slice(None))
+                if term_rows is not None:
+                    loss = loss + self.forward_term_weight * loss_of(forward_term[term_rows], term_rows)
             self.policy.optimizer.zero_grad()
             loss.backward()
             self.policy.optimizer.step()

@@ -314,14 +314,16 @@ class LstmCollisionPolicy(BasePolicy):
         out, _ = self.lstm(self._encode(per_beam) * self.input_scale)
         return out[:, -1].reshape(len(events), self.beams, self.hidden_size)
 
+    def _terms(self, layer: nn.Linear, hidden: th.Tensor) -> th.Tensor:
+        """Per beam, each beam's term through its own rows of ``layer``: ``(batch, outputs, beams)``."""
+        out = layer(hidden)  # (batch, beams, outputs x beams): every beam through every beam's rows
+        return out.reshape(len(hidden), self.beams, -1, self.beams).diagonal(dim1=1, dim2=3)
+
     def _term_logits(self, layer: nn.Linear, hidden: th.Tensor) -> th.Tensor:
-        """``layer``'s logits ``(batch, outputs)``; per beam, each beam's term through its own rows of ``layer``
-        and the terms combined by :func:`noisy_or_logit`."""
+        """``layer``'s logits ``(batch, outputs)``; per beam, the terms combined by :func:`noisy_or_logit`."""
         if self.terms == 1:
             return layer(hidden)
-        out = layer(hidden)  # (batch, beams, outputs x beams): every beam through every beam's rows
-        out = out.reshape(len(hidden), self.beams, -1, self.beams).diagonal(dim1=1, dim2=3)  # (batch, outputs, beams)
-        return noisy_or_logit(out)
+        return noisy_or_logit(self._terms(layer, hidden))
 
     def forward(self, events: th.Tensor) -> th.Tensor:
         """Collision logits ``(batch,)`` of a forward move from raw events ``(batch, event_size)``."""
@@ -330,14 +332,24 @@ class LstmCollisionPolicy(BasePolicy):
     def action_logits(self, events: th.Tensor) -> th.Tensor:
         """Collision logits ``(batch, n_actions)`` of every action; ``-inf`` (probability 0) for an action
         that is not modelled (not forward, not in ``risky_actions``)."""
+        return self.logits_and_forward_term(events)[0]
+
+    def logits_and_forward_term(self, events: th.Tensor) -> tuple[th.Tensor, th.Tensor | None]:
+        """:meth:`action_logits` and, with ``beam_model="per_beam"``, the forward beam's own term of a forward
+        move ``(batch,)`` (what :meth:`numpy_classifier` gives with ``forward_term=True``), from one pass of
+        the LSTM; None for the term with one set of terms."""
         hidden = self._hidden(events)
         logits = th.full((len(events), int(self.action_space.n)), -th.inf, device=hidden.device)
-        logits[:, FORWARD] = self._term_logits(self.head, hidden).squeeze(-1)
+        if self.terms == 1:
+            logits[:, FORWARD], forward_term = self.head(hidden).squeeze(-1), None
+        else:
+            terms = self._terms(self.head, hidden)[:, 0]  # (batch, beams)
+            logits[:, FORWARD], forward_term = noisy_or_logit(terms), terms[:, 0]
         if self.action_head is not None:
             others = self._term_logits(self.action_head, hidden)
             for action in self.risky_actions:
                 logits[:, action] = others[:, action - 1]
-        return logits
+        return logits, forward_term
 
     def predict_collision(self, events: np.ndarray, batch_size: int = 8192) -> np.ndarray:
         """Collision probabilities (float32) of a forward move from an int array ``(N, event_size)`` of events
