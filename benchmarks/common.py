@@ -40,17 +40,21 @@ BASELINE_HYPERPARAMS: dict[str, dict[str, Any]] = {
 MOVING_LEARNER: dict[str, Any] = {"random_action_probs": (0.8, 0.1, 0.1)}
 
 
-def learn_goal_learner(seed: int, steps: int, beams: int = 1, movers: int = 0, sensor_noise: float = 0.0):
+def learn_goal_learner(
+    seed: int, steps: int, beams: int = 1, movers: int = 0, sensor_noise: float = 0.0, quick: bool = False
+):
     """The learner the goal-reaching benchmarks fly with: the project's defaults (among movers,
     :data:`MOVING_LEARNER`) on the default map with speed control and ``beams`` beams, ``steps`` env steps. A
-    new learner of several beams judges each on its own (``beam_model="per_beam"``)."""
+    new learner of several beams judges each on its own (``beam_model="per_beam"``). ``quick`` (a smoke run)
+    retrains for :data:`QUICK_TRAIN_EPOCHS` epochs."""
     import envs
     from sb3_adverse import AdverseEventLearner
 
     env = envs.UavGridEnv(
         grid=envs.DEFAULT_MAP, speed_control=True, beams=beams, movers=movers, sensor_noise=sensor_noise
     )
-    return AdverseEventLearner("LstmCollisionPolicy", env, seed=seed, **(MOVING_LEARNER if movers else {})).learn(steps)
+    kwargs = {**(MOVING_LEARNER if movers else {}), **({"train_epochs": QUICK_TRAIN_EPOCHS} if quick else {})}
+    return AdverseEventLearner("LstmCollisionPolicy", env, seed=seed, **kwargs).learn(steps)
 
 
 def make_model(method: str, env, seed: int, hyperparams: dict[str, Any], quick: bool):
@@ -138,9 +142,33 @@ def write_csv(path: Path, rows: Iterable[dict[str, Any]], fieldnames: Sequence[s
         writer.writerows(rows)
 
 
+def measured_on() -> str:
+    """The machine and the libraries a run measured on. Training on the CPU is reproducible on one of them, not
+    across them: the floating-point sums of another CPU or release drift, and the learner's retrainings carry
+    the drift into other choices and outcomes (the README's Results say how far)."""
+    import platform
+    from importlib.metadata import version
+
+    cpu = next(
+        (line.split(":", 1)[1].strip() for line in _read_lines("/proc/cpuinfo") if line.startswith("model name")),
+        platform.processor() or platform.machine(),
+    )
+    packages = ", ".join(f"{name} {version(name)}" for name in ("torch", "numpy", "gymnasium", "stable-baselines3"))
+    return f"Measured on: {cpu}, {os.cpu_count()} cores; Python {platform.python_version()}, {packages}."
+
+
+def _read_lines(path: str) -> list[str]:
+    try:
+        with open(path) as file:
+            return file.read().splitlines()
+    except OSError:
+        return []
+
+
 def write_summary(out: Path, lines: Sequence[str]) -> None:
-    """Write ``lines`` to ``out / "summary.md"`` and print them: every benchmark shows what it wrote."""
-    text = "\n".join(lines)
+    """Write ``lines`` and :func:`measured_on` to ``out / "summary.md"`` and print them: every benchmark shows
+    what it wrote, and where it measured it."""
+    text = "\n".join([*lines, "", measured_on()])
     (out / "summary.md").write_text(text + "\n")
     print(text)
 

@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 SCRIPT = Path(__file__).parent.parent / "benchmarks" / "compare.py"
@@ -71,8 +72,14 @@ def test_the_tables_are_written_with_their_header_and_the_summary_is_printed(tmp
     write_csv(tmp_path / "none.csv", [], ["seed", "cause"])  # no crashes: the header alone
     assert (tmp_path / "none.csv").read_text().splitlines() == ["seed,cause"]
     write_summary(tmp_path, ["# Title", "", "| a |"])
-    assert (tmp_path / "summary.md").read_text() == "# Title\n\n| a |\n"
-    assert capsys.readouterr().out == "# Title\n\n| a |\n"
+    written = (tmp_path / "summary.md").read_text()
+    assert capsys.readouterr().out == written
+    *table, blank, where, end = written.split("\n")
+    assert table == ["# Title", "", "| a |"] and blank == end == ""
+    # Where it was measured: the libraries' versions, as installed.
+    from importlib.metadata import version
+
+    assert where.startswith("Measured on: ") and f"torch {version('torch')}, numpy {np.__version__}" in where
 
 
 def test_a_quick_run_shrinks_every_method_and_a_full_one_keeps_its_settings():
