@@ -140,7 +140,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
 
     th.set_num_threads(1)
     world = {"movers": config["movers"], "sensor_noise": config["sensor_noise"]}
-    learner = learn_goal_learner(seed, config["learner_steps"], **world)
+    learner = learn_goal_learner(seed, config["learner_steps"], quick=config["quick"], **world)
     bug = {"reverse_after": config["reverse_after"], "leave_margin": config["leave_margin"]}
     agents = {"goal_seeker": GoalSeeker(learner), "bug_seeker": BugSeeker(learner, **bug)}
     if config["movers"]:  # also behind the learner's veto of rotations and speed changes predicted to be hit
@@ -149,7 +149,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
         agents["bug_seeker_confirm"] = BugSeeker(learner, **bug, confirm=True)
     three_beam_agents = {}
     if config["per_beam_learner"]:  # a learner of the 3 beams it flies with
-        beam_learner = learn_goal_learner(seed, config["learner_steps"], beams=3, **world)
+        beam_learner = learn_goal_learner(seed, config["learner_steps"], beams=3, quick=config["quick"], **world)
         three_beam_agents["bug_seeker_per_beam"] = BugSeeker(beam_learner, **bug)
     records, pictures = [], {}
     for beams in config["beams"]:
@@ -246,6 +246,7 @@ def main() -> None:
         "movers": args.movers,
         "sensor_noise": args.sensor_noise,
         "per_beam_learner": args.per_beam_learner,
+        "quick": args.quick,
     }
     if args.quick:
         args.seeds = args.seeds[:1]

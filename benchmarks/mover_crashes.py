@@ -52,7 +52,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], i
 
     th.set_num_threads(1)
     world = {"movers": config["movers"], "beams": 3}
-    agent = BugSeeker(learn_goal_learner(seed, config["learner_steps"], **world))
+    agent = BugSeeker(learn_goal_learner(seed, config["learner_steps"], quick=config["quick"], **world))
     env = envs.UavGridEnv(
         goal="random", randomize_map=True, speed_control=True, max_episode_steps=config["max_steps"], **world
     )
@@ -100,6 +100,7 @@ def main() -> None:
         "max_steps": args.max_steps,
         "episode_seed": args.episode_seed,
         "movers": args.movers,
+        "quick": args.quick,
     }
     if args.quick:
         args.seeds = args.seeds[:1]

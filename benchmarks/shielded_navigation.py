@@ -43,7 +43,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import MOVING_LEARNER, claim_results_dir, mean_std, release_results_dir, write_csv, write_summary
+from common import (
+    MOVING_LEARNER,
+    QUICK_TRAIN_EPOCHS,
+    claim_results_dir,
+    mean_std,
+    release_results_dir,
+    write_csv,
+    write_summary,
+)
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
@@ -139,6 +147,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
         seed=seed,
         tensorboard_log=tensorboard,
         **(MOVING_LEARNER if config["movers"] else {}),
+        **({"train_epochs": QUICK_TRAIN_EPOCHS} if config["quick"] else {}),
     )
     learner.learn(config["learner_steps"], tb_log_name=f"adverse_seed{seed}")
     learner_crashes, learner_wall = learner.num_crashes, time.perf_counter() - start
@@ -306,6 +315,7 @@ def main() -> None:
         "picture_seed": args.seeds[0],
         "movers": args.movers,
         "sensor_noise": args.sensor_noise,
+        "quick": args.quick,
     }
     if args.quick:
         args.seeds = args.seeds[:1]

@@ -87,7 +87,7 @@ def test_a_quick_run_shrinks_every_method_and_a_full_one_keeps_its_settings():
 
     sys.path.insert(0, str(SCRIPT.parent))
     try:
-        from common import BASELINE_HYPERPARAMS, QUICK_TRAIN_EPOCHS, make_model
+        from common import BASELINE_HYPERPARAMS, QUICK_TRAIN_EPOCHS, learn_goal_learner, make_model
     finally:
         sys.path.remove(str(SCRIPT.parent))
     env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True)
@@ -98,6 +98,9 @@ def test_a_quick_run_shrinks_every_method_and_a_full_one_keeps_its_settings():
     thesis = make_model("adverse_thesis", env, 0, {"preset": "THESIS_HYPERPARAMS"}, quick=True)
     assert thesis.train_epochs == QUICK_TRAIN_EPOCHS
     assert make_model("adverse", env, 0, {}, quick=False).train_epochs == 200
+    # The goal benchmarks' learner (goal_seeker.py, mover_crashes.py; shielded_navigation.py builds its own).
+    assert learn_goal_learner(0, 1, movers=2, quick=True).train_epochs == QUICK_TRAIN_EPOCHS
+    assert learn_goal_learner(0, 1, quick=False).train_epochs == 200
 
 
 @pytest.mark.slow
