@@ -595,3 +595,23 @@ def test_forward_term_weight_changes_nothing_with_one_beam():
         model.learn(1_500)
         weights.append([p.detach().clone() for p in model.policy.parameters()])
     assert all(th.equal(a, b) for a, b in zip(*weights, strict=True))
+
+
+def test_a_model_saved_before_forward_term_weight_loads_with_the_weight_it_trained_with(tmp_path):
+    import json
+    import zipfile
+
+    env = UavGridEnv(**CROWDED, beams=3)
+    AdverseEventLearner("LstmCollisionPolicy", env, seed=0, forward_term_weight=0.5, **FAST).save(tmp_path / "new")
+    assert AdverseEventLearner.load(tmp_path / "new").forward_term_weight == 0.5
+    # The same zip without the key, as saved before it existed.
+    with zipfile.ZipFile(tmp_path / "new.zip") as src, zipfile.ZipFile(tmp_path / "old.zip", "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "data":
+                fields = json.loads(data)
+                del fields["forward_term_weight"]
+                data = json.dumps(fields).encode()
+            dst.writestr(item, data)
+    assert AdverseEventLearner.load(tmp_path / "old").forward_term_weight == 0.0
+    assert AdverseEventLearner("LstmCollisionPolicy", env).forward_term_weight == 1.0
