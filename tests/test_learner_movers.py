@@ -614,4 +614,3 @@ def test_a_model_saved_before_forward_term_weight_loads_with_the_weight_it_train
                 data = json.dumps(fields).encode()
             dst.writestr(item, data)
     assert AdverseEventLearner.load(tmp_path / "old").forward_term_weight == 0.0
-    assert AdverseEventLearner("LstmCollisionPolicy", env).forward_term_weight == 1.0

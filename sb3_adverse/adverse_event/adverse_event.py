@@ -104,10 +104,11 @@ class AdverseEventLearner(BaseAlgorithm):
     :param forward_term_weight: with several beams judged each on its own (``beam_model="per_beam"``), the
         weight in the loss of the forward beam's own term fitted, by itself, to the forward moves' outcomes
         (the term the seekers judge each beam's window by). 0 trains only the terms' noisy-OR, where a crash
-        the side beams' terms explain teaches the forward term nothing (the default before 1.0). No effect with
-        one beam. Chosen on the tuning maps of ``benchmarks/dynamic.py`` (seeds 0, 6, 7; 3 beams, 4 movers),
-        0 against 1 only: 1 crashed 41, 21 and 66 times in 50,000 steps instead of 94, 119 and 76, collided
-        1.2, 1.0 and 0.5 times per 1000 held-out steps instead of 0.8, 1.2 and 1.2, and trained 2-37x faster.
+        the side beams' terms explain teaches the forward term nothing. No effect with one beam. On
+        ``benchmarks/dynamic.py``'s tuning maps (seeds 0, 6, 7; 3 beams, 4 movers) 1 crashed 41, 21 and 66 times
+        in 50,000 steps instead of 94, 119 and 76, but on the reporting seeds it did not hold (seed 2: 34
+        crashes; seeds 1 and 3: at least 85 and 86 when stopped, against 36 for seed 3 with 0), so the default
+        stays 0.
     :param test_predicted_collisions: probability of flying forward into an *unknown* event that the
         classifier already calls a collision (1.0 in the thesis: every unknown event is flown); otherwise the
         UAV rotates, so that collisions are spent where the classifier is wrong.
@@ -146,7 +147,7 @@ class AdverseEventLearner(BaseAlgorithm):
         train_epochs: int = 200,
         class_weight: str | None = "sqrt",
         pair_weight: str = "pair",
-        forward_term_weight: float = 1.0,
+        forward_term_weight: float = 0.0,
         test_predicted_collisions: float = 0.1,
         test_decay: float = 0.1,
         random_action_probs: Iterable[float] = (1 / 3, 1 / 3, 1 / 3),
@@ -219,8 +220,7 @@ class AdverseEventLearner(BaseAlgorithm):
         self.train_epochs = train_epochs
         self.class_weight = class_weight
         self.pair_weight = pair_weight
-        # A model saved before this weight existed trained with none: load() finds no value to replace this one.
-        self.forward_term_weight = 0.0 if _LOADING.get() else float(forward_term_weight)
+        self.forward_term_weight = float(forward_term_weight)
         self.test_predicted_collisions = test_predicted_collisions
         self.test_decay = test_decay
         self.random_action_probs = tuple(float(p) for p in probs)
