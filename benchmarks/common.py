@@ -143,9 +143,9 @@ def write_csv(path: Path, rows: Iterable[dict[str, Any]], fieldnames: Sequence[s
 
 
 def measured_on() -> str:
-    """The machine and the libraries a run measured on. Training on the CPU is reproducible on one of them, not
-    across them: the floating-point sums of another CPU or release drift, and the learner's retrainings carry
-    the drift into other choices and outcomes (the README's Results say how far)."""
+    """The machine and the libraries a run measured on. Training on the CPU reproduces on one of them; on
+    another the learners' runs were seen to come out otherwise (the README's Results say how far), and without
+    this line the cause could not be traced."""
     import platform
     from importlib.metadata import version
 
