@@ -40,6 +40,13 @@ BASELINE_HYPERPARAMS: dict[str, dict[str, Any]] = {
 MOVING_LEARNER: dict[str, Any] = {"random_action_probs": (0.8, 0.1, 0.1)}
 
 
+def quick_learner_kwargs(kwargs: dict[str, Any], quick: bool) -> dict[str, Any]:
+    """The learner's ``kwargs``, with its retraining capped at :data:`QUICK_TRAIN_EPOCHS` epochs in a smoke run."""
+    if not quick:
+        return dict(kwargs)
+    return {**kwargs, "train_epochs": min(kwargs.get("train_epochs", QUICK_TRAIN_EPOCHS), QUICK_TRAIN_EPOCHS)}
+
+
 def learn_goal_learner(
     seed: int, steps: int, beams: int = 1, movers: int = 0, sensor_noise: float = 0.0, quick: bool = False
 ):
@@ -53,7 +60,7 @@ def learn_goal_learner(
     env = envs.UavGridEnv(
         grid=envs.DEFAULT_MAP, speed_control=True, beams=beams, movers=movers, sensor_noise=sensor_noise
     )
-    kwargs = {**(MOVING_LEARNER if movers else {}), **({"train_epochs": QUICK_TRAIN_EPOCHS} if quick else {})}
+    kwargs = quick_learner_kwargs(MOVING_LEARNER if movers else {}, quick)
     return AdverseEventLearner("LstmCollisionPolicy", env, seed=seed, **kwargs).learn(steps)
 
 
@@ -73,8 +80,8 @@ def make_model(method: str, env, seed: int, hyperparams: dict[str, Any], quick: 
         kwargs.update(n_steps=128, n_epochs=1)
     if quick and "learning_starts" in kwargs:
         kwargs["learning_starts"] = 200
-    if quick and method.startswith("adverse"):
-        kwargs["train_epochs"] = min(kwargs.get("train_epochs", QUICK_TRAIN_EPOCHS), QUICK_TRAIN_EPOCHS)
+    if method.startswith("adverse"):
+        kwargs = quick_learner_kwargs(kwargs, quick)
     classes = {
         "dqn": (DQN, "MlpPolicy"),
         "qrdqn": (QRDQN, "MlpPolicy"),

@@ -45,9 +45,9 @@ from typing import Any
 import numpy as np
 from common import (
     MOVING_LEARNER,
-    QUICK_TRAIN_EPOCHS,
     claim_results_dir,
     mean_std,
+    quick_learner_kwargs,
     release_results_dir,
     write_csv,
     write_summary,
@@ -146,8 +146,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
         learner_env,
         seed=seed,
         tensorboard_log=tensorboard,
-        **(MOVING_LEARNER if config["movers"] else {}),
-        **({"train_epochs": QUICK_TRAIN_EPOCHS} if config["quick"] else {}),
+        **quick_learner_kwargs(MOVING_LEARNER if config["movers"] else {}, config["quick"]),
     )
     learner.learn(config["learner_steps"], tb_log_name=f"adverse_seed{seed}")
     learner_crashes, learner_wall = learner.num_crashes, time.perf_counter() - start
