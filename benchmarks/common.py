@@ -48,12 +48,19 @@ def quick_learner_kwargs(kwargs: dict[str, Any], quick: bool) -> dict[str, Any]:
 
 
 def learn_goal_learner(
-    seed: int, steps: int, beams: int = 1, movers: int = 0, sensor_noise: float = 0.0, quick: bool = False
+    seed: int,
+    steps: int,
+    beams: int = 1,
+    movers: int = 0,
+    sensor_noise: float = 0.0,
+    quick: bool = False,
+    tensorboard_log: str | None = None,
+    tb_log_name: str = "AdverseEventLearner",
 ):
     """The learner the goal-reaching benchmarks fly with: the project's defaults (among movers,
     :data:`MOVING_LEARNER`) on the default map with speed control and ``beams`` beams, ``steps`` env steps. A
     new learner of several beams judges each on its own (``beam_model="per_beam"``). ``quick`` (a smoke run)
-    retrains for :data:`QUICK_TRAIN_EPOCHS` epochs."""
+    retrains for :data:`QUICK_TRAIN_EPOCHS` epochs; ``tensorboard_log`` and ``tb_log_name`` as in SB3."""
     import envs
     from sb3_adverse import AdverseEventLearner
 
@@ -61,7 +68,8 @@ def learn_goal_learner(
         grid=envs.DEFAULT_MAP, speed_control=True, beams=beams, movers=movers, sensor_noise=sensor_noise
     )
     kwargs = quick_learner_kwargs(MOVING_LEARNER if movers else {}, quick)
-    return AdverseEventLearner("LstmCollisionPolicy", env, seed=seed, **kwargs).learn(steps)
+    learner = AdverseEventLearner("LstmCollisionPolicy", env, seed=seed, tensorboard_log=tensorboard_log, **kwargs)
+    return learner.learn(steps, tb_log_name=tb_log_name)
 
 
 def make_model(method: str, env, seed: int, hyperparams: dict[str, Any], quick: bool):

@@ -3,6 +3,7 @@
     python benchmarks/shielded_navigation.py [--seeds 0 1 2 3 4] [--ppo-steps 100000] [--jobs 2]
     python benchmarks/shielded_navigation.py --quick     # tiny budget, one seed, under a minute
     python benchmarks/shielded_navigation.py --movers 4 --out results/shielded_navigation_movers   # among movers
+    python benchmarks/shielded_navigation.py --movers 4 --per-beam-learner --out results/shielded_navigation_per_beam
 
 Per seed:
 
@@ -17,6 +18,10 @@ Per seed:
 6. ``bug_seeker``: ``BugSeeker`` with the same learner (boundary following out of local minima), and
    ``bug_seeker_3beams`` flown with ``beams=3`` (the learner, trained on one beam, judges each diagonal
    beam's event as if the UAV faced it).
+7. With ``--per-beam-learner``: ``bug_seeker_per_beam``, BugSeeker flown with ``beams=3`` and a second learner,
+   trained as in step 1 but with 3 beams (a new learner of several beams: ``beam_model="per_beam"``), which
+   judges each diagonal by its forward beam's term and the way ahead by all three beams (as goal_seeker.py's
+   ``--per-beam-learner``). Its training crashes are that learner's.
 
 Every agent is then flown greedily on the same ``--eval-episodes`` held-out episodes (random map, start and
 goal from ``reset(seed=100_000 + i)``) and, for the seekers, also from ``--simple-starts`` random starts on each
@@ -46,8 +51,8 @@ import numpy as np
 from common import (
     MOVING_LEARNER,
     claim_results_dir,
+    learn_goal_learner,
     mean_std,
-    quick_learner_kwargs,
     release_results_dir,
     write_csv,
     write_summary,
@@ -64,12 +69,25 @@ parser.add_argument("--simple-starts", type=int, default=50, help="seekers' rand
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes (seeds)")
 parser.add_argument("--movers", type=int, default=0, help="moving obstacles in every env")
 parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise in every env")
+parser.add_argument(
+    "--per-beam-learner",
+    action="store_true",
+    help="also learn on 3 beams (beam_model='per_beam') and fly BugSeeker with it on 3 beams (bug_seeker_per_beam)",
+)
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budgets")
 parser.add_argument("--out", type=Path, default=Path("results/shielded_navigation"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
-METHODS = ("ppo", "shielded_ppo", "ppo_shield_at_test", "goal_seeker", "bug_seeker", "bug_seeker_3beams")
-SEEKERS = ("goal_seeker", "bug_seeker", "bug_seeker_3beams")
+METHODS = (
+    "ppo",
+    "shielded_ppo",
+    "ppo_shield_at_test",
+    "goal_seeker",
+    "bug_seeker",
+    "bug_seeker_3beams",
+    "bug_seeker_per_beam",
+)
+SEEKERS = ("goal_seeker", "bug_seeker", "bug_seeker_3beams", "bug_seeker_per_beam")
 EVAL_SEED = 100_000
 #: Summary columns and the decimals each is printed with.
 COLUMNS = {
@@ -114,7 +132,6 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
     from envs.maps import parse_grid
     from envs.physics import N_HEADINGS
     from sb3_adverse import (
-        AdverseEventLearner,
         AdverseEventShield,
         AdverseEventShieldWrapper,
         BugSeeker,
@@ -139,17 +156,13 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
             self.logger.record("rollout/crashes", self.crashes)
             return True
 
-    start = time.perf_counter()
-    learner_env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, **world(config))
-    learner = AdverseEventLearner(
-        "LstmCollisionPolicy",
-        learner_env,
-        seed=seed,
-        tensorboard_log=tensorboard,
-        **quick_learner_kwargs(MOVING_LEARNER if config["movers"] else {}, config["quick"]),
-    )
-    learner.learn(config["learner_steps"], tb_log_name=f"adverse_seed{seed}")
-    learner_crashes, learner_wall = learner.num_crashes, time.perf_counter() - start
+    def learn(beams: int, name: str) -> tuple[Any, int, float]:
+        t0 = time.perf_counter()
+        kwargs = {"quick": config["quick"], "tensorboard_log": tensorboard, "tb_log_name": f"{name}_seed{seed}"}
+        learner = learn_goal_learner(seed, config["learner_steps"], beams=beams, **world(config), **kwargs)
+        return learner, learner.num_crashes, time.perf_counter() - t0
+
+    learner, learner_crashes, learner_wall = learn(1, "adverse")
 
     def train_ppo(shielded: bool) -> tuple[Any, int, float]:
         t0 = time.perf_counter()
@@ -179,7 +192,11 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
         "bug_seeker": (BugSeeker(learner), 0, learner_crashes, learner_wall),
         "bug_seeker_3beams": (BugSeeker(learner), 0, learner_crashes, learner_wall),
     }
-    beams = {"bug_seeker_3beams": 3}
+    beams = {"bug_seeker_3beams": 3, "bug_seeker_per_beam": 3}
+    if config["per_beam_learner"]:
+        beam_learner, beam_crashes, beam_wall = learn(3, "adverse_per_beam")
+        agents["bug_seeker_per_beam"] = (BugSeeker(beam_learner), 0, beam_crashes, beam_wall)
+    seekers = [m for m in agents if m in SEEKERS]
 
     def record(method: str, stats, crashes: int, learner_crashes: int, wall: float) -> dict[str, Any]:
         return {
@@ -226,7 +243,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
                 {"start": random_reachable_cell(rng, cells, goal, 10), "heading": int(rng.integers(N_HEADINGS))}
                 for _ in range(config["simple_starts"])
             ]
-            for method in SEEKERS:
+            for method in seekers:
                 env = envs.UavGridEnv(
                     grid=grid,
                     speed_control=True,
@@ -235,7 +252,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
                     **world(config),
                 )
                 stats = fly_to_goals(agents[method][0], env, len(starts), options=starts, keep_flights=True)
-                records.append(record(f"{method}_{name}", stats, 0, learner_crashes, learner_wall))
+                records.append(record(f"{method}_{name}", stats, *agents[method][1:]))
                 if drawn and (method, name) in (("goal_seeker", "u_shape"), ("bug_seeker_3beams", "u_shape")):
                     pictures[f"{method} on {name}"] = stats.flights[0]
                 elif drawn and method == "goal_seeker" and name in envs.SIMPLE_GOAL_MAPS:
@@ -262,7 +279,13 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
         f"episodes of at most {config['max_steps']} steps). Learner: project defaults"
         + (f" but {MOVING_LEARNER} (as dynamic.py)" if config["movers"] else "")
         + ", "
-        f"{config['learner_steps']:,} env steps on the default map. Evaluation: {config['eval_episodes']} "
+        f"{config['learner_steps']:,} env steps on the default map"
+        + (
+            " (bug_seeker_per_beam: a second one, the same on 3 beams, beam_model='per_beam')"
+            if config["per_beam_learner"]
+            else ""
+        )
+        + f". Evaluation: {config['eval_episodes']} "
         f"held-out episodes per agent (greedy); <seeker>_<map>: {config['simple_starts']} random starts on "
         "each map of envs.GOAL_MAPS (simple: pillars, wall, two_blocks; concave: u_shape, room_one_door, ring); "
         "path_ratio: median over arrivals of the path's length over the shortest path's. "
@@ -289,7 +312,7 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
     ]
     if config["movers"]:  # issue 11's targets among movers: the seekers against PPO behind the shield
         bar = mean_of("shielded_ppo", "crashes_per_episode")
-        for seeker in ("bug_seeker", "bug_seeker_3beams"):
+        for seeker in [m for m in ("bug_seeker", "bug_seeker_3beams", "bug_seeker_per_beam") if m in methods]:
             lines.append(
                 f"Among movers, {seeker}: success {mean_of(seeker, 'success_rate'):.3f} (target >= 0.95), "
                 f"{mean_of(seeker, 'crashes_per_episode'):.3f} crashes per episode, "
@@ -315,6 +338,7 @@ def main() -> None:
         "movers": args.movers,
         "sensor_noise": args.sensor_noise,
         "quick": args.quick,
+        "per_beam_learner": args.per_beam_learner,
     }
     if args.quick:
         args.seeds = args.seeds[:1]

@@ -24,6 +24,7 @@ def test_quick_run(tmp_path):
     assert by_method["ppo"]["learner_crashes"] == "0"
     assert int(by_method["shielded_ppo"]["train_crashes"]) >= int(by_method["shielded_ppo"]["learner_crashes"]) > 0
     assert "Target: shielded PPO's training crashes" in (tmp_path / "summary.md").read_text()
+    assert "bug_seeker_per_beam" not in by_method  # only with --per-beam-learner
     assert (tmp_path / "paths.png").stat().st_size > 0
     assert any((tmp_path / "tensorboard").iterdir())
     again = subprocess.run(command, capture_output=True, text=True)
@@ -32,12 +33,24 @@ def test_quick_run(tmp_path):
 
 @pytest.mark.slow
 def test_quick_run_among_movers(tmp_path):
-    command = [sys.executable, str(SCRIPT), "--quick", "--movers", "4", "--out", str(tmp_path)]
+    command = [sys.executable, str(SCRIPT), "--quick", "--movers", "4", "--per-beam-learner", "--out", str(tmp_path)]
     subprocess.run(command, check=True)
     with open(tmp_path / "runs.csv") as file:
         rows = list(csv.DictReader(file))
     for row in rows:  # --quick: 5 held-out episodes per agent, 2 starts per goal map
         episodes = 2 if row["method"].endswith(("pillars", "wall", "blocks", "shape", "door", "ring")) else 5
         assert float(row["crashes_per_episode"]) == pytest.approx(int(row["eval_crashes"]) / episodes)
+    by_method = {row["method"]: row for row in rows}
+    # The per-beam seeker flies the goal maps too, and counts its own learner's crashes, not the 1-beam one's.
+    assert {f"bug_seeker_per_beam_{name}" for name in ("u_shape", "room_one_door", "ring")} <= set(by_method)
+    per_beam, one_beam = by_method["bug_seeker_per_beam"], by_method["bug_seeker"]
+    assert (
+        per_beam["train_crashes"]
+        == per_beam["learner_crashes"]
+        == by_method["bug_seeker_per_beam_ring"]["train_crashes"]
+    )
+    assert one_beam["learner_crashes"] == by_method["shielded_ppo"]["learner_crashes"]
+    assert any("adverse_per_beam_seed0" in path.name for path in (tmp_path / "tensorboard").iterdir())
     summary = (tmp_path / "summary.md").read_text()
     assert "4 movers, sensor noise 0.0" in summary and "Among movers, bug_seeker_3beams: success" in summary
+    assert "Among movers, bug_seeker_per_beam: success" in summary and "beam_model='per_beam'" in summary
