@@ -6,6 +6,7 @@ multi-beam sensors, against pure RL, between a one-step-lookahead oracle (the ce
     python benchmarks/dynamic.py --quick            # every method and config, tiny budget
     python benchmarks/dynamic.py --ray ADDRESS      # the same grid as Ray tasks on an existing cluster
     python benchmarks/dynamic.py --methods adverse --runs-from results/dynamic_rl   # add runs to earlier ones
+    python benchmarks/dynamic.py --methods adverse --configs b3 --learner-hyperparams forward_term_weight:1.0
 
 Every method trains for ``--steps`` env steps on the random map of its seed (``map_seed=seed``) with
 ``--movers`` moving obstacles, speed control and episodes of at most 1000 steps, in each world of
@@ -30,7 +31,9 @@ like the learner explores), beside the best event-only classifier cross-fitted o
 most of its band windows span several headings. The oracle, the held-out flights and the sampled states are evaluation
 only: nothing from them reaches a learner. Hyperparameters: ``HYPERPARAMS`` below (SB3's defaults with
 compare.py's rollout and buffer sizes; the learner's defaults but for its random movements, chosen on seed 0's
-map).
+map). ``--learner-hyperparams KEY:VALUE ...`` (as rl-baselines3-zoo's ``--hyperparams``; values are Python
+literals) sets more of both learners' constructor arguments; the runs record them (``learner_hyperparams``),
+and a summary never mixes learner runs of different settings.
 
 Writes to ``--out``: ``summary.md`` and ``summary.csv`` (mean +- std over seeds, one row per world and method),
 ``runs.csv`` (one row per run), ``excess_collisions.png``, ``band_error.png``, and TensorBoard runs (one per
@@ -44,6 +47,7 @@ a rerun of some runs after a change replaces them); each run's record is also ap
 from __future__ import annotations
 
 import argparse
+import ast
 import csv
 import json
 import os
@@ -92,6 +96,13 @@ parser.add_argument("--eval-steps", type=int, default=1_000, help="steps per hel
 parser.add_argument("--states", type=int, default=50_000, help="sampled states the learners are scored on")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument("--ray", metavar="ADDRESS", help="run the grid as Ray tasks on this cluster (extra [ray])")
+parser.add_argument(
+    "--learner-hyperparams",
+    nargs="+",
+    default=[],
+    metavar="KEY:VALUE",
+    help="more constructor arguments of both learners, VALUE a Python literal (e.g. forward_term_weight:1.0)",
+)
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budget, every method and config")
 parser.add_argument("--out", type=Path, default=Path("results/dynamic"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
@@ -104,6 +115,43 @@ parser.add_argument(
     help="also summarise the runs.csv of earlier runs of this script (other methods, worlds or seeds); where two "
     "directories hold the same method, world and seed, the later one's run counts",
 )
+
+
+def parse_hyperparams(pairs: list[str]) -> dict[str, Any]:
+    """``["forward_term_weight:1.0", ...]`` as keyword arguments of ``AdverseEventLearner``, checked against its
+    constructor (a learner's own arguments only: the policy, env and seed are the benchmark's)."""
+    import inspect
+
+    from sb3_adverse import AdverseEventLearner
+
+    allowed = sorted(
+        set(inspect.signature(AdverseEventLearner).parameters) - {"policy", "env", "seed", "_init_setup_model"}
+    )
+    hyperparams: dict[str, Any] = {}
+    for pair in pairs:
+        key, colon, text = pair.partition(":")
+        if not colon or key not in allowed:
+            raise SystemExit(
+                f"--learner-hyperparams: {pair!r} is not KEY:VALUE with KEY one of AdverseEventLearner's arguments "
+                f"({', '.join(allowed)})"
+            )
+        try:
+            hyperparams[key] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            raise SystemExit(
+                f"--learner-hyperparams: the value of {key!r}, {text!r}, is not a Python literal"
+            ) from None
+    return hyperparams
+
+
+def describe_hyperparams(hyperparams: dict[str, Any]) -> str:
+    """How a run records its learner's extra settings (``""``: none), one canonical string per setting."""
+    return json.dumps(hyperparams, sort_keys=True) if hyperparams else ""
+
+
+def method_hyperparams(method: str, settings: dict[str, Any]) -> dict[str, Any]:
+    """A method's constructor arguments: :data:`HYPERPARAMS`, and for the learners ``--learner-hyperparams``."""
+    return HYPERPARAMS[method] | (settings["learner_hyperparams"] if method in LEARNERS else {})
 
 
 def world(method: str, config: str, movers: int) -> dict[str, Any]:
@@ -173,7 +221,7 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
                 return True
 
         env = Monitor(envs.UavGridEnv(map_seed=seed, max_episode_steps=1000, **kwargs))
-        model = make_model(method, env, seed, HYPERPARAMS[method], settings["quick"])
+        model = make_model(method, env, seed, method_hyperparams(method, settings), settings["quick"])
         model.learn(settings["steps"], callback=CountCrashes())
     train_s = time.perf_counter() - start
     flights = evaluate_flights(
@@ -208,6 +256,7 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
             record[f"flight_band_{key}"] = value
         record["flight_band_cross_fitted_best"] = flight.cross_fitted_errors(where=band, seed=seed)["balanced_error"]
         record["risky_actions"] = " ".join(str(a) for a in sorted(model.risky_actions))
+        record["learner_hyperparams"] = describe_hyperparams(settings["learner_hyperparams"])
     record["wall_s"] = time.perf_counter() - start
     with SummaryWriter(str(Path(settings["out"]) / "tensorboard" / f"{config}_{LABELS[method]}_seed{seed}")) as w:
         for key, value in record.items():
@@ -246,7 +295,7 @@ def read_runs(directory: Path) -> list[dict[str, Any]]:
                 for key, value in row.items():
                     if key in run or value == "":
                         continue
-                    if key == "risky_actions":
+                    if key in ("risky_actions", "learner_hyperparams"):
                         run[key] = value
                         continue
                     try:
@@ -267,6 +316,20 @@ def merge_runs(directories: list[list[dict[str, Any]]]) -> list[dict[str, Any]]:
         for r in runs:
             merged[(r["method"], r["config"], int(r["seed"]))] = r
     return list(merged.values())
+
+
+def check_one_setting(earlier: list[dict[str, Any]], setting: str, grid: list[tuple]) -> None:
+    """Refuse a summary whose learner runs were made with different ``--learner-hyperparams`` (a run recorded
+    before the option existed had none): its rows would average two learners."""
+    settings = {str(r.get("learner_hyperparams", "")) for r in earlier if r["method"] in LEARNERS}
+    if any(method in LEARNERS for method, *_ in grid):
+        settings.add(setting)
+    if len(settings) > 1:
+        shown = ", ".join(repr(s or "(none)") for s in sorted(settings))
+        raise SystemExit(
+            f"--learner-hyperparams: the learner runs to summarise were made with different settings ({shown}); "
+            "summarise each setting in its own --out"
+        )
 
 
 def add_excess(runs: list[dict[str, Any]]) -> None:
@@ -382,7 +445,15 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, settings
         "",
         f"Held-out flights: {settings['eval_maps']} maps x {settings['eval_steps']} steps; learners scored on "
         f"{settings['states']:,} sampled states. Mean +- std over seeds. Band: states whose latest reading is the "
-        "speed + 1. Worlds: " + ", ".join(f"`{c}` {CONFIGS[c]}" for c in args.configs) + ".",
+        "speed + 1. Worlds: "
+        + ", ".join(f"`{c}` {CONFIGS[c]}" for c in args.configs)
+        + "."
+        + "".join(
+            f" Learners with `--learner-hyperparams` {setting} beyond {MOVING_LEARNER}."
+            for setting in {
+                r["learner_hyperparams"] for r in runs if r["method"] in LEARNERS and r.get("learner_hyperparams")
+            }
+        ),
         "",
         "| world | method | " + " | ".join(SUMMARY_COLUMNS) + " |",
         "|---" * (len(SUMMARY_COLUMNS) + 2) + "|",
@@ -428,6 +499,7 @@ def main() -> None:
         "states": args.states,
         "quick": args.quick,
         "out": str(args.out),
+        "learner_hyperparams": parse_hyperparams(args.learner_hyperparams),
     }
     if args.quick:
         args.seeds = args.seeds[:1]
@@ -442,6 +514,7 @@ def main() -> None:
             with open(args.out / PARTIAL, "a") as file:
                 file.write(json.dumps(record, default=lambda value: value.item()) + "\n")
 
+        check_one_setting(earlier, describe_hyperparams(settings["learner_hyperparams"]), grid)
         runs = earlier + (run_grid(run, grid, settings, args.jobs, args.ray, on_result=keep) if grid else [])
         # The summary shows every method, world and seed measured, in this run or the earlier ones.
         args.methods = [m for m in METHODS if any(r["method"] == m for r in runs)]

@@ -112,3 +112,70 @@ def test_a_grid_stopped_half_way_keeps_the_runs_it_finished(tmp_path):
     assert sorted(runs) == ["DQN", "random"]
     assert float(runs["random"]["wall_s"]) == finished[0]["wall_s"]  # read, not run again
     assert not (resumed / "runs.partial.jsonl").exists()  # a finished grid leaves runs.csv alone
+
+
+def test_learner_hyperparams_reach_both_learners_and_only_them():
+    sys.path.insert(0, str(SCRIPT.parent))
+    from common import MOVING_LEARNER, make_model
+    from dynamic import HYPERPARAMS, method_hyperparams, parse_hyperparams
+
+    import envs
+
+    extra = parse_hyperparams(["forward_term_weight:1.0", "train_epochs:3", "policy_kwargs:{'beam_model': 'joint'}"])
+    assert extra == {"forward_term_weight": 1.0, "train_epochs": 3, "policy_kwargs": {"beam_model": "joint"}}
+    settings = {"learner_hyperparams": {"forward_term_weight": 0.5}}
+    for method in ("adverse", "adverse_window1"):
+        assert method_hyperparams(method, settings) == {**MOVING_LEARNER, "forward_term_weight": 0.5}
+    assert method_hyperparams("ppo", settings) == HYPERPARAMS["ppo"]
+    env = envs.UavGridEnv(beams=3, movers=1, speed_control=True)
+    model = make_model("adverse", env, 0, method_hyperparams("adverse", settings), quick=False)
+    assert model.forward_term_weight == 0.5 and model.random_action_probs == MOVING_LEARNER["random_action_probs"]
+
+
+@pytest.mark.parametrize(
+    "pairs, message",
+    [
+        (["forward_term_weight=1"], "is not KEY:VALUE with KEY one of AdverseEventLearner's arguments"),
+        (["no_such_argument:1"], "forward_term_weight"),  # the allowed keys are listed
+        (["seed:3"], "is not KEY:VALUE"),  # the benchmark's own
+        (["forward_term_weight:one"], "the value of 'forward_term_weight', 'one', is not a Python literal"),
+    ],
+)
+def test_bad_learner_hyperparams_name_the_option(pairs, message):
+    sys.path.insert(0, str(SCRIPT.parent))
+    from dynamic import parse_hyperparams
+
+    with pytest.raises(SystemExit, match="--learner-hyperparams") as error:
+        parse_hyperparams(pairs)
+    assert message in str(error.value)
+
+
+def test_a_summary_never_mixes_learner_runs_of_two_settings():
+    sys.path.insert(0, str(SCRIPT.parent))
+    from dynamic import check_one_setting, describe_hyperparams
+
+    weighted = describe_hyperparams({"forward_term_weight": 1.0})
+    before = [{"method": "adverse", "config": "b3", "seed": 1}, {"method": "ppo", "config": "b3", "seed": 1}]
+    check_one_setting(before, "", [("adverse_window1", "b3", 1)])  # recorded before the option: no settings
+    check_one_setting(before, weighted, [("dqn", "b3", 2)])  # no learner run added
+    with pytest.raises(SystemExit, match=r"different settings \('\(none\)', '\{\"forward_term_weight\": 1.0\}'\)"):
+        check_one_setting(before, weighted, [("adverse", "b3", 2)])
+    mixed = [*before, {"method": "adverse_window1", "config": "b3", "seed": 1, "learner_hyperparams": weighted}]
+    with pytest.raises(SystemExit, match="summarise each setting in its own --out"):
+        check_one_setting(mixed, "", [])
+
+
+@pytest.mark.slow
+def test_learner_hyperparams_are_recorded_and_not_mixed_on_runs_from(tmp_path):
+    first = tmp_path / "first"
+    base = [sys.executable, str(SCRIPT), "--quick", "--jobs", "1", "--configs", "b3"]
+    weighted = ["--learner-hyperparams", "forward_term_weight:1.0"]
+    subprocess.run([*base, "--methods", "adverse", *weighted, "--out", str(first)], check=True)
+    with open(first / "runs.csv") as file:
+        (run,) = list(csv.DictReader(file))
+    assert run["learner_hyperparams"] == '{"forward_term_weight": 1.0}'
+    assert 'Learners with `--learner-hyperparams` {"forward_term_weight": 1.0}' in (first / "summary.md").read_text()
+    mixed = [*base, "--methods", "adverse_window1", "--runs-from", str(first), "--out", str(tmp_path / "mixed")]
+    refused = subprocess.run(mixed, capture_output=True, text=True)
+    assert refused.returncode != 0 and "summarise each setting in its own --out" in refused.stderr
+    assert not (tmp_path / "mixed" / "runs.partial.jsonl").exists()  # refused before any run
