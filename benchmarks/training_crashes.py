@@ -7,7 +7,8 @@ by the decision that flew it, by what it hit, and whether another action was saf
 
 Per world and seed: dynamic.py's learner (``method="adverse"``: ``common.MOVING_LEARNER``, 3 readings per beam)
 learns for ``--steps`` env steps on the random map of its seed with ``--movers`` movers, speed control and
-episodes of at most 1000 steps, exactly as in dynamic.py (the same crashes and weights). Before each step an
+episodes of at most 1000 steps, exactly as in dynamic.py (the same crashes and weights; ``--learner-hyperparams``
+as there). Before each step an
 evaluation wrapper asks the oracle (``envs.action_outcomes``, on copies of the env, so the flight is untouched)
 which actions would collide; the learner never reads it (it reads only ``info["collision"]``). Each crash is put
 in one of these, from the learner's own state just before the step (its memory and its classifier's verdict):
@@ -44,6 +45,13 @@ parser.add_argument("--seeds", type=int, nargs="+", default=[0, 6, 7], help="map
 parser.add_argument("--movers", type=int, default=4, help="moving obstacles")
 parser.add_argument("--steps", type=int, default=50_000, help="env steps the learner learns for")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
+parser.add_argument(
+    "--learner-hyperparams",
+    nargs="+",
+    default=[],
+    metavar="KEY:VALUE",
+    help="more constructor arguments of the learner, as dynamic.py's (e.g. forward_term_weight:1.0)",
+)
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 1 world, 3,000 steps")
 parser.add_argument("--out", type=Path, default=Path("results/training_crashes"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
@@ -147,6 +155,8 @@ def learn_sorted(config: str, seed: int, settings: dict[str, Any]) -> tuple[Any,
 
 
 def write_results(records: list[dict[str, Any]], args: argparse.Namespace, settings: dict[str, Any]) -> None:
+    from dynamic import describe_hyperparams
+
     write_csv(args.out / "crashes.csv", [row for r in records for row in r["crashes_rows"]])
     runs = [{k: v for k, v in r.items() if k != "crashes_rows"} for r in records]
     write_csv(args.out / "runs.csv", runs)
@@ -155,7 +165,13 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, setti
         f"# Where the learner's training crashes go: {settings['movers']} movers, {settings['steps']:,} env steps, "
         f"seeds {args.seeds}",
         "",
-        "dynamic.py's learner (`adverse`) on the map of its seed. Each crash by the decision that flew it (see the "
+        "dynamic.py's learner (`adverse`"
+        + (
+            f", `--learner-hyperparams` {describe_hyperparams(settings['learner_hyperparams'])}"
+            if settings["learner_hyperparams"]
+            else ""
+        )
+        + ") on the map of its seed. Each crash by the decision that flew it (see the "
         "script's docstring), by what it hit (`mover`), and whether some other action was safe (`avoidable`, the "
         "oracle's verdict before the step, evaluation only). Mean +- std over seeds; in each kind's cell, after "
         "the count, how many of them were movers and how many avoidable.",
@@ -180,7 +196,7 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, setti
 
 
 def main() -> None:
-    from dynamic import CONFIGS
+    from dynamic import CONFIGS, parse_hyperparams
 
     args = parser.parse_args()
     unknown = sorted(set(args.configs) - set(CONFIGS))
@@ -188,7 +204,7 @@ def main() -> None:
         raise SystemExit(f"--configs: {unknown} are not dynamic.py's worlds ({', '.join(CONFIGS)})")
     claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     settings = {"steps": args.steps, "movers": args.movers, "quick": args.quick, "out": str(args.out)}
-    settings["learner_hyperparams"] = {}
+    settings["learner_hyperparams"] = parse_hyperparams(args.learner_hyperparams)
     if args.quick:
         args.seeds, args.configs = args.seeds[:1], args.configs[:1]
         settings["steps"] = 3_000

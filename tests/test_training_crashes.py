@@ -50,7 +50,16 @@ def test_an_unknown_world_names_the_option(tmp_path):
 def test_quick_run(tmp_path):
     import csv
 
-    subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path)], check=True, capture_output=True)
+    command = [
+        sys.executable,
+        str(SCRIPT),
+        "--quick",
+        "--learner-hyperparams",
+        "test_decay:0.5",
+        "--out",
+        str(tmp_path),
+    ]
+    subprocess.run(command, check=True, capture_output=True)
     with open(tmp_path / "runs.csv") as file:
         (run,) = list(csv.DictReader(file))
     with open(tmp_path / "crashes.csv") as file:
@@ -61,5 +70,6 @@ def test_quick_run(tmp_path):
         == sum(int(run[kind]) for kind in ("first_flight", "test_predicted", "retest", "predicted_safe", "in_place"))
     )
     assert int(run["mover"]) == sum(row["cause"] == "mover" for row in crashes)
-    assert "| b1 | " in (tmp_path / "summary.md").read_text()
+    summary = (tmp_path / "summary.md").read_text()
+    assert "| b1 | " in summary and '`--learner-hyperparams` {"test_decay": 0.5}' in summary
     assert any((tmp_path / "tensorboard").iterdir())
