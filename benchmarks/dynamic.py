@@ -85,6 +85,18 @@ HYPERPARAMS: dict[str, dict[str, Any]] = {
 }
 COLOURS = dict(zip(METHODS, ("C0", "C9", "C2", "C3", "C1", "C7", "C8")))
 
+
+def add_learner_hyperparams(parser: argparse.ArgumentParser) -> None:
+    """The ``--learner-hyperparams KEY:VALUE ...`` option (read by :func:`parse_hyperparams`)."""
+    parser.add_argument(
+        "--learner-hyperparams",
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help="more constructor arguments of the learners, VALUE a Python literal (e.g. forward_term_weight:1.0)",
+    )
+
+
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
 parser.add_argument("--configs", nargs="+", choices=tuple(CONFIGS), default=list(CONFIGS))
@@ -96,13 +108,7 @@ parser.add_argument("--eval-steps", type=int, default=1_000, help="steps per hel
 parser.add_argument("--states", type=int, default=50_000, help="sampled states the learners are scored on")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument("--ray", metavar="ADDRESS", help="run the grid as Ray tasks on this cluster (extra [ray])")
-parser.add_argument(
-    "--learner-hyperparams",
-    nargs="+",
-    default=[],
-    metavar="KEY:VALUE",
-    help="more constructor arguments of both learners, VALUE a Python literal (e.g. forward_term_weight:1.0)",
-)
+add_learner_hyperparams(parser)
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budget, every method and config")
 parser.add_argument("--out", type=Path, default=Path("results/dynamic"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")

@@ -38,6 +38,14 @@ from typing import Any
 
 import numpy as np
 from common import claim_results_dir, mean_std, release_results_dir, run_grid, write_csv, write_summary
+from dynamic import (
+    CONFIGS,
+    add_learner_hyperparams,
+    describe_hyperparams,
+    method_hyperparams,
+    parse_hyperparams,
+    world,
+)
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--configs", nargs="+", default=["b1", "b3"], help="dynamic.py's worlds (b1 b1_noise b3 b3_noise)")
@@ -45,13 +53,7 @@ parser.add_argument("--seeds", type=int, nargs="+", default=[0, 6, 7], help="map
 parser.add_argument("--movers", type=int, default=4, help="moving obstacles")
 parser.add_argument("--steps", type=int, default=50_000, help="env steps the learner learns for")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
-parser.add_argument(
-    "--learner-hyperparams",
-    nargs="+",
-    default=[],
-    metavar="KEY:VALUE",
-    help="more constructor arguments of the learner, as dynamic.py's (e.g. forward_term_weight:1.0)",
-)
+add_learner_hyperparams(parser)
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 1 world, 3,000 steps")
 parser.add_argument("--out", type=Path, default=Path("results/training_crashes"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
@@ -90,7 +92,6 @@ def learn_sorted(config: str, seed: int, settings: dict[str, Any]) -> tuple[Any,
     import gymnasium as gym
     import torch as th
     from common import make_model
-    from dynamic import method_hyperparams, world
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.monitor import Monitor
 
@@ -155,8 +156,6 @@ def learn_sorted(config: str, seed: int, settings: dict[str, Any]) -> tuple[Any,
 
 
 def write_results(records: list[dict[str, Any]], args: argparse.Namespace, settings: dict[str, Any]) -> None:
-    from dynamic import describe_hyperparams
-
     write_csv(args.out / "crashes.csv", [row for r in records for row in r["crashes_rows"]])
     runs = [{k: v for k, v in r.items() if k != "crashes_rows"} for r in records]
     write_csv(args.out / "runs.csv", runs)
@@ -196,8 +195,6 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, setti
 
 
 def main() -> None:
-    from dynamic import CONFIGS, parse_hyperparams
-
     args = parser.parse_args()
     unknown = sorted(set(args.configs) - set(CONFIGS))
     if unknown:
