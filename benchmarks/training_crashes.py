@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, mean_std, release_results_dir, run_grid, write_csv, write_summary
+from common import claim_results_dir, make_model, mean_std, release_results_dir, run_grid, write_csv, write_summary
 from dynamic import (
     CONFIGS,
     add_learner_hyperparams,
@@ -48,7 +48,7 @@ from dynamic import (
 )
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--configs", nargs="+", default=["b1", "b3"], help="dynamic.py's worlds (b1 b1_noise b3 b3_noise)")
+parser.add_argument("--configs", nargs="+", choices=tuple(CONFIGS), default=["b1", "b3"], help="dynamic.py's worlds")
 parser.add_argument("--seeds", type=int, nargs="+", default=[0, 6, 7], help="map and learner seeds (0 6 7: tuning)")
 parser.add_argument("--movers", type=int, default=4, help="moving obstacles")
 parser.add_argument("--steps", type=int, default=50_000, help="env steps the learner learns for")
@@ -91,7 +91,6 @@ def learn_sorted(config: str, seed: int, settings: dict[str, Any]) -> tuple[Any,
     sorted, one row each."""
     import gymnasium as gym
     import torch as th
-    from common import make_model
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.monitor import Monitor
 
@@ -196,12 +195,14 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, setti
 
 def main() -> None:
     args = parser.parse_args()
-    unknown = sorted(set(args.configs) - set(CONFIGS))
-    if unknown:
-        raise SystemExit(f"--configs: {unknown} are not dynamic.py's worlds ({', '.join(CONFIGS)})")
     claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
-    settings = {"steps": args.steps, "movers": args.movers, "quick": args.quick, "out": str(args.out)}
-    settings["learner_hyperparams"] = parse_hyperparams(args.learner_hyperparams)
+    settings = {
+        "steps": args.steps,
+        "movers": args.movers,
+        "quick": args.quick,
+        "out": str(args.out),
+        "learner_hyperparams": parse_hyperparams(args.learner_hyperparams),
+    }
     if args.quick:
         args.seeds, args.configs = args.seeds[:1], args.configs[:1]
         settings["steps"] = 3_000

@@ -42,7 +42,9 @@ def test_every_crash_is_sorted_and_the_oracle_does_not_steer_the_learner(trainin
 def test_an_unknown_world_names_the_option(tmp_path):
     command = [sys.executable, str(SCRIPT), "--configs", "b2", "--out", str(tmp_path / "out")]
     result = subprocess.run(command, capture_output=True, text=True)
-    assert result.returncode != 0 and "--configs: ['b2'] are not dynamic.py's worlds (b1, b1_noise" in result.stderr
+    assert result.returncode != 0 and "--configs: invalid choice: 'b2' (choose from " in result.stderr
+    # argparse lists dynamic.CONFIGS (quoted or not, by Python version)
+    assert all(name in result.stderr.rsplit("choose from", 1)[1] for name in ("b1", "b1_noise", "b3", "b3_noise"))
     assert not (tmp_path / "out").exists()
 
 
