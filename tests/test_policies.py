@@ -102,3 +102,37 @@ def test_stochastic_movements_follow_random_action_probs():
         assert np.array_equal(uniform.predict(safe, deterministic=True)[0], p.predict(safe, deterministic=True)[0])
     with pytest.raises(ValueError, match="random_action_probs"):
         LstmCollisionPolicy(env.observation_space, env.action_space, lambda _: 1e-3, random_action_probs=(1.0, 0.0))
+
+
+@pytest.mark.parametrize(("beams", "beam_model"), [(1, "joint"), (3, "joint"), (3, "per_beam")])
+def test_distinct_sequences_give_the_same_classifier(beams, beam_model):
+    env = envs.UavGridEnv(beams=beams, speed_control=True)
+    p = LstmCollisionPolicy(env.observation_space, env.action_space, lambda _: 1e-3, beams=beams, beam_model=beam_model)
+    p.add_risky_action(1)
+    rng = np.random.default_rng(0)
+    # Few readings, so that rows (and with per_beam each beam's window) repeat, as in the learner's memory.
+    events = rng.integers(1, 4, size=(300, env.observation_space.shape[0]))
+    events[:, p.window] = rng.integers(1, 4, size=300)
+    events = th.as_tensor(np.concatenate([events, events[:50]]))
+    distinct = p.distinct_sequences(events)
+    unique, rows = distinct
+    sequences = p.beam_events(events).reshape(-1, p.window + 1) if beam_model == "per_beam" else events
+    assert len(unique) < len(sequences) and th.equal(unique[rows], sequences)
+
+    def logits_and_gradients(distinct):
+        p.optimizer.zero_grad()
+        logits, term = p.logits_and_forward_term(events, distinct)
+        (logits[:, :2].sum() + (0 if term is None else term.sum())).backward()
+        return logits, [param.grad.clone() for param in p.parameters()]
+
+    plain, plain_grads = logits_and_gradients(None)
+    once, once_grads = logits_and_gradients(distinct)
+    assert th.equal(plain, once)  # each row's sequence through the same LSTM: the same numbers
+    assert th.equal(p(events), p(events, distinct))
+    for a, b in zip(plain_grads, once_grads):
+        assert th.allclose(a, b, rtol=1e-4, atol=1e-5)  # the same sums, added in another order
+    # Where nothing repeats (the static world's memory: one beam, forward moves) training computes as before.
+    if beam_model == "per_beam":
+        assert p.distinct_sequences(th.tensor([[1, 2, 3, 2, 4, 5, 6, 7, 8, 9]])) is None
+    else:
+        assert p.distinct_sequences(th.unique(events, dim=0)) is None

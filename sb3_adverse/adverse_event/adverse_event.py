@@ -600,11 +600,12 @@ class AdverseEventLearner(BaseAlgorithm):
                 logits, labels[rows], weight=pick(example_weight), pos_weight=pick(pos_weight)
             )
 
+        distinct = self.policy.distinct_sequences(events)
         for _ in range(self.train_epochs):
             if not self.risky_actions and term_rows is None:
-                loss = loss_of(self.policy(events), slice(None))  # forward alone: the thesis's classifier
+                loss = loss_of(self.policy(events, distinct), slice(None))  # forward alone: the thesis's classifier
             else:
-                action_logits, forward_term = self.policy.logits_and_forward_term(events)
+                action_logits, forward_term = self.policy.logits_and_forward_term(events, distinct)
                 loss = loss_of(action_logits.gather(1, columns[:, None]).squeeze(1), slice(None))
                 if term_rows is not None:
                     loss = loss + self.forward_term_weight * loss_of(forward_term[term_rows], term_rows)

@@ -304,15 +304,34 @@ class LstmCollisionPolicy(BasePolicy):
         windows = beam_windows(events, self.window, self.beams)
         return th.stack([th.cat([readings, speed], dim=1) for readings in windows], dim=1)
 
-    def _hidden(self, events: th.Tensor) -> th.Tensor:
-        """The LSTM's last hidden state: ``(batch, hidden)``, or per beam ``(batch, beams, hidden)``."""
-        events = events.float()
+    def _sequences(self, events: th.Tensor) -> th.Tensor:
+        """What the LSTM reads, one sequence per row: the event, or per beam each beam's one-beam event
+        ``(batch * beams, window + 1)``."""
         if self.terms == 1:
-            out, _ = self.lstm(self._encode(events) * self.input_scale)
-            return out[:, -1]
-        per_beam = self.beam_events(events).reshape(len(events) * self.beams, self.window + 1)
-        out, _ = self.lstm(self._encode(per_beam) * self.input_scale)
-        return out[:, -1].reshape(len(events), self.beams, self.hidden_size)
+            return events
+        return self.beam_events(events).reshape(len(events) * self.beams, self.window + 1)
+
+    def distinct_sequences(self, events: th.Tensor) -> tuple[th.Tensor, th.Tensor] | None:
+        """The distinct sequences the LSTM reads in ``events`` and, for each of its sequences in order, the row
+        of its distinct one; None where every sequence is distinct.
+
+        For the ``distinct`` argument of :meth:`forward` and :meth:`logits_and_forward_term`: the same function
+        of ``events``, with the LSTM run once per distinct sequence. Training passes it, because the memory's
+        rows share most sequences (the pairs of one event, a beam's window seen beside many others), which made
+        the LSTM most of a retraining's cost. The loss and its gradient are the same sums, added in another
+        order, so a run's last bits differ from one without it; where nothing repeats (one beam, forward moves
+        alone: the static world) the computation is the one without it."""
+        sequences = self._sequences(events)
+        unique, inverse = th.unique(sequences, dim=0, return_inverse=True)
+        return None if len(unique) == len(sequences) else (unique, inverse)
+
+    def _hidden(self, events: th.Tensor, distinct: tuple[th.Tensor, th.Tensor] | None = None) -> th.Tensor:
+        """The LSTM's last hidden state: ``(batch, hidden)``, or per beam ``(batch, beams, hidden)``
+        (``distinct``: :meth:`distinct_sequences` of ``events``)."""
+        sequences, rows = (self._sequences(events), None) if distinct is None else distinct
+        out, _ = self.lstm(self._encode(sequences.float()) * self.input_scale)
+        hidden = out[:, -1] if rows is None else out[rows, -1]
+        return hidden if self.terms == 1 else hidden.reshape(len(events), self.beams, self.hidden_size)
 
     def _terms(self, layer: nn.Linear, hidden: th.Tensor) -> th.Tensor:
         """Per beam, each beam's term through its own rows of ``layer``: ``(batch, outputs, beams)``."""
@@ -325,20 +344,24 @@ class LstmCollisionPolicy(BasePolicy):
             return layer(hidden)
         return noisy_or_logit(self._terms(layer, hidden))
 
-    def forward(self, events: th.Tensor) -> th.Tensor:
-        """Collision logits ``(batch,)`` of a forward move from raw events ``(batch, event_size)``."""
-        return self._term_logits(self.head, self._hidden(events)).squeeze(-1)
+    def forward(self, events: th.Tensor, distinct: tuple[th.Tensor, th.Tensor] | None = None) -> th.Tensor:
+        """Collision logits ``(batch,)`` of a forward move from raw events ``(batch, event_size)``
+        (``distinct``: optionally, :meth:`distinct_sequences` of ``events``)."""
+        return self._term_logits(self.head, self._hidden(events, distinct)).squeeze(-1)
 
     def action_logits(self, events: th.Tensor) -> th.Tensor:
         """Collision logits ``(batch, n_actions)`` of every action; ``-inf`` (probability 0) for an action
         that is not modelled (not forward, not in ``risky_actions``)."""
         return self.logits_and_forward_term(events)[0]
 
-    def logits_and_forward_term(self, events: th.Tensor) -> tuple[th.Tensor, th.Tensor | None]:
+    def logits_and_forward_term(
+        self, events: th.Tensor, distinct: tuple[th.Tensor, th.Tensor] | None = None
+    ) -> tuple[th.Tensor, th.Tensor | None]:
         """:meth:`action_logits` and, with ``beam_model="per_beam"``, the forward beam's own term of a forward
         move ``(batch,)`` (what :meth:`numpy_classifier` gives with ``forward_term=True``), from one pass of
-        the LSTM; None for the term with one set of terms."""
-        hidden = self._hidden(events)
+        the LSTM; None for the term with one set of terms (``distinct``: optionally, :meth:`distinct_sequences`
+        of ``events``)."""
+        hidden = self._hidden(events, distinct)
         logits = th.full((len(events), int(self.action_space.n)), -th.inf, device=hidden.device)
         if self.terms == 1:
             logits[:, FORWARD], forward_term = self.head(hidden).squeeze(-1), None

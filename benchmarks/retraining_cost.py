@@ -1,0 +1,153 @@
+"""What one retraining of the learner costs among movers, with the LSTM run once per distinct sequence and
+once per row of the memory.
+
+    python benchmarks/retraining_cost.py                         # b1, b3 and b3_noise, 20,000 steps each
+    python benchmarks/retraining_cost.py --quick --out /tmp/cost  # smoke run, seconds
+
+Each collision event retrains the classifier on the whole memory (``train_epochs`` full-batch steps), so a
+learner among movers, which meets hundreds, spends nearly all its time there, more as the memory grows
+(dynamic.py's 3-beam learners took 15 minutes to over 2 hours). Most rows share what the LSTM reads: an event is
+a row per action flown from it, and with ``beam_model="per_beam"`` each beam's window is read on its own, so the
+same window comes back beside many others. ``AdverseEventLearner.train`` therefore passes the policy's
+``distinct_sequences`` (the LSTM once per distinct sequence, its output gathered back to the rows).
+
+Per world (dynamic.py's, on the default map with 4 movers and speed control): the learner of ``--seed`` learns
+``--steps`` env steps; then, from the same weights and optimizer state, ``model.train()`` runs once as it does
+and once with every row through the LSTM (the policy's ``distinct_sequences`` replaced by one that finds
+nothing), each ``--repeats`` times, the best time kept. Printed and written: the memory's rows, the sequences the
+LSTM reads per epoch either way, seconds per retraining, the speed-up, and how far apart the two retrainings'
+weights end (the same sums added in another order: float rounding, not a different optimisation).
+
+Writes to ``--out``: ``summary.md``, ``runs.csv`` and TensorBoard scalars (``tensorboard --logdir <out>/tensorboard``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from common import claim_results_dir, learn_goal_learner, release_results_dir, write_csv, write_summary
+
+from envs.config import FORWARD
+
+#: The worlds timed: dynamic.py's, on the default map.
+WORLDS: dict[str, dict[str, Any]] = {
+    "b1": {"beams": 1, "sensor_noise": 0.0},
+    "b3": {"beams": 3, "sensor_noise": 0.0},
+    "b3_noise": {"beams": 3, "sensor_noise": 0.05},
+}
+
+parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+parser.add_argument("--worlds", nargs="+", choices=tuple(WORLDS), default=list(WORLDS))
+parser.add_argument("--seed", type=int, default=0, help="the learner's seed")
+parser.add_argument("--steps", type=int, default=20_000, help="env steps the learner learns before the timing")
+parser.add_argument("--movers", type=int, default=4, help="moving obstacles")
+parser.add_argument("--repeats", type=int, default=2, help="timed retrainings per way; the best is kept")
+parser.add_argument("--cpu", type=int, default=0, help="pin the process to this core (-1: do not pin)")
+parser.add_argument("--quick", action="store_true", help="smoke run: 2,000 steps, the quick epochs")
+parser.add_argument("--out", type=Path, default=Path("results/retraining_cost"))
+parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
+
+
+def timed_retraining(model, every_row: bool, repeats: int) -> tuple[float, dict[str, th.Tensor]]:
+    """The best of ``repeats`` seconds of ``model.train()`` from the model's present state (restored after
+    each), and the weights one retraining ends at; ``every_row`` runs every row of the memory through the LSTM."""
+    policy = model.policy
+    weights, optimizer = copy.deepcopy(policy.state_dict()), copy.deepcopy(policy.optimizer.state_dict())
+    if every_row:
+        policy.distinct_sequences = lambda events: None  # an instance attribute: the class's method is unchanged
+    best, trained = float("inf"), {}
+    try:
+        for _ in range(repeats):
+            start = time.perf_counter()
+            model.train()
+            best = min(best, time.perf_counter() - start)
+            trained = copy.deepcopy(policy.state_dict())
+            policy.load_state_dict(weights)
+            # A copy: the optimizer takes the state's tensors as its own and updates them in place.
+            policy.optimizer.load_state_dict(copy.deepcopy(optimizer))
+    finally:
+        policy.__dict__.pop("distinct_sequences", None)
+    return best, trained
+
+
+def measure(world: str, args: argparse.Namespace) -> dict[str, Any]:
+    steps = 2_000 if args.quick else args.steps
+    start = time.perf_counter()
+    model = learn_goal_learner(args.seed, steps, movers=args.movers, quick=args.quick, **WORLDS[world])
+    learn_s = time.perf_counter() - start
+    pair_events, pair_actions, _, _ = model.memory.pairs()
+    rows = th.as_tensor(pair_events[np.isin(pair_actions, [FORWARD, *model.risky_actions])])  # as train() picks
+    policy = model.policy
+    sequences = len(policy._sequences(rows))
+    distinct = policy.distinct_sequences(rows)
+    once_s, once = timed_retraining(model, False, args.repeats)
+    every_s, every = timed_retraining(model, True, args.repeats)
+    gap = max(float((once[k].float() - every[k].float()).abs().max()) for k in once)
+    return {
+        "world": world,
+        "seed": args.seed,
+        "steps": steps,
+        "learn_s": round(learn_s, 1),
+        "collision_events": model.num_collision_events,
+        "memory_rows": len(rows),
+        "lstm_sequences_every_row": sequences,
+        "lstm_sequences_distinct": sequences if distinct is None else len(distinct[0]),
+        "train_epochs": model.train_epochs,
+        "retraining_s_every_row": round(every_s, 3),
+        "retraining_s_distinct": round(once_s, 3),
+        "speedup": round(every_s / once_s, 2),
+        "max_weight_difference": gap,
+    }
+
+
+def main() -> None:
+    args = parser.parse_args()
+    if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {args.cpu})
+    th.set_num_threads(1)
+    claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "runs.csv", "tensorboard"))
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(args.out / "tensorboard"))
+        runs = []
+        for step, world in enumerate(args.worlds):
+            run = measure(world, args)
+            runs.append(run)
+            print(run, flush=True)
+            for key in ("retraining_s_every_row", "retraining_s_distinct", "speedup", "memory_rows"):
+                writer.add_scalar(f"retraining/{world}/{key}", run[key], step)
+        writer.close()
+        write_csv(args.out / "runs.csv", runs)
+        lines = [
+            f"# One retraining of the learner among {args.movers} movers: the LSTM per distinct sequence or per row",
+            "",
+            f"Per world: the learner of seed {args.seed} (project defaults among movers, default map, speed "
+            f"control) learned {runs[0]['steps']:,} env steps; then model.train() ({runs[0]['train_epochs']} "
+            f"full-batch epochs on the whole memory) from the same state both ways, best of {args.repeats}, one "
+            "core, one torch thread.",
+            "",
+            "| world | collision events | memory rows | LSTM sequences per epoch: every row / distinct | seconds per "
+            "retraining: every row / distinct | speed-up | largest weight difference after it |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['world']} | {r['collision_events']} | {r['memory_rows']:,} | {r['lstm_sequences_every_row']:,} / "
+            f"{r['lstm_sequences_distinct']:,} | {r['retraining_s_every_row']:.2f} / {r['retraining_s_distinct']:.2f} "
+            f"| {r['speedup']:.2f}x | {r['max_weight_difference']:.1e} |"
+            for r in runs
+        ]
+        write_summary(args.out, lines)
+    finally:
+        release_results_dir(args.out)
+
+
+if __name__ == "__main__":
+    main()
