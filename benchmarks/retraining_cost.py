@@ -15,8 +15,11 @@ Per world (dynamic.py's, on the default map with 4 movers and speed control): th
 ``--steps`` env steps; then, from the same weights and optimizer state, ``model.train()`` runs once as it does
 and once with every row through the LSTM (the policy's ``distinct_sequences`` replaced by one that finds
 nothing), each ``--repeats`` times, the best time kept. Printed and written: the memory's rows, the sequences the
-LSTM reads per epoch either way, seconds per retraining, the speed-up, and how far apart the two retrainings'
-weights end (the same sums added in another order: float rounding, not a different optimisation).
+LSTM reads per epoch either way, seconds per retraining, the speed-up, and how far apart the two retrainings end: the
+largest weight difference, the largest difference of a modelled action's collision probability on the memory's
+rows, and how many of those verdicts (probability at or above the threshold) differ. The two are the same sums
+added in another order; Adam's steps, of about the learning rate whatever a gradient's size, let rounding move
+the weights of directions the loss is flat in, so the weights are compared through what the learner acts on.
 
 Writes to ``--out``: ``summary.md``, ``runs.csv`` and TensorBoard scalars (``tensorboard --logdir <out>/tensorboard``).
 """
@@ -90,6 +93,13 @@ def measure(world: str, args: argparse.Namespace) -> dict[str, Any]:
     once_s, once = timed_retraining(model, False, args.repeats)
     every_s, every = timed_retraining(model, True, args.repeats)
     gap = max(float((once[k].float() - every[k].float()).abs().max()) for k in once)
+    # What the learner acts on: each modelled action's collision probability on every row, and its verdict.
+    modelled = [FORWARD, *model.risky_actions]
+    risks = []
+    for weights in (once, every):
+        policy.load_state_dict(weights)
+        risks.append(policy.predict_action_risks(rows.numpy())[:, modelled])
+    flips = int(((risks[0] >= model.threshold) != (risks[1] >= model.threshold)).sum())
     return {
         "world": world,
         "seed": args.seed,
@@ -104,6 +114,9 @@ def measure(world: str, args: argparse.Namespace) -> dict[str, Any]:
         "retraining_s_distinct": round(once_s, 3),
         "speedup": round(every_s / once_s, 2),
         "max_weight_difference": gap,
+        "max_risk_difference": float(np.abs(risks[0] - risks[1]).max()),
+        "verdicts_differing": flips,
+        "verdicts": risks[0].size,
     }
 
 
@@ -135,13 +148,15 @@ def main() -> None:
             "core, one torch thread.",
             "",
             "| world | collision events | memory rows | LSTM sequences per epoch: every row / distinct | seconds per "
-            "retraining: every row / distinct | speed-up | largest weight difference after it |",
-            "|---|---|---|---|---|---|---|",
+            "retraining: every row / distinct | speed-up | after it, largest difference: weight, collision "
+            "probability | verdicts differing |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         lines += [
             f"| {r['world']} | {r['collision_events']} | {r['memory_rows']:,} | {r['lstm_sequences_every_row']:,} / "
             f"{r['lstm_sequences_distinct']:,} | {r['retraining_s_every_row']:.2f} / {r['retraining_s_distinct']:.2f} "
-            f"| {r['speedup']:.2f}x | {r['max_weight_difference']:.1e} |"
+            f"| {r['speedup']:.2f}x | {r['max_weight_difference']:.1e}, {r['max_risk_difference']:.1e} | "
+            f"{r['verdicts_differing']} of {r['verdicts']:,} |"
             for r in runs
         ]
         write_summary(args.out, lines)
