@@ -602,13 +602,11 @@ class AdverseEventLearner(BaseAlgorithm):
 
         distinct = self.policy.distinct_sequences(events)
         for _ in range(self.train_epochs):
-            if not self.risky_actions and term_rows is None:
-                loss = loss_of(self.policy(events, distinct), slice(None))  # forward alone: the thesis's classifier
-            else:
-                action_logits, forward_term = self.policy.logits_and_forward_term(events, distinct)
-                loss = loss_of(action_logits.gather(1, columns[:, None]).squeeze(1), slice(None))
-                if term_rows is not None:
-                    loss = loss + self.forward_term_weight * loss_of(forward_term[term_rows], term_rows)
+            # Each pair's own action's logit: with forward alone (a static world) the thesis's classifier.
+            action_logits, forward_term = self.policy.logits_and_forward_term(events, distinct)
+            loss = loss_of(action_logits.gather(1, columns[:, None]).squeeze(1), slice(None))
+            if term_rows is not None:
+                loss = loss + self.forward_term_weight * loss_of(forward_term[term_rows], term_rows)
             self.policy.optimizer.zero_grad()
             loss.backward()
             self.policy.optimizer.step()
