@@ -18,8 +18,8 @@ nothing), each ``--repeats`` times, the best time kept. Printed and written: the
 LSTM reads per epoch either way, seconds per retraining, the speed-up, and how far apart the two retrainings end: the
 largest weight difference, the largest difference of a modelled action's collision probability on the memory's
 rows, and how many of those verdicts (probability at or above the threshold) differ. The two are the same sums
-added in another order; Adam's steps, of about the learning rate whatever a gradient's size, let rounding move
-the weights of directions the loss is flat in, so the weights are compared through what the learner acts on.
+added in another order, so the control is a third retraining that runs every row through the LSTM in a random
+order (nothing shared): how far apart mere rounding takes two retrainings of 200 epochs from this state.
 
 Writes to ``--out``: ``summary.md``, ``runs.csv`` and TensorBoard scalars (``tensorboard --logdir <out>/tensorboard``).
 """
@@ -30,6 +30,7 @@ import argparse
 import copy
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -58,13 +59,14 @@ parser.add_argument("--out", type=Path, default=Path("results/retraining_cost"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
 
-def timed_retraining(model, every_row: bool, repeats: int) -> tuple[float, dict[str, th.Tensor]]:
+def timed_retraining(model, sequences: Callable | None, repeats: int) -> tuple[float, dict[str, th.Tensor]]:
     """The best of ``repeats`` seconds of ``model.train()`` from the model's present state (restored after
-    each), and the weights one retraining ends at; ``every_row`` runs every row of the memory through the LSTM."""
+    each), and the weights one retraining ends at; ``sequences`` replaces the policy's ``distinct_sequences``
+    for it (None: the policy's own)."""
     policy = model.policy
     weights, optimizer = copy.deepcopy(policy.state_dict()), copy.deepcopy(policy.optimizer.state_dict())
-    if every_row:
-        policy.distinct_sequences = lambda events: None  # an instance attribute: the class's method is unchanged
+    if sequences is not None:
+        policy.distinct_sequences = sequences  # an instance attribute: the class's method is unchanged
     best, trained = float("inf"), {}
     try:
         for _ in range(repeats):
@@ -80,6 +82,36 @@ def timed_retraining(model, every_row: bool, repeats: int) -> tuple[float, dict[
     return best, trained
 
 
+def every_row(events: th.Tensor) -> None:
+    """Every row's sequence through the LSTM, as without ``distinct_sequences``."""
+    return None
+
+
+def every_row_reordered(policy, seed: int) -> Callable:
+    """Every row's sequence through the LSTM in a random order, gathered back: the same sums as
+    :func:`every_row` added in another order, nothing shared (the control of the comparison)."""
+
+    def sequences(events: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        rows = policy._sequences(events)
+        order = th.randperm(len(rows), generator=th.Generator().manual_seed(seed))
+        return rows[order], th.argsort(order)
+
+    return sequences
+
+
+def differences(model, rows: th.Tensor, a: dict[str, th.Tensor], b: dict[str, th.Tensor]) -> tuple[float, float, int]:
+    """How far apart two retrainings end: the largest weight difference, the largest difference of a modelled
+    action's collision probability on ``rows``, and how many of those verdicts differ."""
+    policy, modelled = model.policy, [FORWARD, *model.risky_actions]
+    risks = []
+    for weights in (a, b):
+        policy.load_state_dict(weights)
+        risks.append(policy.predict_action_risks(rows.numpy())[:, modelled])
+    flips = int(((risks[0] >= model.threshold) != (risks[1] >= model.threshold)).sum())
+    weight_gap = max(float((a[k].float() - b[k].float()).abs().max()) for k in a)
+    return weight_gap, float(np.abs(risks[0] - risks[1]).max()), flips
+
+
 def measure(world: str, args: argparse.Namespace) -> dict[str, Any]:
     steps = 2_000 if args.quick else args.steps
     start = time.perf_counter()
@@ -90,16 +122,11 @@ def measure(world: str, args: argparse.Namespace) -> dict[str, Any]:
     policy = model.policy
     sequences = len(policy._sequences(rows))
     distinct = policy.distinct_sequences(rows)
-    once_s, once = timed_retraining(model, False, args.repeats)
-    every_s, every = timed_retraining(model, True, args.repeats)
-    gap = max(float((once[k].float() - every[k].float()).abs().max()) for k in once)
-    # What the learner acts on: each modelled action's collision probability on every row, and its verdict.
-    modelled = [FORWARD, *model.risky_actions]
-    risks = []
-    for weights in (once, every):
-        policy.load_state_dict(weights)
-        risks.append(policy.predict_action_risks(rows.numpy())[:, modelled])
-    flips = int(((risks[0] >= model.threshold) != (risks[1] >= model.threshold)).sum())
+    once_s, once = timed_retraining(model, None, args.repeats)
+    every_s, every = timed_retraining(model, every_row, args.repeats)
+    _, reordered = timed_retraining(model, every_row_reordered(policy, args.seed), 1)
+    weight_gap, risk_gap, flips = differences(model, rows, once, every)
+    control_weight_gap, control_risk_gap, control_flips = differences(model, rows, reordered, every)
     return {
         "world": world,
         "seed": args.seed,
@@ -113,10 +140,13 @@ def measure(world: str, args: argparse.Namespace) -> dict[str, Any]:
         "retraining_s_every_row": round(every_s, 3),
         "retraining_s_distinct": round(once_s, 3),
         "speedup": round(every_s / once_s, 2),
-        "max_weight_difference": gap,
-        "max_risk_difference": float(np.abs(risks[0] - risks[1]).max()),
+        "max_weight_difference": weight_gap,
+        "max_risk_difference": risk_gap,
         "verdicts_differing": flips,
-        "verdicts": risks[0].size,
+        "reordered_max_weight_difference": control_weight_gap,
+        "reordered_max_risk_difference": control_risk_gap,
+        "reordered_verdicts_differing": control_flips,
+        "verdicts": len(rows) * (1 + len(model.risky_actions)),
     }
 
 
@@ -148,15 +178,16 @@ def main() -> None:
             "core, one torch thread.",
             "",
             "| world | collision events | memory rows | LSTM sequences per epoch: every row / distinct | seconds per "
-            "retraining: every row / distinct | speed-up | after it, largest difference: weight, collision "
-            "probability | verdicts differing |",
+            "retraining: every row / distinct | speed-up | after it, against every row: largest weight and collision "
+            "probability difference, verdicts differing | the same for every row reordered (the control) |",
             "|---|---|---|---|---|---|---|---|",
         ]
         lines += [
             f"| {r['world']} | {r['collision_events']} | {r['memory_rows']:,} | {r['lstm_sequences_every_row']:,} / "
             f"{r['lstm_sequences_distinct']:,} | {r['retraining_s_every_row']:.2f} / {r['retraining_s_distinct']:.2f} "
-            f"| {r['speedup']:.2f}x | {r['max_weight_difference']:.1e}, {r['max_risk_difference']:.1e} | "
-            f"{r['verdicts_differing']} of {r['verdicts']:,} |"
+            f"| {r['speedup']:.2f}x | {r['max_weight_difference']:.1e}, {r['max_risk_difference']:.1e}, "
+            f"{r['verdicts_differing']} of {r['verdicts']:,} | {r['reordered_max_weight_difference']:.1e}, "
+            f"{r['reordered_max_risk_difference']:.1e}, {r['reordered_verdicts_differing']} |"
             for r in runs
         ]
         write_summary(args.out, lines)
