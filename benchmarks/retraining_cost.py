@@ -37,18 +37,14 @@ from typing import Any
 import numpy as np
 import torch as th
 from common import claim_results_dir, learn_goal_learner, release_results_dir, write_csv, write_summary
+from dynamic import CONFIGS
 
 from envs.config import FORWARD
 
-#: The worlds timed: dynamic.py's, on the default map.
-WORLDS: dict[str, dict[str, Any]] = {
-    "b1": {"beams": 1, "sensor_noise": 0.0},
-    "b3": {"beams": 3, "sensor_noise": 0.0},
-    "b3_noise": {"beams": 3, "sensor_noise": 0.05},
-}
-
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--worlds", nargs="+", choices=tuple(WORLDS), default=list(WORLDS))
+parser.add_argument(
+    "--worlds", nargs="+", choices=tuple(CONFIGS), default=["b1", "b3", "b3_noise"], help="dynamic.py's worlds"
+)
 parser.add_argument("--seed", type=int, default=0, help="the learner's seed")
 parser.add_argument("--steps", type=int, default=20_000, help="env steps the learner learns before the timing")
 parser.add_argument("--movers", type=int, default=4, help="moving obstacles")
@@ -115,7 +111,7 @@ def differences(model, rows: th.Tensor, a: dict[str, th.Tensor], b: dict[str, th
 def measure(world: str, args: argparse.Namespace) -> dict[str, Any]:
     steps = 2_000 if args.quick else args.steps
     start = time.perf_counter()
-    model = learn_goal_learner(args.seed, steps, movers=args.movers, quick=args.quick, **WORLDS[world])
+    model = learn_goal_learner(args.seed, steps, movers=args.movers, quick=args.quick, **CONFIGS[world])
     learn_s = time.perf_counter() - start
     pair_events, pair_actions, _, _ = model.memory.pairs()
     rows = th.as_tensor(pair_events[np.isin(pair_actions, [FORWARD, *model.risky_actions])])  # as train() picks

@@ -34,8 +34,7 @@ def test_timing_restores_the_model_and_both_ways_train_alike(retraining_cost):
     assert all(th.equal(m, s["exp_avg"]) for m, s in zip(moments, policy.optimizer.state.values()))
     assert all(th.equal(v, again[k]) for k, v in once.items())  # from one state, one result
     assert not all(th.equal(v, before[k]) for k, v in once.items())  # and it did train
-    pairs, actions, _, _ = model.memory.pairs()
-    rows = th.as_tensor(pairs)
+    rows = th.as_tensor(model.memory.pairs()[0])
     weight_gap, risk_gap, flips = retraining_cost.differences(model, rows, once, every)
     assert flips == 0 and risk_gap < 1e-4 and weight_gap < 1e-4  # a few epochs: rounding only
     policy.load_state_dict(before)
