@@ -416,8 +416,24 @@ def target_check(runs: list[dict[str, Any]], configs: list[str]) -> list[str]:
             against_rl(config, "train_crashes", "training crashes", 1),
         ]
         parts = [part for part in parts if part is not None]
+        if len(parts) == 1:
+            parts.append(
+                "no target can be checked from these runs (they compare the learner with the window-1 learner "
+                "and the RL baselines, and the excess needs the oracle's runs; `--runs-from` adds earlier runs)"
+            )
         lines.append(" ".join(parts[:1]) + " " + "; ".join(parts[1:]) + ".")
     return lines
+
+
+def summary_cells(runs: list[dict[str, Any]]) -> dict[str, str]:
+    """One summary row's cells: mean +- std over ``runs`` (one method in one world) per column, ``"-"`` where no
+    run has a value (band errors for RL; the excess when the oracle's runs are not among them)."""
+    from common import mean_std
+
+    return {
+        c: mean_std([r.get(c) for r in runs], d) if any(r.get(c) is not None for r in runs) else "-"
+        for c, d in SUMMARY_COLUMNS.items()
+    }
 
 
 def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, settings: dict[str, Any]) -> None:
@@ -425,7 +441,7 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, settings
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from common import mean_std, write_csv, write_summary
+    from common import write_csv, write_summary
 
     out = args.out
     add_excess(runs)
@@ -435,12 +451,9 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, settings
     rows = []
     for config in args.configs:
         for m in methods:
-            mine = [r for r in runs if r["method"] == m and r["config"] == config]
-            cells = {
-                c: mean_std([r.get(c) for r in mine], d) if any(c in r for r in mine) else "-"
-                for c, d in SUMMARY_COLUMNS.items()
-            }
-            rows.append((config, LABELS[m], cells))
+            rows.append(
+                (config, LABELS[m], summary_cells([r for r in runs if r["method"] == m and r["config"] == config]))
+            )
     with open(out / "summary.csv", "w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(["config", "method", *SUMMARY_COLUMNS])

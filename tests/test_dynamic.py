@@ -179,3 +179,32 @@ def test_learner_hyperparams_are_recorded_and_not_mixed_on_runs_from(tmp_path):
     refused = subprocess.run(mixed, capture_output=True, text=True)
     assert refused.returncode != 0 and "summarise each setting in its own --out" in refused.stderr
     assert not (tmp_path / "mixed" / "runs.partial.jsonl").exists()  # refused before any run
+
+
+def test_a_summary_of_runs_without_their_references_says_so():
+    sys.path.insert(0, str(SCRIPT.parent))
+    from dynamic import summary_cells, target_check
+
+    window1 = [
+        {
+            "method": "adverse_window1",
+            "config": "b3",
+            "seed": s,
+            "train_crashes": c,
+            "excess_collisions_per_1000_steps": None,
+        }
+        for s, c in ((1, 10), (2, 20))
+    ]
+    cells = summary_cells(window1)
+    assert cells["train_crashes"] == "15.0 +- 5.0"
+    assert cells["excess_collisions_per_1000_steps"] == "-"  # no oracle among the runs: no excess, not "never"
+    assert target_check(window1, ["b3"]) == [
+        "**b3**: no target can be checked from these runs (they compare the learner with the window-1 learner "
+        "and the RL baselines, and the excess needs the oracle's runs; `--runs-from` adds earlier runs)."
+    ]
+    learner = [{**r, "method": "adverse", "excess_collisions_per_1000_steps": 1.0} for r in window1]
+    ppo = [{**r, "method": "ppo", "train_crashes": 100, "excess_collisions_per_1000_steps": 2.0} for r in window1]
+    assert target_check(learner + ppo, ["b3"]) == [
+        "**b3**: excess collisions per 1000 steps 1.00 vs PPO's 2.00 (target <= 1/5); training crashes 15.0 vs "
+        "PPO's 100.0 (target <= 1/5)."
+    ]
