@@ -499,7 +499,8 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, settings
             ax.bar(np.arange(len(args.configs)) + j * width, means, width, label=LABELS[m], color=COLOURS[m])
         ax.set_xticks(np.arange(len(args.configs)) + width * (len(shown) - 1) / 2, args.configs)
         ax.set(ylabel=title, title=f"{title}, mean over seeds")
-        ax.legend(fontsize=8)
+        if shown:  # none has an excess without the oracle's runs
+            ax.legend(fontsize=8)
         fig.tight_layout()
         fig.savefig(out / f"{key.split('_per_')[0] if key.startswith('excess') else 'band_error'}.png", dpi=100)
         plt.close(fig)
