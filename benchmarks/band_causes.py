@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, release_results_dir, write_csv, write_summary
+from common import claim_results_dir, first_seen, release_results_dir, write_csv, write_summary
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="dynamic.py's reporting seeds")
@@ -58,29 +58,6 @@ parser.add_argument("--overwrite", action="store_true", help="replace the result
 
 EARLIER = ("summary.md", "collisions.csv", "tensorboard")
 BEAMS = 3
-
-
-def first_seen(grid: np.ndarray, movers: list, row: int, col: int, heading: int, offsets: list[int], max_range: int):
-    """Per beam offset, the index of the mover that beam sees first at (row, col, heading), or None: the mover
-    whose removal lengthens that beam's reading (the beams see movers as blocked cells)."""
-    from envs.physics import N_HEADINGS, sense
-
-    blocked = grid.copy()
-    for m_row, m_col, _ in movers:
-        blocked[m_row, m_col] = True
-    seen = {}
-    for offset in offsets:
-        beam = (heading + offset) % N_HEADINGS
-        reading = sense(blocked, row, col, beam, max_range)
-        seen[offset] = None
-        for k, (m_row, m_col, _) in enumerate(movers):
-            blocked[m_row, m_col] = False
-            if sense(blocked, row, col, beam, max_range) > reading:
-                seen[offset] = k
-            blocked[m_row, m_col] = True
-            if seen[offset] is not None:
-                break
-    return seen
 
 
 def entering(movers: list, landing: tuple[int, int]) -> list[int]:

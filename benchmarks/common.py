@@ -237,3 +237,27 @@ def run_grid(
         for future in as_completed(futures):
             report(future.result())
         return [future.result() for future in futures]
+
+
+def first_seen(grid: np.ndarray, movers: list, row: int, col: int, heading: int, offsets: list[int], max_range: int):
+    """Evaluation only (it reads the true map and the movers): per beam offset, the index of the mover that
+    beam sees first at (row, col, heading), or None: the mover whose removal lengthens that beam's reading (the
+    beams see movers as blocked cells). band_causes.py names the mover; goal_seeker.py asks whether any."""
+    from envs.physics import N_HEADINGS, sense
+
+    blocked = grid.copy()
+    for m_row, m_col, _ in movers:
+        blocked[m_row, m_col] = True
+    seen = {}
+    for offset in offsets:
+        beam = (heading + offset) % N_HEADINGS
+        reading = sense(blocked, row, col, beam, max_range)
+        seen[offset] = None
+        for k, (m_row, m_col, _) in enumerate(movers):
+            blocked[m_row, m_col] = False
+            if sense(blocked, row, col, beam, max_range) > reading:
+                seen[offset] = k
+            blocked[m_row, m_col] = True
+            if seen[offset] is not None:
+                break
+    return seen

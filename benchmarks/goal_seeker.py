@@ -50,6 +50,7 @@ import numpy as np
 from common import (
     MOVING_LEARNER,
     claim_results_dir,
+    first_seen,
     learn_goal_learner,
     release_results_dir,
     run_grid,
@@ -85,17 +86,14 @@ EARLIER = ("summary.md", "episodes.csv", "escape.png")
 def mover_in_view(flight: Any, step: int, beams: int, max_range: int, window: int) -> bool:
     """Evaluation only (it reads the true map and the movers): whether a mover was the first thing some beam
     saw in the ``window`` observations before ``step``, i.e. whether the agent's observation could show it."""
-    from envs.physics import N_HEADINGS, beam_offsets, sense
+    from envs.physics import beam_offsets
 
+    offsets = beam_offsets(beams).tolist()
     for k in range(max(0, step - window), step):
         (row, col), heading = flight.positions[k], flight.headings[k]
-        blocked = flight.grid.copy()
-        for m_row, m_col, _ in flight.movers[k]:
-            blocked[m_row, m_col] = True
-        for offset in beam_offsets(beams).tolist():
-            beam = (heading + offset) % N_HEADINGS
-            if sense(blocked, row, col, beam, max_range) < sense(flight.grid, row, col, beam, max_range):
-                return True
+        seen = first_seen(flight.grid, flight.movers[k], row, col, heading, offsets, max_range)
+        if any(mover is not None for mover in seen.values()):
+            return True
     return False
 
 
