@@ -1,6 +1,7 @@
 """Goal reaching with the learned classifier alone: today's GoalSeeker against BugSeeker (the way out at the
-collision moment and boundary following out of local minima), on random maps and on every ``envs.GOAL_MAPS`` map,
-with one beam and with three.
+collision moment and boundary following out of local minima) and MapSeeker (the shortest way through an
+occupancy memory of its own readings), on random maps and on every ``envs.GOAL_MAPS`` map, with one beam and
+with three.
 
     python benchmarks/goal_seeker.py                      # learner seeds 2 3 4, episodes 200_000+: the report
     python benchmarks/goal_seeker.py --seeds 0 1 --episode-seed 100000 --out /tmp/tune   # the tuning set
@@ -11,7 +12,8 @@ with one beam and with three.
 
 Per learner seed: ``AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(grid=DEFAULT_MAP, speed_control=True),
 seed=s).learn(--learner-steps)``; then, for each ``--beams`` (the learner, trained with one beam, judges the
-forward event ``obs[:window + 1]``; BugSeeker judges the other beams' windows as if facing them), each agent flies
+forward event ``obs[:window + 1]``; BugSeeker judges the other beams' windows as if facing them, MapSeeker marks
+what every beam reads in its memory), each agent flies
 
 - ``random``: ``--episodes`` episodes of ``UavGridEnv(goal="random", randomize_map=True, speed_control=True,
   max_episode_steps=--max-steps)``, episode ``i`` from ``reset(seed=--episode-seed + i)``;
@@ -22,6 +24,8 @@ Path ratio: the flown path length over the shortest path (Dijkstra on the true f
 sqrt(2): ``envs.goals.shortest_path_length``, computed here, never by the agents), for successful episodes;
 the summary gives its median. Tune on learner seeds 0-1 and episode seeds 100_000+, report on 2-4 and 200_000+.
 
+MapSeeker flies with ``presume_gap=--presume-gap`` and, among movers, ``forget_after=--forget-after``.
+
 ``--movers K`` and ``--sensor-noise p`` put the learner's training env and every flight in that world (the
 learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``); among
 movers ``bug_seeker_shield`` (``BugSeeker(shield=True)``) flies too, and behind noise ``bug_seeker_confirm``
@@ -31,10 +35,10 @@ showed a mover in the ``window`` observations before it: one the observation cou
 
 ``--per-beam-learner`` also trains, per seed, the same learner on the default map with 3 beams (a new learner of
 several beams: ``beam_model="per_beam"``), and where the flying env has 3 beams ``bug_seeker_per_beam``
-(``BugSeeker`` with it) flies too: it judges each diagonal by the learner's forward term and the way ahead by
-every beam, where the one-beam learner sees the forward beam alone.
+(``BugSeeker`` with it) and ``map_seeker_per_beam`` fly too: BugSeeker judges each diagonal by the learner's
+forward term and the way ahead by every beam, where the one-beam learner sees the forward beam alone.
 
-Writes to ``--out``: ``summary.md``, ``episodes.csv`` (one row per episode), ``escape.png`` (both agents from the
+Writes to ``--out``: ``summary.md``, ``episodes.csv`` (one row per episode), ``escape.png`` (every agent from the
 ``u_shape`` map's start, first seed, one beam and three).
 """
 
@@ -68,6 +72,10 @@ parser.add_argument("--max-steps", type=int, default=300, help="steps per episod
 parser.add_argument("--beams", type=int, nargs="+", default=[1, 3], help="beams of the flying env")
 parser.add_argument("--reverse-after", type=int, default=120, help="BugSeeker: forward moves before turning back")
 parser.add_argument("--leave-margin", type=float, default=1.0, help="BugSeeker: progress needed to leave")
+parser.add_argument("--presume-gap", type=int, default=0, help="MapSeeker: cells of a wall gap presumed closed")
+parser.add_argument(
+    "--forget-after", type=int, default=10, help="MapSeeker among movers: steps a cell seen blocked is remembered"
+)
 parser.add_argument("--movers", type=int, default=0, help="moving obstacles, while learning and while flying")
 parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise, while learning and flying")
 parser.add_argument(
@@ -133,14 +141,20 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
     from envs.goals import random_reachable_cell
     from envs.maps import parse_grid
     from envs.physics import N_HEADINGS
-    from sb3_adverse import BugSeeker, GoalSeeker
+    from sb3_adverse import BugSeeker, GoalSeeker, MapSeeker
     from sb3_adverse.flights import fly
 
     th.set_num_threads(1)
     world = {"movers": config["movers"], "sensor_noise": config["sensor_noise"]}
     learner = learn_goal_learner(seed, config["learner_steps"], quick=config["quick"], **world)
     bug = {"reverse_after": config["reverse_after"], "leave_margin": config["leave_margin"]}
-    agents = {"goal_seeker": GoalSeeker(learner), "bug_seeker": BugSeeker(learner, **bug)}
+    forget = config["forget_after"] if config["movers"] else None
+    memory = {"presume_gap": config["presume_gap"], "forget_after": forget}
+    agents = {
+        "goal_seeker": GoalSeeker(learner),
+        "bug_seeker": BugSeeker(learner, **bug),
+        "map_seeker": MapSeeker(learner, **memory),
+    }
     if config["movers"]:  # also behind the learner's veto of rotations and speed changes predicted to be hit
         agents["bug_seeker_shield"] = BugSeeker(learner, **bug, shield=True)
     if config["sensor_noise"]:  # also looking again before a move a misread cell would forbid
@@ -149,6 +163,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
     if config["per_beam_learner"]:  # a learner of the 3 beams it flies with
         beam_learner = learn_goal_learner(seed, config["learner_steps"], beams=3, quick=config["quick"], **world)
         three_beam_agents["bug_seeker_per_beam"] = BugSeeker(beam_learner, **bug)
+        three_beam_agents["map_seeker_per_beam"] = MapSeeker(beam_learner, **memory)
     records, pictures = [], {}
     for beams in config["beams"]:
         for name, agent in (agents | (three_beam_agents if beams == 3 else {})).items():
@@ -187,7 +202,8 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
     world = f"{config['movers']} movers, sensor noise {config['sensor_noise']}"
     learner = "project defaults" + (f" but {MOVING_LEARNER} (as dynamic.py)" if config["movers"] else "")
     lines = [
-        f"# Goal reaching with the learned classifier: GoalSeeker vs BugSeeker (learner seeds {args.seeds}; {world})",
+        "# Goal reaching with the learned classifier: GoalSeeker, BugSeeker, MapSeeker "
+        f"(learner seeds {args.seeds}; {world})",
         "",
         f"World, while learning and while flying: {world}. "
         f"Learner: {learner}, {config['learner_steps']:,} env steps on the default map, seeds {args.seeds}. "
@@ -201,7 +217,9 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
             else "this run is NOT the reporting set."
         )
         + f" BugSeeker: reverse_after={config['reverse_after']}, leave_margin={config['leave_margin']}. "
-        "Success and crashes pooled over seeds; path ratio = flown / shortest path (true map, benchmark only), "
+        + f"MapSeeker: presume_gap={config['presume_gap']}"
+        + (f", forget_after={config['forget_after']}. " if config["movers"] else ". ")
+        + "Success and crashes pooled over seeds; path ratio = flown / shortest path (true map, benchmark only), "
         "median over successful episodes; steps: mean over successful episodes. mover crashes (unseen): crashes "
         "into a mover, and of those the ones where no beam showed a mover in the window of observations before "
         "(the true map and movers, benchmark only).",
@@ -241,6 +259,8 @@ def main() -> None:
         "episode_seed": args.episode_seed,
         "reverse_after": args.reverse_after,
         "leave_margin": args.leave_margin,
+        "presume_gap": args.presume_gap,
+        "forget_after": args.forget_after,
         "movers": args.movers,
         "sensor_noise": args.sensor_noise,
         "per_beam_learner": args.per_beam_learner,

@@ -10,6 +10,7 @@ from sb3_adverse.adverse_event import (
 from sb3_adverse.agents import BugSeeker, GoalSeeker
 from sb3_adverse.callbacks import EventClassifierEvalCallback, StopTrainingOnCollisionEvents
 from sb3_adverse.flights import NavigationStats, fly_to_goals
+from sb3_adverse.map_seeker import MapSeeker
 from sb3_adverse.scoring import ClassifierMetrics, evaluate_event_classifier
 from sb3_adverse.shield import AdverseEventShield, AdverseEventShieldWrapper
 from sb3_adverse.states import StateEvaluation, evaluate_on_states, sample_states
@@ -26,6 +27,7 @@ __all__ = [
     "EventMemory",
     "GoalSeeker",
     "LstmCollisionPolicy",
+    "MapSeeker",
     "NavigationStats",
     "StateEvaluation",
     "StopTrainingOnCollisionEvents",

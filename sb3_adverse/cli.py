@@ -212,10 +212,12 @@ def train(args: argparse.Namespace) -> int:
 
 
 #: ``--algo`` choices: the algorithm a saved zip was made by (SB3 zips do not say it reliably).
-ALGOS = ("adverse", "goal_seeker", "bug_seeker", "ppo", "a2c", "dqn", "qrdqn", "recurrent_ppo")
+ALGOS = ("adverse", "goal_seeker", "bug_seeker", "map_seeker", "ppo", "a2c", "dqn", "qrdqn", "recurrent_ppo")
 
 #: ``--algo`` choices whose MODEL is a learner flown by a rule-based agent (or alone).
-LEARNER_AGENTS = ("adverse", "goal_seeker", "bug_seeker")
+LEARNER_AGENTS = ("adverse", "goal_seeker", "bug_seeker", "map_seeker")
+#: The rule-based agents that fly a learner to a goal.
+SEEKERS = ("goal_seeker", "bug_seeker", "map_seeker")
 
 
 def load_model(path_text: str, algo: str, name: str = "MODEL") -> Any:
@@ -245,6 +247,7 @@ def load_model(path_text: str, algo: str, name: str = "MODEL") -> Any:
 def render(args: argparse.Namespace) -> int:
     from sb3_adverse.agents import BugSeeker, GoalSeeker
     from sb3_adverse.flights import fly
+    from sb3_adverse.map_seeker import MapSeeker
     from sb3_adverse.plotting import FIGURE_FORMATS, flight_title, save_flight
     from sb3_adverse.shield import AdverseEventShield
 
@@ -255,7 +258,8 @@ def render(args: argparse.Namespace) -> int:
     check_writable(out, args.overwrite)
     model = load_model(args.model, args.algo)
     try:
-        agent = {"goal_seeker": GoalSeeker, "bug_seeker": BugSeeker}.get(args.algo, lambda m: m)(model)
+        seekers = {"goal_seeker": GoalSeeker, "bug_seeker": BugSeeker, "map_seeker": MapSeeker}
+        agent = seekers.get(args.algo, lambda m: m)(model)
     except ValueError as error:
         raise CliError(f"MODEL: {error}") from None
     if args.shield:
@@ -269,7 +273,7 @@ def render(args: argparse.Namespace) -> int:
     goal: Any = None
     if args.goal:
         goal = "random" if args.goal == ["random"] else tuple(int(v) for v in args.goal)
-    elif args.algo in ("goal_seeker", "bug_seeker"):
+    elif args.algo in SEEKERS:
         goal = "random"
     kwargs: dict[str, Any] = {"speed_control": has_speed_actions(model.action_space), "max_episode_steps": args.steps}
     if isinstance(model, AdverseEventLearner):
@@ -443,7 +447,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("model", help="path of a saved model zip (see --algo)")
     p.add_argument(
-        "--algo", choices=ALGOS, default="adverse", help="what MODEL is; goal_seeker, bug_seeker: MODEL is a learner"
+        "--algo",
+        choices=ALGOS,
+        default="adverse",
+        help="what MODEL is; goal_seeker, bug_seeker, map_seeker: MODEL is a learner",
     )
     p.add_argument("--map", default="default", help="'default' (the embedded map) or an ASCII map file")
     p.add_argument("--map-seed", type=integer(0), help="fly on a random map from this seed instead of --map")
@@ -454,7 +461,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--start", nargs=2, type=integer(0), metavar=("ROW", "COL"), help="the start cell (default: the map's)"
     )
     p.add_argument(
-        "--beams", type=int, default=1, choices=(1, 3, 5, 7), help="beams of the env's sensor (bug_seeker uses them)"
+        "--beams",
+        type=int,
+        default=1,
+        choices=(1, 3, 5, 7),
+        help="beams of the env's sensor (bug_seeker and map_seeker use them)",
     )
     p.add_argument(
         "--movers", type=integer(0), default=0, help="moving obstacles placed at random (besides the map's ^ > v <)"

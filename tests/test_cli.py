@@ -48,6 +48,10 @@ def test_render_goal_seeker_and_shielded_ppo(saved_models, tmp_path, capsys):
     png = tmp_path / "seeker.png"
     assert main(["render", learner, "--algo", "goal_seeker", "--map-seed", "3", "--out", str(png)]) == 0
     assert "reached the goal" in capsys.readouterr().out and Image.open(png).size[0] > 100
+    escape = tmp_path / "escape.png"
+    seeker = ["--map-seed", "3", "--beams", "3", "--out", str(escape)]
+    assert main(["render", learner, "--algo", "map_seeker", *seeker]) == 0
+    assert "reached the goal" in capsys.readouterr().out and Image.open(escape).size[0] > 100
     gif = tmp_path / "ppo.gif"
     args = ["render", ppo, "--algo", "ppo", "--goal", "2", "12", "--shield", learner, "--steps", "40"]
     assert main([*args, "--out", str(gif)]) == 0

@@ -17,7 +17,8 @@ def test_goal_seeker_benchmark_quick(tmp_path):
     run = [sys.executable, str(ROOT / "benchmarks" / "goal_seeker.py"), "--quick", "--jobs", "2", "--out", str(out)]
     subprocess.run(run, check=True, cwd=ROOT, capture_output=True)
     summary = (out / "summary.md").read_text()
-    assert "bug_seeker" in summary and "u_shape" in summary and "median path ratio" in summary
+    assert "bug_seeker" in summary and "map_seeker" in summary and "u_shape" in summary
+    assert "median path ratio" in summary and "MapSeeker: presume_gap=0." in summary
     assert (out / "episodes.csv").exists() and (out / "escape.png").exists()
     refused = subprocess.run(run, cwd=ROOT, capture_output=True, text=True)
     assert refused.returncode != 0 and "--overwrite" in refused.stderr
@@ -36,6 +37,8 @@ def test_goal_seeker_benchmark_quick_among_movers(tmp_path):
         assert int(row["unseen_mover_crashes"]) <= int(row["mover_crashes"]) <= int(row["crashes"])
     # The learner of 3 beams flies only where the env has them.
     assert {r["beams"] for r in rows if r["agent"] == "bug_seeker_per_beam"} == {"3"}
+    assert {r["beams"] for r in rows if r["agent"] == "map_seeker_per_beam"} == {"3"}
+    assert "forget_after=10" in summary
 
 
 def test_a_mover_is_in_view_when_a_beam_met_it_first():

@@ -1,0 +1,199 @@
+"""MapSeeker: goal reaching with the learned classifier and an occupancy memory of the UAV's own readings."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from envs.checks import check_bool, check_integer, check_number
+from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, has_speed_actions
+from envs.physics import HEADINGS, N_HEADINGS, beam_offsets
+from sb3_adverse.adverse_event import AdverseEventLearner
+from sb3_adverse.agents import _veto, goal_beams
+from sb3_adverse.occupancy import STEP_COST, OccupancyMemory
+from sb3_adverse.shield import CollisionModel, check_rotation
+
+#: Path lengths that differ by less than this are the same length (sums of 1 and sqrt(2)).
+SAME_LENGTH = 1e-9
+
+
+class MapSeeker:
+    """Fly to the goal along the shortest way through what the UAV has sensed, every move gated by the learner.
+
+    The other way out of local minima that issue 11 names ("an occupancy memory built only from its own
+    readings"), beside :class:`BugSeeker`'s boundary following. Its memory (:class:`OccupancyMemory`) holds
+    nothing but the observations and the actions flown: the position and heading dead-reckoned from the
+    actions, the cells each beam's latest reading showed free (before it) and blocked (at it, unless the
+    reading is the sensor's range), the cells the learner predicted a move into to collide, and the goal's cell
+    fitted to the bearing and distance the observation gives. No true map, no position from the env.
+
+    Each step, per env: mark the readings; where the learner predicts forward at speed 1 to collide, keep out of
+    the cell ahead (the learner's verdict stands over the readings: it is what decides a move); find the
+    shortest way to the goal over the cells not known blocked, unknown cells counting as free (the optimism of
+    D* and of frontier exploration: an unseen wall is found on the way, and the way is found again); turn
+    toward its first cell by the shorter way (a tie of lengths goes to the fewer rotations), and fly forward
+    when facing it, only where the learner predicts the move safe. With speed control it cruises at half the
+    goal's distance (1..max_speed) where the way runs straight that far and the learner predicts the faster
+    move safe, as :class:`BugSeeker` does, and slows down where it predicts a collision at the current speed.
+
+    Why both: the memory needs the actions to be flown as returned (a wrapper that replaces them breaks the
+    dead reckoning; the memory then notices the goal's distance contradicting it and begins again from there,
+    counted in ``restarts``), and it trusts readings, so behind sensor noise a misread cell misleads it where
+    the learner does not veto. Boundary following needs neither.
+
+    ``predict`` has SB3's signature; the state is a one-element tuple, an object array of each env's
+    :class:`OccupancyMemory` (pass it back; ``evaluate_policy`` does), begun again where ``episode_start`` is
+    True. The memories passed in are not changed.
+
+    :param learner: the trained :class:`AdverseEventLearner` (``observation="window"``): of one beam, or of the
+        env's beams with ``beam_model="per_beam"``.
+    :param rotation: the rotation when the two ways are equally short and equally far round: 1 (left) or 2
+        (right).
+    :param speed_control: change speed (cruise, slow down) when the env has the actions faster and slower
+        (``None``: whenever it has them).
+    :param shield: also veto the rotations and speed changes the learner predicts to be hit (among movers; the
+        shield's rule, as :class:`BugSeeker`'s): turn the other way, or wait.
+    :param forget_after: steps after which a cell seen blocked, or vetoed by the learner, counts as unknown
+        again unless seen so since (``None``: never). Among movers a mover's cell is seen blocked and then empty.
+    :param presume_gap: presume a wall runs on over gaps of up to this many cells between cells seen blocked
+        on one row, column or diagonal, unless seen free (:func:`~sb3_adverse.occupancy.presumed_walls`;
+        planning without them where they close every way); 0 or 1: never. On the tuning episodes (learner seeds
+        0-1, episodes 100,000+) 3 shortened the room's median path with three beams (2.13x -> 1.84x the
+        shortest) but lengthened the ring's (1.11x -> 1.21x) and left one beam's as it was; 0 is the default.
+    :param unknown_cost: what a move into an unknown cell costs the planner, per cell of length (1: the same as
+        a known free one). On the tuning episodes 1.5 lengthened every concave map's median path but the U's.
+    :param extent: cells the memory reaches from the start in each direction.
+    """
+
+    def __init__(
+        self,
+        learner: AdverseEventLearner,
+        rotation: int = RIGHT,
+        speed_control: bool | None = None,
+        shield: bool = False,
+        forget_after: int | None = None,
+        presume_gap: int = 0,
+        unknown_cost: float = 1.0,
+        extent: int = 48,
+    ) -> None:
+        check_bool(speed_control, "speed_control", none=True)
+        self.model = CollisionModel(learner)
+        self.model.check_one_beam("learner")
+        self.rotation = check_rotation(rotation)
+        speed_actions = has_speed_actions(learner.action_space)
+        if speed_control and not speed_actions:
+            raise ValueError("speed_control=True needs a learner whose env has speed_control=True (5 actions)")
+        self.speed_control = speed_actions if speed_control is None else speed_control
+        self.shield = check_bool(shield, "shield")
+        self.forget_after = check_integer(forget_after, "forget_after", 1, none=True, what="steps remembered")
+        self.presume_gap = int(check_integer(presume_gap, "presume_gap", 0, what="cells between wall cells"))
+        self.unknown_cost = float(check_number(unknown_cost, "unknown_cost", 1.0))
+        self.extent = int(check_integer(extent, "extent", 1, what="cells the memory reaches from the start"))
+        self.max_range = int(self.model.event_space.high[0])
+        #: Actions the seeker's veto replaced so far (only with ``shield``), and where in the last call.
+        self.interventions = 0
+        self.intervened = np.zeros(0, dtype=bool)
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: tuple[np.ndarray] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, tuple[np.ndarray]]:
+        """Actions for goal-mode observations (any number of beams) and the next state; ``deterministic`` is
+        accepted for SB3's signature, the rules have no randomness."""
+        observation = np.asarray(observation, dtype=np.float64)
+        vectorized = observation.ndim == 2
+        obs = observation.reshape(-1, observation.shape[-1])
+        beams = goal_beams(self.model, obs.shape[1])
+        n = len(obs)
+        memories = np.empty(n, dtype=object)
+        if state is not None:
+            if len(state[0]) != n:
+                raise ValueError(f"state must hold one memory per observation ({n}), got {len(state[0])}")
+            memories[:] = list(state[0])
+        if episode_start is not None:
+            memories[np.asarray(episode_start, dtype=bool).reshape(-1)] = None
+        window = self.model.window
+        offsets = beam_offsets(beams).tolist()
+        last = [window - 1] + [self.model.beam_event_size + (j + 1) * window - 1 for j in range(beams - 1)]
+        danger = self.model.beam_danger(obs, beams)[:, 0, :]  # the forward beam's, (n, speed 1..max_speed)
+        actions = np.empty(n, dtype=np.int64)
+        for i in range(n):
+            memory = OccupancyMemory(self.extent, self.max_range) if memories[i] is None else memories[i].copy()
+            if memory.last_action is not None:
+                memory.fly(memory.last_action, memory.last_speed)
+            memory.observe(offsets, obs[i, last].astype(np.int64).tolist(), int(obs[i, -2]), float(obs[i, -1]))
+            actions[i] = self._act(memory, obs[i], danger[i])
+            memories[i] = memory
+        actions = _veto(self, obs, actions)
+        for i in range(n):
+            memories[i].last_action, memories[i].last_speed = int(actions[i]), int(obs[i, window])
+        return (actions if vectorized else actions[0]), (memories,)
+
+    def _act(self, memory: OccupancyMemory, o: np.ndarray, danger: np.ndarray) -> int:
+        max_speed = self.model.max_speed
+        speed, distance = int(o[self.model.window]), float(o[-1])
+
+        def safe(at: int) -> bool:
+            return not danger[int(np.clip(at, 1, max_speed)) - 1]
+
+        if not safe(1):
+            for frame in memory.frames:
+                frame.veto(memory.heading(frame), memory.step)
+        frame, heading = memory.frame, memory.heading(memory.frame)
+        field, weight, low = frame.distances(memory.step, self.forget_after, self.presume_gap, self.unknown_cost)
+        if self.presume_gap > 1 and not np.isfinite(_ways(field, weight, frame.position - low)).any():
+            # a presumed wall closed the way
+            field, weight, low = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost)
+        if not np.isfinite(_ways(field, weight, frame.position - low)).any():  # no way known: forget what blocks
+            frame.seen_blocked[:] = frame.vetoed[:] = -1
+            if not safe(1):
+                frame.veto(heading, memory.step)
+            field, weight, low = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost)
+        here = frame.position - low
+        ways = _ways(field, weight, here)
+        if not np.isfinite(ways).any():
+            return self.rotation
+        turns = (np.arange(N_HEADINGS) - heading + 3) % N_HEADINGS - 3  # -3..4, right positive
+        prefer = 1 if self.rotation == RIGHT else -1
+        shortest = ways.min()
+        tied = np.flatnonzero(ways <= shortest + SAME_LENGTH)
+        best = min(tied, key=lambda h: (abs(turns[h]), turns[h] * prefer < 0))
+        if best != heading:
+            return RIGHT if turns[best] > 0 or (turns[best] == 4 and prefer > 0) else LEFT
+        if self.speed_control:
+            cruise = int(np.clip(distance // 2, 1, max_speed))
+            want = int(np.clip(min(_straight_run(field, weight, here, heading, max_speed), cruise), 1, max_speed))
+            if speed > want and safe(speed - 1):
+                return SLOWER
+            if speed < want and safe(speed + 1):
+                return FASTER
+        if safe(speed):
+            return FORWARD
+        if self.speed_control and speed > 1:
+            return SLOWER
+        return self.rotation
+
+
+def _ways(field: np.ndarray, weight: np.ndarray, here: np.ndarray) -> np.ndarray:
+    """Per heading, the cost of the cheapest way to the goal that begins with one move along it."""
+    cells = here + HEADINGS
+    inside = np.all((cells >= 0) & (cells < field.shape), axis=1)
+    ways = np.full(N_HEADINGS, np.inf)
+    rows, cols = cells[inside, 0], cells[inside, 1]
+    ways[inside] = STEP_COST[inside] * weight[rows, cols] + field[rows, cols]
+    return ways
+
+
+def _straight_run(field: np.ndarray, weight: np.ndarray, here: np.ndarray, heading: int, most: int) -> int:
+    """How many cells along ``heading`` a cheapest way runs straight from ``here`` (at most ``most``)."""
+    run, cell = 0, here.copy()
+    while run < most:
+        ways = _ways(field, weight, cell)
+        if not np.isfinite(ways[heading]) or ways[heading] > ways.min() + SAME_LENGTH:
+            break
+        run, cell = run + 1, cell + HEADINGS[heading]
+        if field[tuple(cell)] == 0:  # the goal: a move over it stops there
+            break
+    return run

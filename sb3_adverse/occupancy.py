@@ -1,0 +1,245 @@
+"""An occupancy memory built only from the UAV's own readings and actions, for :class:`MapSeeker`.
+
+The observation has no position and no absolute heading, so the memory dead-reckons both from the actions
+flown, in a frame anchored at the episode's start. A quarter turn of that frame is harmless (it is a symmetry
+of the grid), but an eighth is not: a frame off by 45 degrees maps straight moves to diagonal ones, which is no
+grid at all. So the memory keeps two frames, one per parity of the unknown starting heading, and drops the one
+the goal's distance contradicts (one move at an odd speed changes the squared distance by an odd amount along
+an axis and an even one along a diagonal). The goal's cell comes from the same observations: its squared
+distance is a whole number, and the lattice cells at that distance within the observed 45-degree bearing are
+few; each observation keeps only the cells that fit it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER
+from envs.goals import relative_bearing
+from envs.physics import HEADINGS, N_HEADINGS
+
+#: Moves of one cell and their lengths, per heading (a diagonal is sqrt(2) cells, as a flight's path length).
+STEP_COST = np.hypot(HEADINGS[:, 0], HEADINGS[:, 1])
+#: Cells of margin around what the memory has seen, where the planner may also route through unknown cells.
+MARGIN = 2
+NEVER = -1
+
+
+class Frame:
+    """One hypothesis of the starting heading's parity: a position, what was seen where, and the goal's cells.
+
+    Cells are ``(row, col)`` of a square of ``2 * extent + 1`` cells with the start at its centre, steps are
+    the memory's observations; ``NEVER`` marks a cell never seen so.
+    """
+
+    def __init__(self, parity: int, extent: int) -> None:
+        size = 2 * extent + 1
+        self.parity = parity
+        self.extent = extent
+        self.position = np.array([extent, extent], dtype=np.int64)
+        self.seen_free = np.full((size, size), NEVER, dtype=np.int64)
+        self.seen_blocked = np.full((size, size), NEVER, dtype=np.int64)
+        self.vetoed = np.full((size, size), NEVER, dtype=np.int64)
+        self.goals: np.ndarray | None = None  # (k, 2) candidate cells of the goal
+        self.low = self.position.copy()  # the box of every cell marked so far
+        self.high = self.position.copy()
+        self._cached: tuple | None = None  # the last distances and what they were computed from
+
+    def copy(self) -> Frame:
+        other = Frame.__new__(Frame)
+        other.__dict__ = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()}
+        return other
+
+    def inside(self, cells: np.ndarray) -> np.ndarray:
+        return np.all((cells >= 0) & (cells < 2 * self.extent + 1), axis=-1)
+
+    def _grow(self, cells: np.ndarray) -> None:
+        if len(cells):
+            self.low = np.minimum(self.low, cells.min(axis=0))
+            self.high = np.maximum(self.high, cells.max(axis=0))
+
+    def look(self, heading: int, reading: int, max_range: int, step: int) -> None:
+        """Mark one beam's reading: free up to it, blocked at it unless it is the sensor's range."""
+        ray = self.position + np.arange(1, reading + 1)[:, None] * HEADINGS[heading]
+        ray = ray[self.inside(ray)]
+        free = ray[: reading - 1] if len(ray) >= reading else ray
+        self.seen_free[free[:, 0], free[:, 1]] = step
+        self._grow(ray)
+        if reading < max_range and len(ray) == reading:
+            self.seen_blocked[ray[-1, 0], ray[-1, 1]] = step
+
+    def veto(self, heading: int, step: int) -> None:
+        """The learner predicts the move of one cell along ``heading`` to collide: keep out of that cell."""
+        cell = self.position + HEADINGS[heading]
+        if self.inside(cell):
+            self.vetoed[cell[0], cell[1]] = step
+            self._grow(cell[None])
+
+    def fit_goal(self, heading: int, bearing: int, squared: int) -> bool:
+        """Keep the goal cells that lie ``sqrt(squared)`` cells away at ``bearing``; False when none is left."""
+        if self.goals is None:
+            reach = math.isqrt(squared)
+            offsets = [
+                (d_row, d_col)
+                for d_row in range(-reach, reach + 1)
+                for d_col in range(-reach, reach + 1)
+                if d_row * d_row + d_col * d_col == squared
+            ]
+            self.goals = self.position + np.array(offsets, dtype=np.int64).reshape(-1, 2)
+        offsets = self.goals - self.position
+        keep = (offsets**2).sum(axis=1) == squared
+        position = tuple(self.position)
+        keep &= np.array([relative_bearing(position, heading, tuple(g)) == bearing for g in self.goals], dtype=bool)
+        self.goals = self.goals[keep]
+        inside = self.inside(self.goals)
+        if len(self.goals) and not inside.any():
+            raise ValueError(f"the goal lies more than extent={self.extent} cells from the start: raise extent")
+        self._grow(self.goals[inside])
+        return len(self.goals) > 0
+
+    def blocked(self, step: int, forget_after: int | None) -> np.ndarray:
+        """Where the planner keeps out: seen blocked since last seen free, or vetoed by the learner (its verdict
+        stands over the readings), either no more than ``forget_after`` steps ago when that is given."""
+        blocked = self.seen_blocked > self.seen_free
+        vetoed = self.vetoed != NEVER
+        if forget_after is not None:
+            blocked &= step - self.seen_blocked <= forget_after
+            vetoed &= step - self.vetoed <= forget_after
+        return blocked | vetoed
+
+    def distances(
+        self, step: int, forget_after: int | None, presume_gap: int = 0, unknown_cost: float = 1.0
+    ) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+        """The length of the shortest way to the nearest goal cell from every cell of the box around what was
+        seen, the cost of a move of one cell into each cell, and the box's corner; ``inf`` where no way is known
+        or the cell is blocked. Unknown cells count as free (but see :func:`presumed_walls` for
+        ``presume_gap``), a move into one ``unknown_cost`` times its length."""
+        size = 2 * self.extent + 1
+        low = np.maximum(np.minimum(self.low, self.position) - MARGIN, 0)
+        high = np.minimum(np.maximum(self.high, self.position) + MARGIN + 1, size)
+        box = (slice(low[0], high[0]), slice(low[1], high[1]))
+        blocked = self.blocked(step, forget_after)[box]
+        if presume_gap > 1:
+            free = self.seen_free[box] > self.seen_blocked[box]
+            blocked = blocked | presumed_walls(blocked, free, presume_gap)
+        blocked[tuple(self.position - low)] = False
+        passable = ~blocked
+        weight = np.where((self.seen_free[box] == NEVER) & (self.seen_blocked[box] == NEVER), unknown_cost, 1.0)
+        key = (tuple(low), passable.shape, passable.tobytes(), self.goals.tobytes(), weight.tobytes())
+        if self._cached is not None and self._cached[0] == key:  # rotations and re-seen cells change nothing
+            return self._cached[1:]
+        height, width = passable.shape
+        distance = np.full((height + 2, width + 2), np.inf)
+        goals = self.goals[self.inside(self.goals)] - low
+        goals = goals[np.all((goals >= 0) & (goals < (height, width)), axis=1)]
+        distance[goals[:, 0] + 1, goals[:, 1] + 1] = 0.0
+        passable[goals[:, 0], goals[:, 1]] = True  # the goal is a free cell, whatever a misreading said
+        through = np.full((height + 2, width + 2), np.inf)
+        weights = np.ones((height + 2, width + 2))
+        weights[1:-1, 1:-1] = weight
+        for _ in range(height * width):
+            through[1:-1, 1:-1] = np.where(passable, distance[1:-1, 1:-1], np.inf)
+            inner = distance[1:-1, 1:-1]
+            best = inner.copy()
+            for (d_row, d_col), cost in zip(HEADINGS, STEP_COST):
+                rows, cols = slice(1 + d_row, 1 + d_row + height), slice(1 + d_col, 1 + d_col + width)
+                np.minimum(best, through[rows, cols] + cost * weights[rows, cols], out=best)
+            if np.array_equal(best, inner):
+                break
+            distance[1:-1, 1:-1] = best
+        field = np.where(passable, distance[1:-1, 1:-1], np.inf)
+        field.flags.writeable = weight.flags.writeable = False
+        self._cached = (key, field, weight, (int(low[0]), int(low[1])))
+        return self._cached[1:]
+
+
+def presumed_walls(blocked: np.ndarray, free: np.ndarray, gap: int) -> np.ndarray:
+    """The cells presumed blocked because walls run on: not known free, and between two blocked cells of one
+    row, column or diagonal at most ``gap`` cells apart with no known free cell between them. Sparse rays
+    show a wall as scattered cells; without this the planner tries every gap between them in turn."""
+    height, width = blocked.shape
+    pad = gap
+    b = np.zeros((height + 2 * pad, width + 2 * pad), dtype=bool)
+    f = np.zeros_like(b)
+    b[pad:-pad, pad:-pad], f[pad:-pad, pad:-pad] = blocked, free
+    presumed = np.zeros_like(b)
+    for d_row, d_col in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        rows = [slice(pad + k * d_row, pad + k * d_row + height) for k in range(gap + 1)]
+        cols = [slice(pad + k * d_col, pad + k * d_col + width) for k in range(gap + 1)]
+        for g in range(2, gap + 1):
+            ends = blocked & b[rows[g], cols[g]]
+            for k in range(1, g):
+                ends &= ~f[rows[k], cols[k]]
+            for k in range(1, g):
+                presumed[rows[k], cols[k]] |= ends
+    return presumed[pad:-pad, pad:-pad] & ~free
+
+
+class OccupancyMemory:
+    """What one episode's flight has sensed, in both frames until the goal's distance rules one out.
+
+    :param extent: cells the frame reaches from the start in each direction (a map up to ``extent + 1`` cells
+        across fits whatever the start).
+    :param max_range: the sensor's range: a reading of it shows no blocked cell.
+    """
+
+    def __init__(self, extent: int, max_range: int) -> None:
+        self.extent = extent
+        self.max_range = max_range
+        self.frames = [Frame(parity, extent) for parity in (0, 1)]
+        self.turns = 0  # rotations flown, right positive: the frame heading is turns + parity
+        self.step = 0
+        self.last_action: int | None = None
+        self.last_speed = 1
+        #: Times every frame was contradicted and the memory began again where the UAV was (an action that was
+        #: not flown as returned, e.g. replaced by a wrapper, is one way).
+        self.restarts = 0
+
+    def copy(self) -> OccupancyMemory:
+        other = OccupancyMemory.__new__(OccupancyMemory)
+        other.__dict__ = self.__dict__ | {"frames": [frame.copy() for frame in self.frames]}
+        return other
+
+    def heading(self, frame: Frame) -> int:
+        return (self.turns + frame.parity) % N_HEADINGS
+
+    @property
+    def frame(self) -> Frame:
+        """The frame the seeker plans in: the first one not ruled out."""
+        return self.frames[0]
+
+    def fly(self, action: int, speed: int) -> None:
+        """Move every frame by the action just flown (from an observation of ``speed``)."""
+        if action == FORWARD:
+            for frame in self.frames:
+                frame.position = frame.position + speed * HEADINGS[self.heading(frame)]
+                if not frame.inside(frame.position):
+                    raise ValueError(f"the UAV flew more than extent={self.extent} cells from its start: raise extent")
+        elif action == LEFT:
+            self.turns -= 1
+        elif action == RIGHT:
+            self.turns += 1
+        elif action not in (FASTER, SLOWER):
+            raise ValueError(f"action must be one of {FORWARD}..{SLOWER}, got {action}")
+
+    def observe(self, offsets: list[int], readings: list[int], bearing: int, distance: float) -> None:
+        """Mark the readings and fit the goal in every frame; drop the frames the goal contradicts."""
+        self.step += 1
+        squared = round(distance * distance)
+        kept = []
+        for frame in self.frames:
+            heading = self.heading(frame)
+            if frame.fit_goal(heading, bearing, squared):
+                kept.append(frame)
+        if not kept:  # every frame contradicted: begin again from here
+            self.restarts += 1
+            self.frames, self.turns = [Frame(parity, self.extent) for parity in (0, 1)], 0
+            kept = [frame for frame in self.frames if frame.fit_goal(self.heading(frame), bearing, squared)]
+        self.frames = kept
+        for frame in self.frames:
+            heading = self.heading(frame)
+            frame.seen_free[frame.position[0], frame.position[1]] = self.step
+            for offset, reading in zip(offsets, readings):
+                frame.look((heading + offset) % N_HEADINGS, int(reading), self.max_range, self.step)
