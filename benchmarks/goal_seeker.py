@@ -24,7 +24,9 @@ Path ratio: the flown path length over the shortest path (Dijkstra on the true f
 sqrt(2): ``envs.goals.shortest_path_length``, computed here, never by the agents), for successful episodes;
 the summary gives its median. Tune on learner seeds 0-1 and episode seeds 100_000+, report on 2-4 and 200_000+.
 
-MapSeeker flies with ``presume_gap=--presume-gap`` and, among movers, ``forget_after=--forget-after``.
+MapSeeker flies with ``presume_gap=--presume-gap`` and, among movers, ``forget_after=--forget-after`` and
+``mover_cost=--mover-cost`` (30 and 10 were chosen on the tuning set, learner seeds 0-1 among 4 movers: forget
+after 3, 10, 30 steps, then a mover cost of 0, 3, 10, 30).
 
 ``--movers K`` and ``--sensor-noise p`` put the learner's training env and every flight in that world (the
 learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``); among
@@ -74,7 +76,10 @@ parser.add_argument("--reverse-after", type=int, default=120, help="BugSeeker: f
 parser.add_argument("--leave-margin", type=float, default=1.0, help="BugSeeker: progress needed to leave")
 parser.add_argument("--presume-gap", type=int, default=0, help="MapSeeker: cells of a wall gap presumed closed")
 parser.add_argument(
-    "--forget-after", type=int, default=10, help="MapSeeker among movers: steps a cell seen blocked is remembered"
+    "--forget-after", type=int, default=30, help="MapSeeker among movers: steps a cell seen blocked is remembered"
+)
+parser.add_argument(
+    "--mover-cost", type=float, default=10.0, help="MapSeeker among movers: extra cost of passing near a change"
 )
 parser.add_argument("--movers", type=int, default=0, help="moving obstacles, while learning and while flying")
 parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise, while learning and flying")
@@ -148,8 +153,9 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
     world = {"movers": config["movers"], "sensor_noise": config["sensor_noise"]}
     learner = learn_goal_learner(seed, config["learner_steps"], quick=config["quick"], **world)
     bug = {"reverse_after": config["reverse_after"], "leave_margin": config["leave_margin"]}
-    forget = config["forget_after"] if config["movers"] else None
-    memory = {"presume_gap": config["presume_gap"], "forget_after": forget}
+    memory = {"presume_gap": config["presume_gap"]}
+    if config["movers"]:
+        memory |= {"forget_after": config["forget_after"], "mover_cost": config["mover_cost"]}
     agents = {
         "goal_seeker": GoalSeeker(learner),
         "bug_seeker": BugSeeker(learner, **bug),
@@ -218,7 +224,11 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
         )
         + f" BugSeeker: reverse_after={config['reverse_after']}, leave_margin={config['leave_margin']}. "
         + f"MapSeeker: presume_gap={config['presume_gap']}"
-        + (f", forget_after={config['forget_after']}. " if config["movers"] else ". ")
+        + (
+            f", forget_after={config['forget_after']}, mover_cost={config['mover_cost']}. "
+            if config["movers"]
+            else ". "
+        )
         + "Success and crashes pooled over seeds; path ratio = flown / shortest path (true map, benchmark only), "
         "median over successful episodes; steps: mean over successful episodes. mover crashes (unseen): crashes "
         "into a mover, and of those the ones where no beam showed a mover in the window of observations before "
@@ -261,6 +271,7 @@ def main() -> None:
         "leave_margin": args.leave_margin,
         "presume_gap": args.presume_gap,
         "forget_after": args.forget_after,
+        "mover_cost": args.mover_cost,
         "movers": args.movers,
         "sensor_noise": args.sensor_noise,
         "per_beam_learner": args.per_beam_learner,

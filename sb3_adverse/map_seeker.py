@@ -61,6 +61,10 @@ class MapSeeker:
         shortest) but lengthened the ring's (1.11x -> 1.21x) and left one beam's as it was; 0 is the default.
     :param unknown_cost: what a move into an unknown cell costs the planner, per cell of length (1: the same as
         a known free one). On the tuning episodes 1.5 lengthened every concave map's median path but the U's.
+    :param mover_cost: among movers, what a move into a cell next to one seen to change in the last
+        ``MOVER_MEMORY`` steps (blocked after free, or free after blocked: something moving) costs the planner
+        more, per cell of length (0: nothing). The rule knows that something that moved once may move again,
+        not how movers move; the learner still judges every move.
     :param extent: cells the memory reaches from the start in each direction.
     """
 
@@ -73,6 +77,7 @@ class MapSeeker:
         forget_after: int | None = None,
         presume_gap: int = 0,
         unknown_cost: float = 1.0,
+        mover_cost: float = 0.0,
         extent: int = 48,
     ) -> None:
         check_bool(speed_control, "speed_control", none=True)
@@ -87,6 +92,7 @@ class MapSeeker:
         self.forget_after = check_integer(forget_after, "forget_after", 1, none=True, what="steps remembered")
         self.presume_gap = int(check_integer(presume_gap, "presume_gap", 0, what="cells between wall cells"))
         self.unknown_cost = float(check_number(unknown_cost, "unknown_cost", 1.0))
+        self.mover_cost = float(check_number(mover_cost, "mover_cost", 0.0))
         self.extent = int(check_integer(extent, "extent", 1, what="cells the memory reaches from the start"))
         self.max_range = int(self.model.event_space.high[0])
         #: Actions the seeker's veto replaced so far (only with ``shield``), and where in the last call.
@@ -142,15 +148,17 @@ class MapSeeker:
             for frame in memory.frames:
                 frame.veto(memory.heading(frame), memory.step)
         frame, heading = memory.frame, memory.heading(memory.frame)
-        field, weight, low = frame.distances(memory.step, self.forget_after, self.presume_gap, self.unknown_cost)
+        field, weight, low = frame.distances(
+            memory.step, self.forget_after, self.presume_gap, self.unknown_cost, self.mover_cost
+        )
         if self.presume_gap > 1 and not np.isfinite(_ways(field, weight, frame.position - low)).any():
             # a presumed wall closed the way
-            field, weight, low = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost)
+            field, weight, low = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost, self.mover_cost)
         if not np.isfinite(_ways(field, weight, frame.position - low)).any():  # no way known: forget what blocks
             frame.seen_blocked[:] = frame.vetoed[:] = -1
             if not safe(1):
                 frame.veto(heading, memory.step)
-            field, weight, low = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost)
+            field, weight, low = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost, self.mover_cost)
         here = frame.position - low
         ways = _ways(field, weight, here)
         if not np.isfinite(ways).any():

@@ -25,6 +25,8 @@ STEP_COST = np.hypot(HEADINGS[:, 0], HEADINGS[:, 1])
 #: Cells of margin around what the memory has seen, where the planner may also route through unknown cells.
 MARGIN = 2
 NEVER = -1
+#: Steps for which a cell seen to change (blocked after free, or free after blocked) marks something moving near.
+MOVER_MEMORY = 3
 
 
 class Frame:
@@ -42,6 +44,7 @@ class Frame:
         self.seen_free = np.full((size, size), NEVER, dtype=np.int64)
         self.seen_blocked = np.full((size, size), NEVER, dtype=np.int64)
         self.vetoed = np.full((size, size), NEVER, dtype=np.int64)
+        self.moved = np.full((size, size), NEVER, dtype=np.int64)  # last seen to change: something moving
         self.goals: np.ndarray | None = None  # (k, 2) candidate cells of the goal
         self.low = self.position.copy()  # the box of every cell marked so far
         self.high = self.position.copy()
@@ -65,10 +68,16 @@ class Frame:
         ray = self.position + np.arange(1, reading + 1)[:, None] * HEADINGS[heading]
         ray = ray[self.inside(ray)]
         free = ray[: reading - 1] if len(ray) >= reading else ray
-        self.seen_free[free[:, 0], free[:, 1]] = step
+        rows, cols = free[:, 0], free[:, 1]
+        emptied = self.seen_blocked[rows, cols] > self.seen_free[rows, cols]  # something moved off
+        self.moved[rows[emptied], cols[emptied]] = step
+        self.seen_free[rows, cols] = step
         self._grow(ray)
         if reading < max_range and len(ray) == reading:
-            self.seen_blocked[ray[-1, 0], ray[-1, 1]] = step
+            row, col = ray[-1]
+            if self.seen_free[row, col] > self.seen_blocked[row, col]:  # something moved in
+                self.moved[row, col] = step
+            self.seen_blocked[row, col] = step
 
     def veto(self, heading: int, step: int) -> None:
         """The learner predicts the move of one cell along ``heading`` to collide: keep out of that cell."""
@@ -110,12 +119,19 @@ class Frame:
         return blocked | vetoed
 
     def distances(
-        self, step: int, forget_after: int | None, presume_gap: int = 0, unknown_cost: float = 1.0
+        self,
+        step: int,
+        forget_after: int | None,
+        presume_gap: int = 0,
+        unknown_cost: float = 1.0,
+        mover_cost: float = 0.0,
     ) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
         """The length of the shortest way to the nearest goal cell from every cell of the box around what was
         seen, the cost of a move of one cell into each cell, and the box's corner; ``inf`` where no way is known
         or the cell is blocked. Unknown cells count as free (but see :func:`presumed_walls` for
-        ``presume_gap``), a move into one ``unknown_cost`` times its length."""
+        ``presume_gap``), a move into one ``unknown_cost`` times its length; a move into a cell next to one
+        seen to change in the last ``MOVER_MEMORY`` steps (something moving was there) costs ``mover_cost``
+        more per cell."""
         size = 2 * self.extent + 1
         low = np.maximum(np.minimum(self.low, self.position) - MARGIN, 0)
         high = np.minimum(np.maximum(self.high, self.position) + MARGIN + 1, size)
@@ -127,6 +143,13 @@ class Frame:
         blocked[tuple(self.position - low)] = False
         passable = ~blocked
         weight = np.where((self.seen_free[box] == NEVER) & (self.seen_blocked[box] == NEVER), unknown_cost, 1.0)
+        if mover_cost > 0:
+            moving = (self.moved[box] != NEVER) & (step - self.moved[box] <= MOVER_MEMORY)
+            near = np.zeros((moving.shape[0] + 2, moving.shape[1] + 2), dtype=bool)
+            for d_row in (-1, 0, 1):
+                for d_col in (-1, 0, 1):
+                    near[1 + d_row : 1 + d_row + moving.shape[0], 1 + d_col : 1 + d_col + moving.shape[1]] |= moving
+            weight = weight + mover_cost * near[1:-1, 1:-1]
         key = (tuple(low), passable.shape, passable.tobytes(), self.goals.tobytes(), weight.tobytes())
         if self._cached is not None and self._cached[0] == key:  # rotations and re-seen cells change nothing
             return self._cached[1:]

@@ -208,6 +208,8 @@ def test_bad_map_seeker_inputs_are_named(trained_learner):
         MapSeeker(trained_learner, presume_gap=-1)
     with pytest.raises(ValueError, match="unknown_cost must be"):
         MapSeeker(trained_learner, unknown_cost=0.5)
+    with pytest.raises(ValueError, match="mover_cost must be a finite number >= 0"):
+        MapSeeker(trained_learner, mover_cost=-1)
     with pytest.raises(ValueError, match="extent must be an integer >= 1"):
         MapSeeker(trained_learner, extent=0)
     with pytest.raises(ValueError, match="rotation"):
@@ -226,3 +228,23 @@ def test_headings_turn_clockwise_by_quarter_turns():
     """The test's own helper agrees with the env's headings (two heading steps are a quarter turn)."""
     for h in range(8):
         assert np.array_equal(quarter_turns(HEADINGS[h], 1), HEADINGS[(h + 2) % 8])
+
+
+def test_a_cell_seen_to_change_marks_something_moving_and_costs_more_to_pass_near():
+    frame = Frame(0, extent=10)
+    frame.goals = np.array([[2, 10]])
+    frame.look(0, 5, max_range=20, step=1)  # north: 4 free cells, the 5th blocked
+    frame.look(0, 5, max_range=20, step=2)  # the same again: a wall, nothing moved
+    assert (frame.moved == -1).all()
+    frame.look(0, 3, max_range=20, step=3)  # now the 3rd cell is blocked: something moved in
+    frame.look(0, 5, max_range=20, step=4)  # and it is free again: it moved off
+    moved = np.argwhere(frame.moved != -1).tolist()
+    assert moved == [[7, 10]] and frame.moved[7, 10] == 4
+    _, calm, low = frame.distances(step=4, forget_after=None)
+    _, wary, low = frame.distances(step=4, forget_after=None, mover_cost=5.0)
+    near = [(row, col) for row in (6, 7, 8) for col in (9, 10, 11)]
+    for row, col in near:
+        assert wary[row - low[0], col - low[1]] == calm[row - low[0], col - low[1]] + 5.0
+    assert wary[4 - low[0], 10 - low[1]] == calm[4 - low[0], 10 - low[1]]  # two cells off: as before
+    _, later, low = frame.distances(step=4 + 3 + 1, forget_after=None, mover_cost=5.0)
+    assert np.array_equal(later, calm)  # remembered for MOVER_MEMORY = 3 steps only
