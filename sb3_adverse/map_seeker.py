@@ -34,6 +34,9 @@ class MapSeeker:
     when facing it, only where the learner predicts the move safe. With speed control it cruises at half the
     goal's distance (1..max_speed) where the way runs straight that far and the learner predicts the faster
     move safe, as :class:`BugSeeker` does, and slows down where it predicts a collision at the current speed.
+    Where no way is known (a misread cell or a learner's false alarm closing the last one) it forgets what it
+    saw blocked and plans again. Among movers (``forget_after``, ``mover_cost``) what was seen blocked fades,
+    and the way keeps clear of cells where something was seen to move.
 
     Why both: the memory needs the actions to be flown as returned (a wrapper that replaces them breaks the
     dead reckoning; the memory then notices the goal's distance contradicting it and begins again from there,
