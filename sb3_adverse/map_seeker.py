@@ -55,8 +55,9 @@ class MapSeeker:
         (``None``: whenever it has them).
     :param shield: also veto the rotations and speed changes the learner predicts to be hit (among movers; the
         shield's rule, as :class:`BugSeeker`'s): turn the other way, or wait.
-    :param forget_after: steps after which a cell seen blocked, or vetoed by the learner, counts as unknown
-        again unless seen so since (``None``: never). Among movers a mover's cell is seen blocked and then empty.
+    :param forget_after: steps after which a cell seen blocked after it was seen free (something came there),
+        or vetoed by the learner, counts as unknown again unless seen so since (``None``: never). A cell never
+        seen free (a wall, or a mover first seen there) stays blocked until a reading shows it free.
     :param presume_gap: presume a wall runs on over gaps of up to this many cells between cells seen blocked
         on one row, column or diagonal, unless seen free (:func:`~sb3_adverse.occupancy.presumed_walls`;
         planning without them where they close every way); 0 or 1: never. On the tuning episodes (learner seeds

@@ -110,11 +110,14 @@ class Frame:
 
     def blocked(self, step: int, forget_after: int | None) -> np.ndarray:
         """Where the planner keeps out: seen blocked since last seen free, or vetoed by the learner (its verdict
-        stands over the readings), either no more than ``forget_after`` steps ago when that is given."""
+        stands over the readings). With ``forget_after``, a veto and a cell seen blocked after it was seen free
+        (something came there, and may go) count only that many steps; a cell never seen free stays blocked,
+        for a wall forgotten would let a pocket look open again."""
         blocked = self.seen_blocked > self.seen_free
         vetoed = self.vetoed != NEVER
         if forget_after is not None:
-            blocked &= step - self.seen_blocked <= forget_after
+            came = self.seen_free != NEVER
+            blocked &= ~came | (step - self.seen_blocked <= forget_after)
             vetoed &= step - self.vetoed <= forget_after
         return blocked | vetoed
 

@@ -248,3 +248,17 @@ def test_a_cell_seen_to_change_marks_something_moving_and_costs_more_to_pass_nea
     assert wary[4 - low[0], 10 - low[1]] == calm[4 - low[0], 10 - low[1]]  # two cells off: as before
     _, later, low = frame.distances(step=4 + 3 + 1, forget_after=None, mover_cost=5.0)
     assert np.array_equal(later, calm)  # remembered for MOVER_MEMORY = 3 steps only
+
+
+def test_forgetting_lets_go_of_what_came_and_keeps_the_walls():
+    frame = Frame(0, extent=10)
+    frame.look(0, 5, max_range=20, step=1)  # a wall 5 cells north, never seen free
+    frame.look(2, 4, max_range=20, step=1)  # east: 3 free cells, then blocked
+    frame.look(2, 2, max_range=20, step=2)  # the 2nd cell east, free a step ago, now blocked: something came
+    frame.veto(4, step=2)  # the learner forbids the cell south
+    wall, came, vetoed = (5, 10), (10, 12), (11, 10)
+    for step, forgotten in ((2 + 5, False), (2 + 6, True)):
+        blocked = frame.blocked(step, forget_after=5)
+        assert blocked[wall]
+        assert blocked[came] != forgotten and blocked[vetoed] != forgotten
+        assert frame.blocked(step, forget_after=None)[came]  # without forget_after nothing is forgotten
