@@ -4,6 +4,8 @@ them as they fly any SB3 model."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from envs.checks import check_bool, check_integer
@@ -11,6 +13,9 @@ from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, has_speed_actions
 from envs.physics import BEAMS, N_HEADINGS, beam_offsets
 from sb3_adverse.adverse_event import AdverseEventLearner
 from sb3_adverse.shield import CollisionModel, check_rotation
+
+if TYPE_CHECKING:  # map_seeker imports this module
+    from sb3_adverse.map_seeker import MapSeeker
 
 
 def goal_beams(model: CollisionModel, size: int) -> int:
@@ -37,7 +42,30 @@ def goal_beams(model: CollisionModel, size: int) -> int:
     )
 
 
-def _veto(agent: GoalSeeker | BugSeeker, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
+def _setup_seeker(
+    agent: GoalSeeker | BugSeeker | MapSeeker,
+    learner: AdverseEventLearner,
+    rotation: int,
+    speed_control: bool | None,
+    shield: bool,
+) -> None:
+    """What every seeker begins with: the learner's collision model (of one beam), the rotation, speed control
+    (``None``: whenever the learner's env has the actions faster and slower), the shield and its counters."""
+    check_bool(speed_control, "speed_control", none=True)
+    agent.model = CollisionModel(learner)
+    agent.model.check_one_beam("learner")
+    agent.rotation = check_rotation(rotation)
+    speed_actions = has_speed_actions(learner.action_space)
+    if speed_control and not speed_actions:
+        raise ValueError("speed_control=True needs a learner whose env has speed_control=True (5 actions)")
+    agent.speed_control = speed_actions if speed_control is None else speed_control
+    agent.shield = check_bool(shield, "shield")
+    #: Actions the seeker's veto replaced so far (:func:`_veto`; only among movers), and where in the last call.
+    agent.interventions = 0
+    agent.intervened = np.zeros(0, dtype=bool)
+
+
+def _veto(agent: GoalSeeker | BugSeeker | MapSeeker, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
     """With ``agent.shield``, the seeker's actions with each one the learner predicts to collide replaced by the
     action of lowest predicted risk (:meth:`CollisionModel.veto`, the shield's rule), a wait (slower, a no-op at
     speed 1) rather than faster where a speed change is chosen; records where on ``agent.intervened`` and counts
@@ -97,19 +125,8 @@ class GoalSeeker:
         shield: bool = False,
     ) -> None:
         check_integer(detour_steps, "detour_steps", 0, what="forward moves after an avoiding rotation")
-        check_bool(speed_control, "speed_control", none=True)
-        self.model = CollisionModel(learner)
-        self.model.check_one_beam("learner")
+        _setup_seeker(self, learner, rotation, speed_control, shield)
         self.detour_steps = detour_steps
-        self.rotation = check_rotation(rotation)
-        speed_actions = has_speed_actions(learner.action_space)
-        if speed_control and not speed_actions:
-            raise ValueError("speed_control=True needs a learner whose env has speed_control=True (5 actions)")
-        self.speed_control = speed_actions if speed_control is None else speed_control
-        self.shield = check_bool(shield, "shield")
-        #: Actions the seeker's veto replaced so far (:func:`_veto`; only among movers), and where in the last call.
-        self.interventions = 0
-        self.intervened = np.zeros(0, dtype=bool)
 
     def predict(
         self,
@@ -254,9 +271,7 @@ class BugSeeker:
             raise ValueError(f"leave_margin must be >= 0, got {leave_margin}")
         if keep_side < 0:
             raise ValueError(f"keep_side must be >= 0, got {keep_side}")
-        self.model = CollisionModel(learner)
-        self.model.check_one_beam("learner")
-        self.rotation = check_rotation(rotation)
+        _setup_seeker(self, learner, rotation, speed_control, shield)
         self.leave_margin = float(leave_margin)
         self.keep_side = int(keep_side)
         if reverse_after < 1:
@@ -265,18 +280,10 @@ class BugSeeker:
         if not 1 <= follow_speed <= self.model.max_speed:
             raise ValueError(f"follow_speed must be in 1..{self.model.max_speed}, got {follow_speed}")
         self.follow_speed = int(follow_speed)
-        speed_actions = has_speed_actions(learner.action_space)
-        if speed_control and not speed_actions:
-            raise ValueError("speed_control=True needs a learner whose env has speed_control=True (5 actions)")
-        self.speed_control = speed_actions if speed_control is None else speed_control
-        self.shield = check_bool(shield, "shield")
         self.confirm = check_bool(confirm, "confirm")
         self.look_both_ways = check_bool(look_both_ways, "look_both_ways")
         if confirm and not self.speed_control:
             raise ValueError("confirm=True needs speed control (its wait is the action slower): speed_control=True")
-        #: Actions the seeker's veto replaced so far (:func:`_veto`; only among movers), and where in the last call.
-        self.interventions = 0
-        self.intervened = np.zeros(0, dtype=bool)
 
     @staticmethod
     def initial_state(n: int) -> tuple[np.ndarray, ...]:

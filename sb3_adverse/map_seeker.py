@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.checks import check_bool, check_integer, check_number
-from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, has_speed_actions
+from envs.checks import check_integer, check_number
+from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER
 from envs.physics import HEADINGS, N_HEADINGS, beam_offsets
 from sb3_adverse.adverse_event import AdverseEventLearner
-from sb3_adverse.agents import _veto, goal_beams
-from sb3_adverse.occupancy import STEP_COST, OccupancyMemory
-from sb3_adverse.shield import CollisionModel, check_rotation
+from sb3_adverse.agents import _setup_seeker, _veto, goal_beams
+from sb3_adverse.occupancy import NEVER, STEP_COST, OccupancyMemory
 
 #: Path lengths that differ by less than this are the same length (sums of 1 and sqrt(2)).
 SAME_LENGTH = 1e-9
@@ -84,24 +83,13 @@ class MapSeeker:
         mover_cost: float = 0.0,
         extent: int = 48,
     ) -> None:
-        check_bool(speed_control, "speed_control", none=True)
-        self.model = CollisionModel(learner)
-        self.model.check_one_beam("learner")
-        self.rotation = check_rotation(rotation)
-        speed_actions = has_speed_actions(learner.action_space)
-        if speed_control and not speed_actions:
-            raise ValueError("speed_control=True needs a learner whose env has speed_control=True (5 actions)")
-        self.speed_control = speed_actions if speed_control is None else speed_control
-        self.shield = check_bool(shield, "shield")
+        _setup_seeker(self, learner, rotation, speed_control, shield)
         self.forget_after = check_integer(forget_after, "forget_after", 1, none=True, what="steps remembered")
         self.presume_gap = int(check_integer(presume_gap, "presume_gap", 0, what="cells between wall cells"))
         self.unknown_cost = float(check_number(unknown_cost, "unknown_cost", 1.0))
         self.mover_cost = float(check_number(mover_cost, "mover_cost", 0.0))
         self.extent = int(check_integer(extent, "extent", 1, what="cells the memory reaches from the start"))
         self.max_range = int(self.model.event_space.high[0])
-        #: Actions the seeker's veto replaced so far (only with ``shield``), and where in the last call.
-        self.interventions = 0
-        self.intervened = np.zeros(0, dtype=bool)
 
     def predict(
         self,
@@ -159,7 +147,7 @@ class MapSeeker:
             # a presumed wall closed the way
             field, weight, low = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost, self.mover_cost)
         if not np.isfinite(_ways(field, weight, frame.position - low)).any():  # no way known: forget what blocks
-            frame.seen_blocked[:] = frame.vetoed[:] = -1
+            frame.seen_blocked[:] = frame.vetoed[:] = NEVER
             if not safe(1):
                 frame.veto(heading, memory.step)
             field, weight, low = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost, self.mover_cost)

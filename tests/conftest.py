@@ -27,6 +27,32 @@ def constant_agent() -> type[ConstantAgent]:
     return ConstantAgent
 
 
+def replay_matches(make_agent, env, seed: int, max_steps: int = 300) -> None:
+    """Fly ``make_agent()`` one episode of ``env``, then replay the episode's observations to a new
+    ``make_agent()`` with no env at all: it must return the same action at every step."""
+    observations, actions, state = [], [], None
+    agent = make_agent()
+    obs, _ = env.reset(seed=seed)
+    for _ in range(max_steps):
+        action, state = agent.predict(obs[None], state)
+        observations.append(obs.copy())
+        actions.append(int(action[0]))
+        obs, _, terminated, truncated, _ = env.step(int(action[0]))
+        if terminated or truncated:
+            break
+    replay, state = make_agent(), None
+    for step, (o, a) in enumerate(zip(observations, actions)):
+        action, state = replay.predict(o[None], state)
+        assert int(action[0]) == a, f"the replay's action differs at step {step}"
+
+
+@pytest.fixture
+def assert_replays():
+    """``assert_replays(make_agent, env, seed)``: an agent flies from its observations alone
+    (:func:`replay_matches`)."""
+    return replay_matches
+
+
 @pytest.fixture(scope="session")
 def trained_learner():
     """Project defaults, seed 0, 10 collision events (4,000 env steps): its classifier is right on all 24,000

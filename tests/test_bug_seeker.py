@@ -103,24 +103,10 @@ def test_bug_seeker_works_with_evaluate_policy(trained_learner):
     assert len(rewards) == 3 and all(r > 10 for r in rewards)  # each arrival earns the bonus of 10
 
 
-def test_bug_seeker_flies_from_the_observation_alone(trained_learner):
+def test_bug_seeker_flies_from_the_observation_alone(trained_learner, assert_replays):
     """Replaying a flight's observations to a new BugSeeker, with no env at all, gives the same actions."""
     env = envs.UavGridEnv(goal="random", randomize_map=True, speed_control=True, max_episode_steps=300, beams=3)
-    seeker = BugSeeker(trained_learner)
-    observations, actions = [], []
-    obs, _ = env.reset(seed=7)
-    state = None
-    for _ in range(300):
-        action, state = seeker.predict(obs[None], state)
-        observations.append(obs.copy())
-        actions.append(int(action[0]))
-        obs, _, terminated, truncated, _ = env.step(int(action[0]))
-        if terminated or truncated:
-            break
-    replay, state = BugSeeker(trained_learner), None
-    for o, a in zip(observations, actions):
-        action, state = replay.predict(o[None], state)
-        assert int(action[0]) == a
+    assert_replays(lambda: BugSeeker(trained_learner), env, seed=7)
     import sb3_adverse.agents as agents
 
     source = open(agents.__file__).read()

@@ -148,23 +148,10 @@ def test_state_is_per_env_and_the_state_passed_in_is_kept(trained_learner):
     assert restarted[0][0].step == 1 and restarted[0][1].step == 2
 
 
-def test_map_seeker_flies_from_the_observation_alone(trained_learner):
+def test_map_seeker_flies_from_the_observation_alone(trained_learner, assert_replays):
     """Replaying a flight's observations to a new MapSeeker, with no env at all, gives the same actions."""
     env = envs.UavGridEnv(goal="random", randomize_map=True, speed_control=True, max_episode_steps=300, beams=3)
-    observations, actions, state = [], [], None
-    seeker = MapSeeker(trained_learner)
-    obs, _ = env.reset(seed=7)
-    for _ in range(300):
-        action, state = seeker.predict(obs[None], state)
-        observations.append(obs.copy())
-        actions.append(int(action[0]))
-        obs, _, terminated, truncated, _ = env.step(int(action[0]))
-        if terminated or truncated:
-            break
-    replay, state = MapSeeker(trained_learner), None
-    for o, a in zip(observations, actions):
-        action, state = replay.predict(o[None], state)
-        assert int(action[0]) == a
+    assert_replays(lambda: MapSeeker(trained_learner), env, seed=7)
     import sb3_adverse.map_seeker as map_seeker
     import sb3_adverse.occupancy as occupancy
 
