@@ -26,7 +26,8 @@ the summary gives its median. Tune on learner seeds 0-1 and episode seeds 100_00
 
 MapSeeker flies with ``presume_gap=--presume-gap`` and, among movers, ``forget_after=--forget-after`` and
 ``mover_cost=--mover-cost`` (30 and 10 were chosen on the tuning set, learner seeds 0-1 among 4 movers: forget
-after 3, 10, 30 steps, then a mover cost of 0, 3, 10, 30).
+after 3, 10, 30 steps, then a mover cost of 0, 3, 10, 30) and ``mover_clearance=--mover-clearance`` (4, chosen
+on the same set after those: 0, 2, 4, 8 steps of following what it saw move).
 
 ``--movers K`` and ``--sensor-noise p`` put the learner's training env and every flight in that world (the
 learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``); among
@@ -80,6 +81,9 @@ parser.add_argument(
 )
 parser.add_argument(
     "--mover-cost", type=float, default=10.0, help="MapSeeker among movers: extra cost of passing near a change"
+)
+parser.add_argument(
+    "--mover-clearance", type=int, default=4, help="MapSeeker among movers: steps it follows what it saw move"
 )
 parser.add_argument("--movers", type=int, default=0, help="moving obstacles, while learning and while flying")
 parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise, while learning and flying")
@@ -155,7 +159,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
     bug = {"reverse_after": config["reverse_after"], "leave_margin": config["leave_margin"]}
     memory = {"presume_gap": config["presume_gap"]}
     if config["movers"]:
-        memory |= {"forget_after": config["forget_after"], "mover_cost": config["mover_cost"]}
+        memory |= {k: config[k] for k in ("forget_after", "mover_cost", "mover_clearance")}
     agents = {
         "goal_seeker": GoalSeeker(learner),
         "bug_seeker": BugSeeker(learner, **bug),
@@ -225,7 +229,8 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
         + f" BugSeeker: reverse_after={config['reverse_after']}, leave_margin={config['leave_margin']}. "
         + f"MapSeeker: presume_gap={config['presume_gap']}"
         + (
-            f", forget_after={config['forget_after']}, mover_cost={config['mover_cost']}. "
+            f", forget_after={config['forget_after']}, mover_cost={config['mover_cost']}, "
+            f"mover_clearance={config['mover_clearance']}. "
             if config["movers"]
             else ". "
         )
@@ -272,6 +277,7 @@ def main() -> None:
         "presume_gap": args.presume_gap,
         "forget_after": args.forget_after,
         "mover_cost": args.mover_cost,
+        "mover_clearance": args.mover_clearance,
         "movers": args.movers,
         "sensor_noise": args.sensor_noise,
         "per_beam_learner": args.per_beam_learner,

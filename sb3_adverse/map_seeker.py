@@ -68,6 +68,13 @@ class MapSeeker:
         ``MOVER_MEMORY`` steps (blocked after free, or free after blocked: something moving) costs the planner
         more, per cell of length (0: nothing). The rule knows that something that moved once may move again,
         not how movers move; the learner still judges every move.
+    :param mover_clearance: among movers, for how many steps the seeker follows what it saw move and keeps
+        out of its way (0: never). Its memory tracks each cell seen blocked after it was seen free along every
+        course it may have come by (:meth:`~sb3_adverse.occupancy.Frame.track`: it presumes what moves keeps
+        its course, one cell a step, not where or when a move collides). Where the planned action ends the step
+        in a cell a track moves into next, the seeker waits in place instead of flying forward, or flies
+        forward instead of staying (only where the learner predicts that move safe), when the other is in the
+        way of fewer tracks.
     :param extent: cells the memory reaches from the start in each direction.
     """
 
@@ -81,6 +88,7 @@ class MapSeeker:
         presume_gap: int = 0,
         unknown_cost: float = 1.0,
         mover_cost: float = 0.0,
+        mover_clearance: int = 0,
         extent: int = 48,
     ) -> None:
         _setup_seeker(self, learner, rotation, speed_control, shield)
@@ -88,6 +96,9 @@ class MapSeeker:
         self.presume_gap = int(check_integer(presume_gap, "presume_gap", 0, what="cells between wall cells"))
         self.unknown_cost = float(check_number(unknown_cost, "unknown_cost", 1.0))
         self.mover_cost = float(check_number(mover_cost, "mover_cost", 0.0))
+        self.mover_clearance = int(
+            check_integer(mover_clearance, "mover_clearance", 0, what="observations a sighting of a mover is kept")
+        )
         self.extent = int(check_integer(extent, "extent", 1, what="cells the memory reaches from the start"))
         self.max_range = int(self.model.event_space.high[0])
 
@@ -118,11 +129,20 @@ class MapSeeker:
         danger = self.model.beam_danger(obs, beams)[:, 0, :]  # the forward beam's, (n, speed 1..max_speed)
         actions = np.empty(n, dtype=np.int64)
         for i in range(n):
-            memory = OccupancyMemory(self.extent, self.max_range) if memories[i] is None else memories[i].copy()
+            memory = (
+                OccupancyMemory(self.extent, self.max_range, self.mover_clearance)
+                if memories[i] is None
+                else memories[i].copy()
+            )
             if memory.last_action is not None:
                 memory.fly(memory.last_action, memory.last_speed)
             memory.observe(offsets, obs[i, last].astype(np.int64).tolist(), int(obs[i, -2]), float(obs[i, -1]))
             actions[i] = self._act(memory, obs[i], danger[i])
+            if self.mover_clearance:
+                speed = int(obs[i, window])
+                safe_forward = not danger[i][min(speed, self.model.max_speed) - 1]
+                wait = SLOWER if self.speed_control else (actions[i] if actions[i] != FORWARD else self.rotation)
+                actions[i] = self._keep_clear(memory, int(actions[i]), speed, safe_forward, wait)
             memories[i] = memory
         actions = _veto(self, obs, actions)
         for i in range(n):
@@ -174,6 +194,18 @@ class MapSeeker:
         if self.speed_control and speed > 1:
             return SLOWER
         return self.rotation
+
+    def _keep_clear(self, memory: OccupancyMemory, action: int, speed: int, safe_forward: bool, wait: int) -> int:
+        """``action``, or the other of waiting and flying forward where a track of something seen moving
+        (:meth:`~sb3_adverse.occupancy.Frame.track`) moves into the cell where ``action`` ends the step and
+        fewer tracks move into the other's."""
+        frame = memory.frame
+        here = frame.position
+        ahead = here + speed * HEADINGS[memory.heading(frame)]
+        stay, go = frame.threats(np.stack([here, ahead]))
+        if action == FORWARD:
+            return wait if go > stay else action
+        return FORWARD if safe_forward and stay > go else action
 
 
 def _ways(field: np.ndarray, weight: np.ndarray, here: np.ndarray) -> np.ndarray:

@@ -46,6 +46,7 @@ class Frame:
         self.vetoed = np.full((size, size), NEVER, dtype=np.int64)
         self.moved = np.full((size, size), NEVER, dtype=np.int64)  # last seen to change: something moving
         self.goals: np.ndarray | None = None  # (k, 2) candidate cells of the goal
+        self.tracks = np.zeros((0, 5), dtype=np.int64)  # row, col, course (d_row, d_col), step begun: what moves
         self.low = self.position.copy()  # the box of every cell marked so far
         self.high = self.position.copy()
         self._cached: tuple | None = None  # the last distances and what they were computed from
@@ -120,6 +121,50 @@ class Frame:
             blocked &= ~came | (step - self.seen_blocked <= forget_after)
             vetoed &= step - self.vetoed <= forget_after
         return blocked | vetoed
+
+    def track(self, step: int, previous_free: np.ndarray, horizon: int) -> None:
+        """Follow what was seen to move, presuming it keeps its course (the constant velocity of tracking: one
+        cell a step along one of the 8 headings). A cell seen blocked this step after it was seen free came to
+        hold something from a neighbour not seen free at the last observation (``previous_free``, the steps
+        each cell was last seen free before this observation) and not seen blocked now: one track per such
+        course. A cell seen blocked again after something came there holds what turned back (or waits): one
+        track per course out of it. Each step a track moves on by its course, and is dropped where a reading
+        shows its cell free, and ``horizon`` steps after it began."""
+        tracks = self.tracks.copy()
+        if len(tracks):
+            tracks[:, :2] += tracks[:, 2:4]
+            tracks = tracks[self.inside(tracks[:, :2]) & (step - tracks[:, 4] < horizon)]
+            tracks = tracks[self.seen_free[tracks[:, 0], tracks[:, 1]] != step]
+        came = np.argwhere((self.seen_blocked == step) & (self.moved == step))
+        if len(came):
+            origins = came[:, None, :] - HEADINGS[None, :, :]  # (cells, courses, 2)
+            inside = self.inside(origins)
+            rows, cols = np.where(inside, origins[..., 0], 0), np.where(inside, origins[..., 1], 0)
+            possible = inside & (previous_free[rows, cols] != step - 1) & (self.seen_blocked[rows, cols] != step)
+            cell, course = np.nonzero(possible)
+            born = np.column_stack([came[cell], HEADINGS[course], np.full(len(cell), step)])
+            tracks = np.concatenate([tracks, born.astype(np.int64)])
+        stayed = np.argwhere(
+            (self.seen_blocked == step)
+            & (self.seen_free != NEVER)
+            & (self.seen_blocked > self.seen_free)
+            & (self.moved < step)
+        )
+        if len(stayed):  # came earlier and still there: it turned back, its new course unknown
+            ahead = stayed[:, None, :] + HEADINGS[None, :, :]
+            inside = self.inside(ahead)
+            rows, cols = np.where(inside, ahead[..., 0], 0), np.where(inside, ahead[..., 1], 0)
+            cell, course = np.nonzero(inside & (self.seen_blocked[rows, cols] != step))
+            born = np.column_stack([stayed[cell], HEADINGS[course], np.full(len(cell), step)])
+            tracks = np.concatenate([tracks, born.astype(np.int64)])
+        self.tracks = tracks
+
+    def threats(self, cells: np.ndarray) -> np.ndarray:
+        """Per cell of ``cells`` (k, 2), how many tracks (:meth:`track`) move into it with their next step."""
+        if not len(self.tracks):
+            return np.zeros(len(cells), dtype=np.int64)
+        ahead = self.tracks[:, :2] + self.tracks[:, 2:4]
+        return np.all(ahead[None, :, :] == np.asarray(cells)[:, None, :], axis=-1).sum(axis=1)
 
     def distances(
         self,
@@ -209,11 +254,13 @@ class OccupancyMemory:
     :param extent: cells the frame reaches from the start in each direction (a map up to ``extent + 1`` cells
         across fits whatever the start).
     :param max_range: the sensor's range: a reading of it shows no blocked cell.
+    :param track_horizon: steps for which each frame follows what it saw move (:meth:`Frame.track`; 0: never).
     """
 
-    def __init__(self, extent: int, max_range: int) -> None:
+    def __init__(self, extent: int, max_range: int, track_horizon: int = 0) -> None:
         self.extent = extent
         self.max_range = max_range
+        self.track_horizon = track_horizon
         self.frames = [Frame(parity, extent) for parity in (0, 1)]
         self.turns = 0  # rotations flown, right positive: the frame heading is turns + parity
         self.step = 0
@@ -266,6 +313,9 @@ class OccupancyMemory:
         self.frames = kept
         for frame in self.frames:
             heading = self.heading(frame)
+            previous_free = frame.seen_free.copy() if self.track_horizon else None
             frame.seen_free[frame.position[0], frame.position[1]] = self.step
             for offset, reading in zip(offsets, readings):
                 frame.look((heading + offset) % N_HEADINGS, int(reading), self.max_range, self.step)
+            if self.track_horizon:
+                frame.track(self.step, previous_free, self.track_horizon)

@@ -38,7 +38,7 @@ def test_goal_seeker_benchmark_quick_among_movers(tmp_path):
     # The learner of 3 beams flies only where the env has them.
     assert {r["beams"] for r in rows if r["agent"] == "bug_seeker_per_beam"} == {"3"}
     assert {r["beams"] for r in rows if r["agent"] == "map_seeker_per_beam"} == {"3"}
-    assert "forget_after=30, mover_cost=10.0." in summary
+    assert "forget_after=30, mover_cost=10.0, mover_clearance=4." in summary
 
 
 def test_a_mover_is_in_view_when_a_beam_met_it_first():

@@ -9,12 +9,12 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 import envs
-from envs import FORWARD, LEFT, RIGHT
+from envs import FORWARD, LEFT, RIGHT, SLOWER
 from envs.goals import shortest_path_length
 from envs.physics import HEADINGS
 from sb3_adverse import MapSeeker, fly_to_goals
 from sb3_adverse.flights import fly
-from sb3_adverse.occupancy import Frame, presumed_walls
+from sb3_adverse.occupancy import Frame, OccupancyMemory, presumed_walls
 from sb3_adverse.shield import CollisionModel
 
 
@@ -197,6 +197,8 @@ def test_bad_map_seeker_inputs_are_named(trained_learner):
         MapSeeker(trained_learner, unknown_cost=0.5)
     with pytest.raises(ValueError, match="mover_cost must be a finite number >= 0"):
         MapSeeker(trained_learner, mover_cost=-1)
+    with pytest.raises(ValueError, match="mover_clearance must be an integer >= 0"):
+        MapSeeker(trained_learner, mover_clearance=-1)
     with pytest.raises(ValueError, match="extent must be an integer >= 1"):
         MapSeeker(trained_learner, extent=0)
     with pytest.raises(ValueError, match="rotation"):
@@ -249,3 +251,81 @@ def test_forgetting_lets_go_of_what_came_and_keeps_the_walls():
         assert blocked[wall]
         assert blocked[came] != forgotten and blocked[vetoed] != forgotten
         assert frame.blocked(step, forget_after=None)[came]  # without forget_after nothing is forgotten
+
+
+def test_a_track_follows_what_came_along_each_course_it_may_have_come_by():
+    frame = Frame(0, extent=10)  # the start at (10, 10), heading 0 is north
+
+    def look(reading: int, step: int) -> None:
+        before = frame.seen_free.copy()
+        frame.look(0, reading, max_range=20, step=step)
+        frame.track(step, before, horizon=3)
+
+    look(6, step=1)  # 5 free cells north, the 6th blocked: a wall (never seen free), nothing moving
+    assert len(frame.tracks) == 0
+    look(3, step=2)  # the 3rd cell, free a step ago, now blocked: something came into (7, 10)
+    # ... from a neighbour not seen free at step 1 and not blocked now: not from the ray's cells north and
+    # south of it, so along every course but north and south
+    assert {tuple(cell) for cell in frame.tracks[:, :2].tolist()} == {(7, 10)}
+    assert sorted(map(tuple, frame.tracks[:, 2:4].tolist())) == sorted(tuple(HEADINGS[h]) for h in (1, 2, 3, 5, 6, 7))
+    look(3, step=3)  # still there: it turned back, or waits; any course out of it
+    came, stayed = frame.tracks[frame.tracks[:, 4] == 2], frame.tracks[frame.tracks[:, 4] == 3]
+    assert np.array_equal(came[:, :2], np.array([7, 10]) + came[:, 2:4])  # moved on by their course
+    assert len(stayed) == 8 and (stayed[:, :2] == (7, 10)).all()
+    assert frame.threats(np.array([[8, 10], [7, 12], [3, 3]])).tolist() == [1, 1, 0]
+    look(6, step=4)  # it left: the ray is free again up to the wall
+    assert not np.any((frame.tracks[:, 1] == 10) & (frame.tracks[:, 0] >= 5) & (frame.tracks[:, 0] <= 9))
+    assert len(frame.tracks[frame.tracks[:, 4] == 3]) == 6  # the two that went along the ray are dropped
+    look(6, step=5)
+    assert (frame.tracks[:, 4] == 3).all() and len(frame.tracks) == 6  # those begun at step 2: 3 steps old
+
+
+def test_keeping_clear_waits_or_flies_out_of_the_way_of_a_track(trained_learner):
+    seeker = MapSeeker(trained_learner, mover_clearance=3)
+    memory = OccupancyMemory(extent=10, max_range=10, track_horizon=3)
+    memory.frames = memory.frames[:1]  # heading 0: north, from (10, 10)
+    frame = memory.frame
+    frame.tracks = np.array([[8, 9, 0, 1, 1]])  # moves into (8, 10) next: two cells ahead
+    assert seeker._keep_clear(memory, FORWARD, 2, True, SLOWER) == SLOWER  # wait, not into its way
+    assert seeker._keep_clear(memory, FORWARD, 1, True, SLOWER) == FORWARD  # one cell ahead is clear
+    frame.tracks = np.array([[10, 9, 0, 1, 1]])  # moves into the UAV's cell next
+    assert seeker._keep_clear(memory, RIGHT, 1, True, SLOWER) == FORWARD  # fly out of its way
+    assert seeker._keep_clear(memory, RIGHT, 1, False, SLOWER) == RIGHT  # ... only where the learner lets it
+    frame.tracks = np.array([[10, 9, 0, 1, 1], [9, 11, 0, -1, 1]])  # both cells in the way: as planned
+    assert seeker._keep_clear(memory, RIGHT, 1, True, SLOWER) == RIGHT
+    assert seeker._keep_clear(memory, FORWARD, 1, True, SLOWER) == FORWARD
+
+
+def test_the_tracks_hold_the_true_course_of_every_mover_seen_to_come(trained_learner):
+    """Among movers, wherever the memory sees a cell fill that it saw free a step before, a track there has
+    the true mover's course (turned into the frame), and no track is on a cell seen free."""
+    env = envs.UavGridEnv(
+        goal="random", randomize_map=True, speed_control=True, max_episode_steps=300, beams=3, movers=4
+    )
+    seeker = MapSeeker(trained_learner, mover_clearance=3)
+    checked = 0
+    for seed in range(6):
+        obs, info = env.reset(seed=seed)
+        start, state, previous = np.array(info["position"]), None, env.unwrapped.movers
+        for _ in range(60):
+            action, state = seeker.predict(obs[None], state)
+            memory = state[0][0]
+            frame = memory.frame
+            if len(memory.frames) == 1 and memory.restarts == 0:
+                turns = (info["heading"] - memory.heading(frame)) % 8 // 2
+                centre = np.array([frame.extent, frame.extent])
+                assert not (frame.seen_free[frame.tracks[:, 0], frame.tracks[:, 1]] == memory.step).any()
+                movers = zip(env.unwrapped.movers, previous)
+                moved = {(r, c): (r - r0, c - c0) for (r, c, _), (r0, c0, _) in movers if (r, c) != (r0, c0)}
+                for cell in np.argwhere((frame.seen_blocked == memory.step) & (frame.moved == memory.step)):
+                    true_cell = tuple(start + quarter_turns(cell - centre, turns))
+                    if true_cell in moved:  # it moved in (not one that turned back in place)
+                        course = quarter_turns(np.array(moved[true_cell]), -turns)
+                        here = frame.tracks[(frame.tracks[:, :2] == cell).all(axis=1)]
+                        assert (here[:, 2:4] == course).all(axis=1).any()
+                        checked += 1
+            previous = env.unwrapped.movers
+            obs, _, terminated, truncated, info = env.step(int(action[0]))
+            if terminated or truncated:
+                break
+    assert checked >= 5
