@@ -32,7 +32,7 @@ on the same set after those: 0, 2, 4, 8 steps of following what it saw move).
 ``--movers K`` and ``--sensor-noise p`` put the learner's training env and every flight in that world (the
 learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``); among
 movers ``bug_seeker_shield`` (``BugSeeker(shield=True)``) flies too, and behind noise ``bug_seeker_confirm``
-(``BugSeeker(confirm=True)``). Each crash
+and ``map_seeker_confirm`` (``BugSeeker(confirm=True)``, ``MapSeeker(confirm=True)``). Each crash
 into a mover is also checked, from the flight's true map and movers (evaluation only), for whether any beam
 showed a mover in the ``window`` observations before it: one the observation could not show is *unseen*.
 
@@ -169,6 +169,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
         agents["bug_seeker_shield"] = BugSeeker(learner, **bug, shield=True)
     if config["sensor_noise"]:  # also looking again before a move a misread cell would forbid
         agents["bug_seeker_confirm"] = BugSeeker(learner, **bug, confirm=True)
+        agents["map_seeker_confirm"] = MapSeeker(learner, **memory, confirm=True)
     three_beam_agents = {}
     if config["per_beam_learner"]:  # a learner of the 3 beams it flies with
         beam_learner = learn_goal_learner(seed, config["learner_steps"], beams=3, quick=config["quick"], **world)

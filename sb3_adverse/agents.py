@@ -65,6 +65,17 @@ def _setup_seeker(
     agent.intervened = np.zeros(0, dtype=bool)
 
 
+def _shaky(agent: BugSeeker | MapSeeker, obs: np.ndarray, beams: int, danger: np.ndarray) -> np.ndarray:
+    """With ``agent.confirm``, where the learner calls forward at each speed safe but would call it a collision
+    were the latest forward reading one cell shorter, ``(n, max_speed)``: the moves a sensor off by one cell
+    could have misjudged, which the seeker looks at again before it flies them."""
+    if not agent.confirm:
+        return np.zeros((len(obs), agent.model.max_speed), dtype=bool)
+    shorter = obs.copy()
+    shorter[:, agent.model.window - 1] = np.maximum(shorter[:, agent.model.window - 1] - 1, 1)
+    return agent.model.beam_danger(shorter, beams)[:, 0, :] & ~danger[:, 0, :]  # the forward beam's
+
+
 def _veto(agent: GoalSeeker | BugSeeker | MapSeeker, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
     """With ``agent.shield``, the seeker's actions with each one the learner predicts to collide replaced by the
     action of lowest predicted risk (:meth:`CollisionModel.veto`, the shield's rule), a wait (slower, a no-op at
@@ -324,12 +335,7 @@ class BugSeeker:
             for s, f in zip(state, fresh):
                 s[start] = f[start]
         danger = self.model.beam_danger(obs, beams)  # (n, beams, speed 1..max_speed)
-        # Where the forward verdict is safe but a latest reading one cell shorter would be called a collision.
-        shaky = np.zeros((n, self.model.max_speed), dtype=bool)
-        if self.confirm:
-            shorter = obs.copy()
-            shorter[:, self.model.window - 1] = np.maximum(shorter[:, self.model.window - 1] - 1, 1)
-            shaky = self.model.beam_danger(shorter, beams)[:, 0, :] & ~danger[:, 0, :]  # the forward beam's
+        shaky = _shaky(self, obs, beams, danger)
         offsets = beam_offsets(beams).tolist()
         window = self.model.window
         last = [window - 1] + [self.model.beam_event_size + (j + 1) * window - 1 for j in range(beams - 1)]

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.checks import check_integer, check_number
+from envs.checks import check_bool, check_integer, check_number
 from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER
 from envs.physics import HEADINGS, N_HEADINGS, beam_offsets
 from sb3_adverse.adverse_event import AdverseEventLearner
-from sb3_adverse.agents import _setup_seeker, _veto, goal_beams
+from sb3_adverse.agents import _setup_seeker, _shaky, _veto, goal_beams
 from sb3_adverse.occupancy import NEVER, STEP_COST, OccupancyMemory
 
 #: Path lengths that differ by less than this are the same length (sums of 1 and sqrt(2)).
@@ -75,6 +75,9 @@ class MapSeeker:
         in a cell a track moves into next, the seeker waits in place instead of flying forward, or flies
         forward instead of staying (only where the learner predicts that move safe), when the other is in the
         way of fewer tracks.
+    :param confirm: behind sensor noise, before a forward move that the learner would call a collision were the
+        latest reading one cell shorter, wait a step (slower, a no-op at speed 1) and look again, once per move
+        (:class:`BugSeeker`'s ``confirm``). Needs speed control (the wait).
     :param extent: cells the memory reaches from the start in each direction.
     """
 
@@ -89,6 +92,7 @@ class MapSeeker:
         unknown_cost: float = 1.0,
         mover_cost: float = 0.0,
         mover_clearance: int = 0,
+        confirm: bool = False,
         extent: int = 48,
     ) -> None:
         _setup_seeker(self, learner, rotation, speed_control, shield)
@@ -97,8 +101,11 @@ class MapSeeker:
         self.unknown_cost = float(check_number(unknown_cost, "unknown_cost", 1.0))
         self.mover_cost = float(check_number(mover_cost, "mover_cost", 0.0))
         self.mover_clearance = int(
-            check_integer(mover_clearance, "mover_clearance", 0, what="observations a sighting of a mover is kept")
+            check_integer(mover_clearance, "mover_clearance", 0, what="steps a track is followed")
         )
+        self.confirm = check_bool(confirm, "confirm")
+        if confirm and not self.speed_control:
+            raise ValueError("confirm=True needs speed control (its wait is the action slower): speed_control=True")
         self.extent = int(check_integer(extent, "extent", 1, what="cells the memory reaches from the start"))
         self.max_range = int(self.model.event_space.high[0])
 
@@ -126,7 +133,9 @@ class MapSeeker:
         window = self.model.window
         offsets = beam_offsets(beams).tolist()
         last = [window - 1] + [self.model.beam_event_size + (j + 1) * window - 1 for j in range(beams - 1)]
-        danger = self.model.beam_danger(obs, beams)[:, 0, :]  # the forward beam's, (n, speed 1..max_speed)
+        danger = self.model.beam_danger(obs, beams)
+        shaky = _shaky(self, obs, beams, danger)
+        danger = danger[:, 0, :]  # the forward beam's, (n, speed 1..max_speed)
         actions = np.empty(n, dtype=np.int64)
         for i in range(n):
             memory = (
@@ -138,10 +147,13 @@ class MapSeeker:
                 memory.fly(memory.last_action, memory.last_speed)
             memory.observe(offsets, obs[i, last].astype(np.int64).tolist(), int(obs[i, -2]), float(obs[i, -1]))
             actions[i] = self._act(memory, obs[i], danger[i])
+            speed = int(obs[i, window])
+            waited, memory.waited = memory.waited, False
+            if actions[i] == FORWARD and shaky[i, min(speed, self.model.max_speed) - 1] and not waited:
+                actions[i], memory.waited = SLOWER, True  # look again before a move one misread cell decides
             if self.mover_clearance:
-                speed = int(obs[i, window])
                 safe_forward = not danger[i][min(speed, self.model.max_speed) - 1]
-                wait = SLOWER if self.speed_control else (actions[i] if actions[i] != FORWARD else self.rotation)
+                wait = SLOWER if self.speed_control else self.rotation
                 actions[i] = self._keep_clear(memory, int(actions[i]), speed, safe_forward, wait)
             memories[i] = memory
         actions = _veto(self, obs, actions)

@@ -266,6 +266,7 @@ class OccupancyMemory:
         self.step = 0
         self.last_action: int | None = None
         self.last_speed = 1
+        self.waited = False  # the last action was a wait to look again (MapSeeker's confirm)
         #: Times every frame was contradicted and the memory began again where the UAV was (an action that was
         #: not flown as returned, e.g. replaced by a wrapper, is one way).
         self.restarts = 0

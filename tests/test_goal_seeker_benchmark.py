@@ -41,6 +41,18 @@ def test_goal_seeker_benchmark_quick_among_movers(tmp_path):
     assert "forget_after=30, mover_cost=10.0, mover_clearance=4." in summary
 
 
+@pytest.mark.slow
+def test_goal_seeker_benchmark_quick_behind_noise(tmp_path):
+    out = tmp_path / "gs"
+    run = [sys.executable, str(ROOT / "benchmarks" / "goal_seeker.py"), "--quick", "--sensor-noise", "0.05"]
+    subprocess.run(run + ["--beams", "1", "--out", str(out)], check=True, cwd=ROOT, capture_output=True)
+    summary = (out / "summary.md").read_text()
+    assert "0 movers, sensor noise 0.05" in summary
+    with open(out / "episodes.csv") as file:
+        agents = {row["agent"] for row in csv.DictReader(file)}
+    assert {"bug_seeker_confirm", "map_seeker_confirm", "map_seeker"} <= agents
+
+
 def test_a_mover_is_in_view_when_a_beam_met_it_first():
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from goal_seeker import mover_in_view

@@ -201,6 +201,8 @@ def test_bad_map_seeker_inputs_are_named(trained_learner):
         MapSeeker(trained_learner, mover_clearance=-1)
     with pytest.raises(ValueError, match="extent must be an integer >= 1"):
         MapSeeker(trained_learner, extent=0)
+    with pytest.raises(ValueError, match="confirm=True needs speed control"):
+        MapSeeker(trained_learner, speed_control=False, confirm=True)
     with pytest.raises(ValueError, match="rotation"):
         MapSeeker(trained_learner, rotation=FORWARD)
     env = envs.UavGridEnv(goal="random", randomize_map=True, speed_control=True, max_episode_steps=300)
@@ -329,3 +331,37 @@ def test_the_tracks_hold_the_true_course_of_every_mover_seen_to_come(trained_lea
             if terminated or truncated:
                 break
     assert checked >= 5
+
+
+def test_confirm_looks_again_before_every_move_a_misread_cell_decides(trained_learner):
+    """Behind noise, with ``confirm`` every forward move the learner would call a collision were the latest
+    reading one cell shorter comes right after a wait (slower) to look again; without it, some do not."""
+    from sb3_adverse.agents import _shaky
+
+    env = envs.UavGridEnv(
+        goal="random", randomize_map=True, speed_control=True, max_episode_steps=300, sensor_noise=0.2
+    )
+    judge = MapSeeker(trained_learner, confirm=True)
+    waits, unconfirmed = 0, 0
+    for confirm in (True, False):
+        seeker = MapSeeker(trained_learner, confirm=confirm)
+        for seed in range(4):
+            obs, _ = env.reset(seed=seed)
+            state, previous = None, None
+            for _ in range(150):
+                action, state = seeker.predict(obs[None], state)
+                speed = min(int(obs[judge.model.window]), judge.model.max_speed)
+                shaky = _shaky(judge, obs[None], 1, judge.model.beam_danger(obs[None], 1))[0, speed - 1]
+                if action[0] == FORWARD and shaky:
+                    if confirm:
+                        assert previous == SLOWER
+                    elif previous != SLOWER:
+                        unconfirmed += 1
+                if state[0][0].waited:
+                    assert confirm and action[0] == SLOWER
+                    waits += 1
+                previous = int(action[0])
+                obs, _, terminated, truncated, _ = env.step(int(action[0]))
+                if terminated or truncated:
+                    break
+    assert waits >= 3 and unconfirmed >= 1
