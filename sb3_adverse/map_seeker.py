@@ -34,13 +34,15 @@ class MapSeeker:
     goal's distance (1..max_speed) where the way runs straight that far and the learner predicts the faster
     move safe, as :class:`BugSeeker` does, and slows down where it predicts a collision at the current speed.
     Where no way is known (a misread cell or a learner's false alarm closing the last one) it forgets what it
-    saw blocked and plans again. Among movers (``forget_after``, ``mover_cost``) what was seen blocked fades,
-    and the way keeps clear of cells where something was seen to move.
+    saw blocked and plans again. Among movers (``forget_after``, ``mover_cost``, ``mover_clearance``) what was
+    seen blocked fades, the way keeps clear of cells where something was seen to move, and the seeker keeps out
+    of the way of what it follows moving.
 
     Why both: the memory needs the actions to be flown as returned (a wrapper that replaces them breaks the
     dead reckoning; the memory then notices the goal's distance contradicting it and begins again from there,
     counted in ``restarts``), and it trusts readings, so behind sensor noise a misread cell misleads it where
-    the learner does not veto. Boundary following needs neither.
+    the learner does not veto (``confirm`` looks again before the moves one misread cell decides). Boundary
+    following needs neither.
 
     ``predict`` has SB3's signature; the state is a one-element tuple, an object array of each env's
     :class:`OccupancyMemory` (pass it back; ``evaluate_policy`` does), begun again where ``episode_start`` is
