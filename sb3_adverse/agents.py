@@ -65,6 +65,13 @@ def _setup_seeker(
     agent.intervened = np.zeros(0, dtype=bool)
 
 
+def _setup_confirm(agent: BugSeeker | MapSeeker, confirm: bool) -> None:
+    """``agent.confirm``, checked: it needs speed control (its wait is the action slower)."""
+    agent.confirm = check_bool(confirm, "confirm")
+    if confirm and not agent.speed_control:
+        raise ValueError("confirm=True needs speed control (its wait is the action slower): speed_control=True")
+
+
 def _shaky(agent: BugSeeker | MapSeeker, obs: np.ndarray, beams: int, danger: np.ndarray) -> np.ndarray:
     """With ``agent.confirm``, where the learner calls forward at each speed safe but would call it a collision
     were the latest forward reading one cell shorter, ``(n, max_speed)``: the moves a sensor off by one cell
@@ -291,10 +298,8 @@ class BugSeeker:
         if not 1 <= follow_speed <= self.model.max_speed:
             raise ValueError(f"follow_speed must be in 1..{self.model.max_speed}, got {follow_speed}")
         self.follow_speed = int(follow_speed)
-        self.confirm = check_bool(confirm, "confirm")
+        _setup_confirm(self, confirm)
         self.look_both_ways = check_bool(look_both_ways, "look_both_ways")
-        if confirm and not self.speed_control:
-            raise ValueError("confirm=True needs speed control (its wait is the action slower): speed_control=True")
 
     @staticmethod
     def initial_state(n: int) -> tuple[np.ndarray, ...]:

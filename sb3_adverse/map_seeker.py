@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.checks import check_bool, check_integer, check_number
+from envs.checks import check_integer, check_number
 from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER
 from envs.physics import HEADINGS, N_HEADINGS, beam_offsets
 from sb3_adverse.adverse_event import AdverseEventLearner
-from sb3_adverse.agents import _setup_seeker, _shaky, _veto, goal_beams
+from sb3_adverse.agents import _setup_confirm, _setup_seeker, _shaky, _veto, goal_beams
 from sb3_adverse.occupancy import NEVER, STEP_COST, OccupancyMemory
 
 #: Path lengths that differ by less than this are the same length (sums of 1 and sqrt(2)).
@@ -105,9 +105,7 @@ class MapSeeker:
         self.mover_clearance = int(
             check_integer(mover_clearance, "mover_clearance", 0, what="steps a track is followed")
         )
-        self.confirm = check_bool(confirm, "confirm")
-        if confirm and not self.speed_control:
-            raise ValueError("confirm=True needs speed control (its wait is the action slower): speed_control=True")
+        _setup_confirm(self, confirm)
         self.extent = int(check_integer(extent, "extent", 1, what="cells the memory reaches from the start"))
         self.max_range = int(self.model.event_space.high[0])
 
