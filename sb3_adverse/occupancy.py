@@ -136,28 +136,28 @@ class Frame:
             tracks = tracks[self.inside(tracks[:, :2]) & (step - tracks[:, 4] < horizon)]
             tracks = tracks[self.seen_free[tracks[:, 0], tracks[:, 1]] != step]
         came = np.argwhere((self.seen_blocked == step) & (self.moved == step))
-        if len(came):
-            origins = came[:, None, :] - HEADINGS[None, :, :]  # (cells, courses, 2)
-            inside = self.inside(origins)
-            rows, cols = np.where(inside, origins[..., 0], 0), np.where(inside, origins[..., 1], 0)
-            possible = inside & (previous_free[rows, cols] != step - 1) & (self.seen_blocked[rows, cols] != step)
-            cell, course = np.nonzero(possible)
-            born = np.column_stack([came[cell], HEADINGS[course], np.full(len(cell), step)])
-            tracks = np.concatenate([tracks, born.astype(np.int64)])
+        inside, rows, cols = self._neighbours(came, -1)  # where each came from, per course
+        possible = inside & (previous_free[rows, cols] != step - 1) & (self.seen_blocked[rows, cols] != step)
         stayed = np.argwhere(
             (self.seen_blocked == step)
             & (self.seen_free != NEVER)
             & (self.seen_blocked > self.seen_free)
             & (self.moved < step)
         )
-        if len(stayed):  # came earlier and still there: it turned back, its new course unknown
-            ahead = stayed[:, None, :] + HEADINGS[None, :, :]
-            inside = self.inside(ahead)
-            rows, cols = np.where(inside, ahead[..., 0], 0), np.where(inside, ahead[..., 1], 0)
-            cell, course = np.nonzero(inside & (self.seen_blocked[rows, cols] != step))
-            born = np.column_stack([stayed[cell], HEADINGS[course], np.full(len(cell), step)])
-            tracks = np.concatenate([tracks, born.astype(np.int64)])
-        self.tracks = tracks
+        inside_too, rows, cols = self._neighbours(stayed, 1)  # where each may go next: it turned back
+        leaving = inside_too & (self.seen_blocked[rows, cols] != step)
+        born = [tracks]
+        for cells, courses in ((came, possible), (stayed, leaving)):
+            cell, course = np.nonzero(courses)
+            born.append(np.column_stack([cells[cell], HEADINGS[course], np.full(len(cell), step)]).astype(np.int64))
+        self.tracks = np.concatenate(born)
+
+    def _neighbours(self, cells: np.ndarray, sign: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For ``cells`` (k, 2) and each of the 8 courses, the neighbour ``cells + sign * course``: whether it is
+        inside, and its row and column (0 where outside), each (k, 8)."""
+        around = cells[:, None, :] + sign * HEADINGS[None, :, :]
+        inside = self.inside(around)
+        return inside, np.where(inside, around[..., 0], 0), np.where(inside, around[..., 1], 0)
 
     def threats(self, cells: np.ndarray) -> np.ndarray:
         """Per cell of ``cells`` (k, 2), how many tracks (:meth:`track`) move into it with their next step."""
