@@ -39,6 +39,18 @@ BASELINE_HYPERPARAMS: dict[str, dict[str, Any]] = {
 #: by movers it cannot see); everything else is the package's defaults. Every benchmark among movers uses it.
 MOVING_LEARNER: dict[str, Any] = {"random_action_probs": (0.8, 0.1, 0.1)}
 
+#: MapSeeker's settings in a world with movers or sensor noise, chosen in goal_seeker.py on learner seeds 0-1 and
+#: episodes 100,000+ (the README's "Keeping clear" and "MapSeeker behind noise"): among movers a cell seen blocked
+#: is forgotten after 30 steps, passing near a change costs 10 more, and what was seen move is followed for 4
+#: steps; behind noise it looks again before a move a misread cell would forbid.
+MAP_SEEKER_AMONG_MOVERS: dict[str, Any] = {"forget_after": 30, "mover_cost": 10.0, "mover_clearance": 4}
+MAP_SEEKER_BEHIND_NOISE: dict[str, Any] = {"confirm": True}
+
+
+def map_seeker_settings(movers: int, sensor_noise: float) -> dict[str, Any]:
+    """MapSeeker's keyword arguments in a world of ``movers`` movers and sensor noise ``sensor_noise``."""
+    return (MAP_SEEKER_AMONG_MOVERS if movers else {}) | (MAP_SEEKER_BEHIND_NOISE if sensor_noise else {})
+
 
 def quick_learner_kwargs(kwargs: dict[str, Any], quick: bool) -> dict[str, Any]:
     """The learner's ``kwargs``, with its retraining capped at :data:`QUICK_TRAIN_EPOCHS` epochs in a smoke run."""

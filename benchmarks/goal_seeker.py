@@ -55,6 +55,7 @@ from typing import Any
 
 import numpy as np
 from common import (
+    MAP_SEEKER_AMONG_MOVERS,
     MOVING_LEARNER,
     claim_results_dir,
     first_seen,
@@ -77,13 +78,22 @@ parser.add_argument("--reverse-after", type=int, default=120, help="BugSeeker: f
 parser.add_argument("--leave-margin", type=float, default=1.0, help="BugSeeker: progress needed to leave")
 parser.add_argument("--presume-gap", type=int, default=0, help="MapSeeker: cells of a wall gap presumed closed")
 parser.add_argument(
-    "--forget-after", type=int, default=30, help="MapSeeker among movers: steps a cell seen blocked is remembered"
+    "--forget-after",
+    type=int,
+    default=MAP_SEEKER_AMONG_MOVERS["forget_after"],
+    help="MapSeeker among movers: steps a cell seen blocked is remembered",
 )
 parser.add_argument(
-    "--mover-cost", type=float, default=10.0, help="MapSeeker among movers: extra cost of passing near a change"
+    "--mover-cost",
+    type=float,
+    default=MAP_SEEKER_AMONG_MOVERS["mover_cost"],
+    help="MapSeeker among movers: extra cost of passing near a change",
 )
 parser.add_argument(
-    "--mover-clearance", type=int, default=4, help="MapSeeker among movers: steps it follows what it saw move"
+    "--mover-clearance",
+    type=int,
+    default=MAP_SEEKER_AMONG_MOVERS["mover_clearance"],
+    help="MapSeeker among movers: steps it follows what it saw move",
 )
 parser.add_argument("--movers", type=int, default=0, help="moving obstacles, while learning and while flying")
 parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise, while learning and flying")

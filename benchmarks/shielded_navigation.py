@@ -1,6 +1,6 @@
-"""Goal reaching: PPO alone, PPO behind the adverse-event shield, and the thesis's GoalSeeker.
+"""Goal reaching: PPO alone, PPO behind the adverse-event shield, and the seekers of the learned classifier.
 
-    python benchmarks/shielded_navigation.py [--seeds 0 1 2 3 4] [--ppo-steps 100000] [--jobs 2]
+    python benchmarks/shielded_navigation.py [--seeds 2 3 4 6 7] [--ppo-steps 100000] [--jobs 2]
     python benchmarks/shielded_navigation.py --quick     # tiny budget, one seed, under a minute
     python benchmarks/shielded_navigation.py --movers 4 --out results/shielded_navigation_movers   # among movers
     python benchmarks/shielded_navigation.py --movers 4 --per-beam-learner --out results/shielded_navigation_per_beam
@@ -18,17 +18,22 @@ Per seed:
 6. ``bug_seeker``: ``BugSeeker`` with the same learner (boundary following out of local minima), and
    ``bug_seeker_3beams`` flown with ``beams=3`` (the learner, trained on one beam, judges each diagonal
    beam's event as if the UAV faced it).
-7. With ``--per-beam-learner``: ``bug_seeker_per_beam``, BugSeeker flown with ``beams=3`` and a second learner,
+7. ``map_seeker``: ``MapSeeker`` with the same learner (the shortest way through an occupancy memory of its
+   own readings), and ``map_seeker_3beams`` flown with ``beams=3``; among movers and behind noise with the
+   settings ``goal_seeker.py`` chose on its tuning set (``common.map_seeker_settings``).
+8. With ``--per-beam-learner``: ``bug_seeker_per_beam``, BugSeeker flown with ``beams=3`` and a second learner,
    trained as in step 1 but with 3 beams (a new learner of several beams: ``beam_model="per_beam"``), which
    judges each diagonal by its forward beam's term and the way ahead by all three beams (as goal_seeker.py's
    ``--per-beam-learner``). Its training crashes are that learner's.
 
-Every agent is then flown greedily on the same ``--eval-episodes`` held-out episodes (random map, start and
-goal from ``reset(seed=100_000 + i)``) and, for the seekers, also from ``--simple-starts`` random starts on each
-map of ``envs.GOAL_MAPS``: the simple ones like the thesis's Fig. 19 and the concave ones (a U, a room with one
-door, a ring). Success rate, crashes, path length (cells, successful episodes), its ratio to the shortest path
-(median over successful episodes; the shortest path is computed from the true map by this script only, an
-evaluation tool) and shield interventions are recorded.
+Every agent is then flown greedily on the same ``--eval-episodes`` held-out episodes (random map, start and goal
+from ``reset(seed=--eval-seed + i)``) and, for the seekers, also from ``--simple-starts`` random starts (drawn
+from ``default_rng(--eval-seed + seed)``) on each map of ``envs.GOAL_MAPS``: the simple ones like the thesis's
+Fig. 19 and the concave ones (a U, a room with one door, a ring). Success rate, crashes, path length (cells,
+successful episodes), its ratio to the shortest path (median over successful episodes; the shortest path is
+computed from the true map by this script only, an evaluation tool) and shield interventions are recorded. The
+seekers' settings were chosen on learner seeds 0, 1 and 5 and episodes from seed 100,000 (``goal_seeker.py``'s
+tuning set), so the default seeds and episodes avoid them.
 
 ``--movers K`` and ``--sensor-noise p`` put every env in that world: the learner's (which then explores with
 dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``), PPO's training envs and every flight.
@@ -52,6 +57,7 @@ from common import (
     MOVING_LEARNER,
     claim_results_dir,
     learn_goal_learner,
+    map_seeker_settings,
     mean_std,
     release_results_dir,
     write_csv,
@@ -59,7 +65,10 @@ from common import (
 )
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+parser.add_argument(
+    "--seeds", type=int, nargs="+", default=[2, 3, 4, 6, 7], help="seeds of every method (seekers tuned on 0 1 5)"
+)
+parser.add_argument("--eval-seed", type=int, default=200_000, help="first held-out episode seed (tuning: 100000)")
 parser.add_argument("--ppo-steps", type=int, default=100_000, help="env steps of PPO training per seed")
 parser.add_argument("--n-envs", type=int, default=8, help="PPO's parallel training envs")
 parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
@@ -85,10 +94,11 @@ METHODS = (
     "goal_seeker",
     "bug_seeker",
     "bug_seeker_3beams",
+    "map_seeker",
+    "map_seeker_3beams",
     "bug_seeker_per_beam",
 )
-SEEKERS = ("goal_seeker", "bug_seeker", "bug_seeker_3beams", "bug_seeker_per_beam")
-EVAL_SEED = 100_000
+SEEKERS = METHODS[3:]
 #: Summary columns and the decimals each is printed with.
 COLUMNS = {
     "train_crashes": 1,
@@ -136,6 +146,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
         AdverseEventShieldWrapper,
         BugSeeker,
         GoalSeeker,
+        MapSeeker,
         fly_to_goals,
     )
     from sb3_adverse.plotting import save_flights
@@ -192,7 +203,9 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
         "bug_seeker": (BugSeeker(learner), 0, learner_crashes, learner_wall),
         "bug_seeker_3beams": (BugSeeker(learner), 0, learner_crashes, learner_wall),
     }
-    beams = {"bug_seeker_3beams": 3, "bug_seeker_per_beam": 3}
+    for method in ("map_seeker", "map_seeker_3beams"):
+        agents[method] = (MapSeeker(learner, **map_seeker_settings(**world(config))), 0, learner_crashes, learner_wall)
+    beams = {"bug_seeker_3beams": 3, "map_seeker_3beams": 3, "bug_seeker_per_beam": 3}
     if config["per_beam_learner"]:
         beam_learner, beam_crashes, beam_wall = learn(3, "adverse_per_beam")
         agents["bug_seeker_per_beam"] = (BugSeeker(beam_learner), 0, beam_crashes, beam_wall)
@@ -229,7 +242,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
     with SummaryWriter(str(out / "tensorboard" / f"evaluation_seed{seed}")) as writer:
         for method, (agent, crashes, extra, wall) in agents.items():
             eval_env = envs.UavGridEnv(**goal_env_kwargs(config), beams=beams.get(method, 1))
-            stats = fly_to_goals(agent, eval_env, config["eval_episodes"], seed=EVAL_SEED, keep_flights=True)
+            stats = fly_to_goals(agent, eval_env, config["eval_episodes"], seed=config["eval_seed"], keep_flights=True)
             records.append(record(method, stats, crashes, extra, wall))
             if drawn and method in METHODS[:4]:
                 pictures |= {f"{method}, episode {i}": flight for i, flight in enumerate(stats.flights[:3])}
@@ -238,7 +251,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
         for name, grid in envs.GOAL_MAPS.items():
             cells = parse_grid(grid)[0]
             goal = envs.UavGridEnv(grid=grid).reset()[1]["goal"]
-            rng = np.random.default_rng(seed)
+            rng = np.random.default_rng(config["eval_seed"] + seed)
             starts = [
                 {"start": random_reachable_cell(rng, cells, goal, 10), "heading": int(rng.integers(N_HEADINGS))}
                 for _ in range(config["simple_starts"])
@@ -253,7 +266,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
                 )
                 stats = fly_to_goals(agents[method][0], env, len(starts), options=starts, keep_flights=True)
                 records.append(record(f"{method}_{name}", stats, *agents[method][1:]))
-                if drawn and (method, name) in (("goal_seeker", "u_shape"), ("bug_seeker_3beams", "u_shape")):
+                if drawn and name == "u_shape" and method in ("goal_seeker", "bug_seeker_3beams", "map_seeker_3beams"):
                     pictures[f"{method} on {name}"] = stats.flights[0]
                 elif drawn and method == "goal_seeker" and name in envs.SIMPLE_GOAL_MAPS:
                     pictures[f"GoalSeeker on {name}"] = stats.flights[0]
@@ -270,7 +283,7 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
     write_csv(out / "runs.csv", records)
     methods = list(dict.fromkeys(r["method"] for r in records))
     lines = [
-        f"# Goal reaching: PPO alone vs PPO behind the adverse-event shield vs GoalSeeker and BugSeeker "
+        f"# Goal reaching: PPO alone vs PPO behind the adverse-event shield vs GoalSeeker, BugSeeker and MapSeeker "
         f"(seeds {args.seeds}; {config['movers']} movers, sensor noise {config['sensor_noise']})",
         "",
         f"Every env (the learner's, PPO's, every flight): {config['movers']} movers, sensor noise "
@@ -285,8 +298,11 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
             if config["per_beam_learner"]
             else ""
         )
+        + ". MapSeeker: "
+        + (str(settings) if (settings := map_seeker_settings(config["movers"], config["sensor_noise"])) else "defaults")
         + f". Evaluation: {config['eval_episodes']} "
-        f"held-out episodes per agent (greedy); <seeker>_<map>: {config['simple_starts']} random starts on "
+        f"held-out episodes per agent (greedy, from reset(seed={config['eval_seed']} + i)); <seeker>_<map>: "
+        f"{config['simple_starts']} random starts on "
         "each map of envs.GOAL_MAPS (simple: pillars, wall, two_blocks; concave: u_shape, room_one_door, ring); "
         "path_ratio: median over arrivals of the path's length over the shortest path's. "
         "train_crashes include the learner's (learner_crashes) wherever the learner is used. "
@@ -312,7 +328,7 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
     ]
     if config["movers"]:  # issue 11's targets among movers: the seekers against PPO behind the shield
         bar = mean_of("shielded_ppo", "crashes_per_episode")
-        for seeker in [m for m in ("bug_seeker", "bug_seeker_3beams", "bug_seeker_per_beam") if m in methods]:
+        for seeker in [m for m in SEEKERS[1:] if m in methods]:
             lines.append(
                 f"Among movers, {seeker}: success {mean_of(seeker, 'success_rate'):.3f} (target >= 0.95), "
                 f"{mean_of(seeker, 'crashes_per_episode'):.3f} crashes per episode, "
@@ -335,6 +351,7 @@ def main() -> None:
         "simple_starts": args.simple_starts,
         "out": str(args.out),
         "picture_seed": args.seeds[0],
+        "eval_seed": args.eval_seed,
         "movers": args.movers,
         "sensor_noise": args.sensor_noise,
         "quick": args.quick,

@@ -19,11 +19,13 @@ def test_quick_run(tmp_path):
     methods = [row["method"] for row in rows]
     assert methods[:4] == ["ppo", "shielded_ppo", "ppo_shield_at_test", "goal_seeker"]
     assert {f"goal_seeker_{name}" for name in ("pillars", "wall", "two_blocks")} <= set(methods)
+    assert {f"map_seeker{beams}_{name}" for beams in ("", "_3beams") for name in ("u_shape", "ring")} <= set(methods)
     by_method = {row["method"]: row for row in rows}
     # The learner's crashes are counted in wherever the learner is used, and only there.
     assert by_method["ppo"]["learner_crashes"] == "0"
     assert int(by_method["shielded_ppo"]["train_crashes"]) >= int(by_method["shielded_ppo"]["learner_crashes"]) > 0
-    assert "Target: shielded PPO's training crashes" in (tmp_path / "summary.md").read_text()
+    summary = (tmp_path / "summary.md").read_text()
+    assert "Target: shielded PPO's training crashes" in summary and "MapSeeker: defaults" in summary
     assert "bug_seeker_per_beam" not in by_method  # only with --per-beam-learner
     assert (tmp_path / "paths.png").stat().st_size > 0
     assert any((tmp_path / "tensorboard").iterdir())
@@ -50,7 +52,8 @@ def test_quick_run_among_movers(tmp_path):
         == by_method["bug_seeker_per_beam_ring"]["train_crashes"]
     )
     assert one_beam["learner_crashes"] == by_method["shielded_ppo"]["learner_crashes"]
-    assert any("adverse_per_beam_seed0" in path.name for path in (tmp_path / "tensorboard").iterdir())
+    assert any("adverse_per_beam_seed2" in path.name for path in (tmp_path / "tensorboard").iterdir())
     summary = (tmp_path / "summary.md").read_text()
     assert "4 movers, sensor noise 0.0" in summary and "Among movers, bug_seeker_3beams: success" in summary
     assert "Among movers, bug_seeker_per_beam: success" in summary and "beam_model='per_beam'" in summary
+    assert "Among movers, map_seeker_3beams: success" in summary and "'mover_clearance': 4" in summary
