@@ -34,7 +34,8 @@ learner then explores with dynamic.py's forward-biased random movements, ``commo
 movers ``bug_seeker_shield`` (``BugSeeker(shield=True)``) flies too, and behind noise ``bug_seeker_confirm``
 and ``map_seeker_confirm`` (``BugSeeker(confirm=True)``, ``MapSeeker(confirm=True)``). Each crash
 into a mover is also checked, from the flight's true map and movers (evaluation only), for whether any beam
-showed a mover in the ``window`` observations before it: one the observation could not show is *unseen*.
+showed the mover that hit in the ``window`` observations before it: one the observation could not show is
+*unseen*.
 
 ``--per-beam-learner`` also trains, per seed, the same learner on the default map with 3 beams (a new learner of
 several beams: ``beam_model="per_beam"``), and where the flying env has 3 beams ``bug_seeker_per_beam``
@@ -110,16 +111,38 @@ parser.add_argument("--overwrite", action="store_true", help="replace the result
 EARLIER = ("summary.md", "episodes.csv", "escape.png")
 
 
-def mover_in_view(flight: Any, step: int, beams: int, max_range: int, window: int) -> bool:
-    """Evaluation only (it reads the true map and the movers): whether a mover was the first thing some beam
-    saw in the ``window`` observations before ``step``, i.e. whether the agent's observation could show it."""
+def hitter(flight: Any, step: int, max_speed: int) -> int | None:
+    """Evaluation only: the index of the mover that hit the UAV in the step that ended at ``step`` (one of
+    ``flight.collisions``): the one that entered the UAV's cell, else the first one on the way of the forward
+    move that met it (within ``max_speed`` cells, before any blocked cell); None where no mover did."""
+    from envs.physics import HEADINGS
+
+    after = tuple(flight.positions[step])
+    entered = [k for k, (row, col, _) in enumerate(flight.movers[step]) if (row, col) == after]
+    if entered:
+        return entered[0]
+    cells = {(row, col): k for k, (row, col, _) in enumerate(flight.movers[step - 1])}
+    (row, col), course = flight.positions[step - 1], HEADINGS[flight.headings[step - 1]]
+    for _ in range(max_speed):
+        row, col = row + int(course[0]), col + int(course[1])
+        if (row, col) in cells:
+            return cells[row, col]
+        if not (0 <= row < flight.grid.shape[0] and 0 <= col < flight.grid.shape[1]) or flight.grid[row, col]:
+            return None
+    return None
+
+
+def mover_in_view(flight: Any, step: int, beams: int, max_range: int, window: int, mover: int | None = None) -> bool:
+    """Evaluation only (it reads the true map and the movers): whether a mover (the one of index ``mover``,
+    or any where None) was the first thing some beam saw in the ``window`` observations before ``step``, i.e.
+    whether the agent's observation could show it."""
     from envs.physics import beam_offsets
 
     offsets = beam_offsets(beams).tolist()
     for k in range(max(0, step - window), step):
         (row, col), heading = flight.positions[k], flight.headings[k]
         seen = first_seen(flight.grid, flight.movers[k], row, col, heading, offsets, max_range)
-        if any(mover is not None for mover in seen.values()):
+        if any(m is not None and (mover is None or m == mover) for m in seen.values()):
             return True
     return False
 
@@ -133,7 +156,13 @@ def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None
     rows = []
     for i, flight in enumerate(stats.flights):
         hits = [step for step, cause in zip(flight.collisions, flight.causes) if cause == "mover"]
-        unseen = [s for s in hits if not mover_in_view(flight, s, config.beams, config.max_range, config.window)]
+        unseen = [
+            s
+            for s in hits
+            if not mover_in_view(
+                flight, s, config.beams, config.max_range, config.window, hitter(flight, s, config.max_speed)
+            )
+        ]
         shortest = shortest_path_length(flight.grid, tuple(flight.positions[0]), tuple(flight.goal))
         ratio = flight.path_length / shortest if flight.success and shortest > 0 else math.nan
         rows.append(
@@ -247,8 +276,8 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
         )
         + "Success and crashes pooled over seeds; path ratio = flown / shortest path (true map, benchmark only), "
         "median over successful episodes; steps: mean over successful episodes. mover crashes (unseen): crashes "
-        "into a mover, and of those the ones where no beam showed a mover in the window of observations before "
-        "(the true map and movers, benchmark only).",
+        "into a mover, and of those the ones where no beam showed the mover that hit in the window of observations "
+        "before (the true map and movers, benchmark only).",
         "",
         "| beams | agent | set | episodes | success | crashes | mover crashes (unseen) | truncated | "
         "median path ratio | mean steps to goal |",

@@ -77,6 +77,32 @@ def test_a_mover_is_in_view_when_a_beam_met_it_first():
     assert not mover_in_view(late, 4, beams=1, max_range=20, window=3)
 
 
+def test_the_crash_is_charged_to_the_mover_that_hit():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from goal_seeker import hitter, mover_in_view
+
+    from sb3_adverse.flights import Flight
+
+    grid = np.zeros((7, 7), dtype=bool)
+    # The UAV waits at (5, 3) facing north; mover 0 ahead in the beam's view heads away, mover 1 comes from
+    # the east (90 degrees off one beam) and enters the UAV's cell in the step that ends at 2.
+    movers = [[(2, 3, 0), (5, 5, 6)], [(1, 3, 0), (5, 4, 6)], [(0, 3, 4), (5, 3, 6)]]
+    flight = Flight(grid, [(5, 3)] * 3, [0] * 3, None, [], [2], False, False, movers, ["mover"])
+    assert hitter(flight, 2, max_speed=3) == 1
+    assert mover_in_view(flight, 2, beams=1, max_range=20, window=3)  # some mover was in view...
+    assert mover_in_view(flight, 2, beams=1, max_range=20, window=3, mover=0)
+    assert not mover_in_view(flight, 2, beams=1, max_range=20, window=3, mover=1)  # ...not the one that hit
+    # A forward move at speed 2 into a mover two cells ahead (the UAV stays put): that mover, not one behind
+    # a wall further on or beside the way.
+    grid[1, 3] = True
+    movers = [[(0, 3, 4), (3, 3, 2), (4, 4, 0)], [(0, 3, 4), (3, 4, 2), (3, 4, 0)]]
+    into = Flight(grid, [(5, 3)] * 2, [0] * 2, None, [], [1], False, False, movers, ["mover"])
+    assert hitter(into, 1, max_speed=3) == 1
+    # No mover within the move's reach on its way: none is charged.
+    away = Flight(grid, [(5, 3)] * 2, [0] * 2, None, [], [1], False, False, [[(0, 3, 4)]] * 2, ["mover"])
+    assert hitter(away, 1, max_speed=3) is None
+
+
 @pytest.mark.slow
 def test_mover_crashes_quick(tmp_path):
     out = tmp_path / "mc"
@@ -88,3 +114,30 @@ def test_mover_crashes_quick(tmp_path):
     for row in rows:  # a crash the learner foresaw has its risk at or above the threshold (0.5 by default)
         assert (float(row["risk_of_action"]) >= 0.5) == bool(int(row["foreseen"]))
         assert row["action"] not in row["safe_actions"].split()  # it collided, so the oracle called it unsafe
+
+
+def test_every_mover_crash_of_real_flights_finds_its_hitter():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from goal_seeker import hitter
+
+    import envs
+    from sb3_adverse.flights import fly
+
+    class Random:
+        def __init__(self, seed: int) -> None:
+            self.rng = np.random.default_rng(seed)
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.array([self.rng.choice(5, p=[0.6, 0.1, 0.1, 0.1, 0.1])]), None
+
+    kinds = []
+    for seed in range(40):
+        env = envs.UavGridEnv(randomize_map=True, speed_control=True, movers=8, max_episode_steps=200)
+        flight = fly(Random(seed), env, seed=seed)
+        for step, cause in zip(flight.collisions, flight.causes):
+            if cause == "mover":
+                mover = hitter(flight, step, env.config.max_speed)
+                assert mover is not None, (seed, step)
+                entered = tuple(flight.movers[step][mover][:2]) == tuple(flight.positions[step])
+                kinds.append("entered" if entered else "flown into")
+    assert {"entered", "flown into"} <= set(kinds)  # both ways a mover hits were met
