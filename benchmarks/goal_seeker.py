@@ -156,13 +156,11 @@ def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None
     rows = []
     for i, flight in enumerate(stats.flights):
         hits = [step for step, cause in zip(flight.collisions, flight.causes) if cause == "mover"]
-        unseen = [
-            s
-            for s in hits
-            if not mover_in_view(
-                flight, s, config.beams, config.max_range, config.window, hitter(flight, s, config.max_speed)
-            )
-        ]
+        hitters = [hitter(flight, s, config.max_speed) for s in hits]
+        view = (config.beams, config.max_range)
+        unseen = [s for s, h in zip(hits, hitters) if not mover_in_view(flight, s, *view, config.window, h)]
+        never_seen = [s for s, h in zip(hits, hitters) if not mover_in_view(flight, s, *view, s, h)]
+        in_place = [s for s in hits if tuple(flight.positions[s]) == tuple(flight.positions[s - 1])]
         shortest = shortest_path_length(flight.grid, tuple(flight.positions[0]), tuple(flight.goal))
         ratio = flight.path_length / shortest if flight.success and shortest > 0 else math.nan
         rows.append(
@@ -172,6 +170,8 @@ def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None
                 "crashes": len(flight.collisions),
                 "mover_crashes": len(hits),
                 "unseen_mover_crashes": len(unseen),
+                "never_seen_mover_crashes": len(never_seen),
+                "in_place_mover_crashes": len(in_place),
                 "truncated": int(flight.truncated),
                 "steps": flight.steps,
                 "path_length": round(flight.path_length, 3),
@@ -275,12 +275,14 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
             else ". "
         )
         + "Success and crashes pooled over seeds; path ratio = flown / shortest path (true map, benchmark only), "
-        "median over successful episodes; steps: mean over successful episodes. mover crashes (unseen): crashes "
-        "into a mover, and of those the ones where no beam showed the mover that hit in the window of observations "
-        "before (the true map and movers, benchmark only).",
+        "median over successful episodes; steps: mean over successful episodes. mover crashes (unseen / never "
+        "seen / in place): crashes into a mover, and of those the ones where no beam showed the mover that hit in "
+        "the window of observations before, where none had shown it since the episode began, and where the UAV "
+        "had not moved in that step (it turned, changed speed or its forward move was blocked) (the true map and "
+        "movers, benchmark only).",
         "",
-        "| beams | agent | set | episodes | success | crashes | mover crashes (unseen) | truncated | "
-        "median path ratio | mean steps to goal |",
+        "| beams | agent | set | episodes | success | crashes | mover crashes (unseen / never seen / in place) | "
+        "truncated | median path ratio | mean steps to goal |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for beams in config["beams"]:
@@ -293,10 +295,13 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
                 ok = [r for r in rows if r["success"]]
                 ratio = np.median([r["path_ratio"] for r in ok]) if ok else math.nan
                 steps = np.mean([r["steps"] for r in ok]) if ok else math.nan
+                kinds = " / ".join(
+                    str(sum(r[f"{kind}_mover_crashes"] for r in rows)) for kind in ("unseen", "never_seen", "in_place")
+                )
                 lines.append(
                     f"| {beams} | {agent} | {s} | {len(rows)} | {len(ok) / len(rows):.3f} | "
                     f"{sum(r['crashes'] for r in rows)} | {sum(r['mover_crashes'] for r in rows)} "
-                    f"({sum(r['unseen_mover_crashes'] for r in rows)}) | {sum(r['truncated'] for r in rows)} | "
+                    f"({kinds}) | {sum(r['truncated'] for r in rows)} | "
                     f"{ratio:.2f} | {steps:.1f} |"
                 )
     return lines

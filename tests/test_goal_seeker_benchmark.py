@@ -30,11 +30,13 @@ def test_goal_seeker_benchmark_quick_among_movers(tmp_path):
     run = [sys.executable, str(ROOT / "benchmarks" / "goal_seeker.py"), "--quick", "--movers", "4", "--out", str(out)]
     subprocess.run(run + ["--per-beam-learner"], check=True, cwd=ROOT, capture_output=True)
     summary = (out / "summary.md").read_text()
-    assert "4 movers, sensor noise 0.0" in summary and "mover crashes (unseen)" in summary
+    assert "4 movers, sensor noise 0.0" in summary and "mover crashes (unseen / never seen / in place)" in summary
     with open(out / "episodes.csv") as file:
         rows = list(csv.DictReader(file))
     for row in rows:
         assert int(row["unseen_mover_crashes"]) <= int(row["mover_crashes"]) <= int(row["crashes"])
+        assert int(row["never_seen_mover_crashes"]) <= int(row["unseen_mover_crashes"])
+        assert int(row["in_place_mover_crashes"]) <= int(row["mover_crashes"])
     # The learner of 3 beams flies only where the env has them.
     assert {r["beams"] for r in rows if r["agent"] == "bug_seeker_per_beam"} == {"3"}
     assert {r["beams"] for r in rows if r["agent"] == "map_seeker_per_beam"} == {"3"}
