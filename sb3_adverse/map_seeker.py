@@ -25,18 +25,19 @@ class MapSeeker:
     reading is the sensor's range), the cells the learner predicted a move into to collide, and the goal's cell
     fitted to the bearing and distance the observation gives. No true map, no position from the env.
 
-    Each step, per env: mark the readings; where the learner predicts forward at speed 1 to collide, keep out of
-    the cell ahead (the learner's verdict stands over the readings: it is what decides a move); find the
-    shortest way to the goal over the cells not known blocked, unknown cells counting as free (the optimism of
-    D* and of frontier exploration: an unseen wall is found on the way, and the way is found again); turn
-    toward its first cell by the shorter way (a tie of lengths goes to the fewer rotations), and fly forward
-    when facing it, only where the learner predicts the move safe. With speed control it cruises at half the
-    goal's distance (1..max_speed) where the way runs straight that far and the learner predicts the faster
-    move safe, as :class:`BugSeeker` does, and slows down where it predicts a collision at the current speed.
-    Where no way is known (a misread cell or a learner's false alarm closing the last one) it forgets what it
-    saw blocked and plans again. Among movers (``forget_after``, ``mover_cost``, ``mover_clearance``) what was
-    seen blocked fades, the way keeps clear of cells where something was seen to move, and the seeker keeps out
-    of the way of what it follows moving.
+    Each step, per env: mark the readings; where the learner predicts forward at speed 1 to collide, keep out of the
+    cell ahead (the learner's verdict stands over the readings: it is what decides a move; the goal's cell stays
+    passable, so a move onto it vetoed twice is barred instead, and the way goes in from another side); find the
+    shortest way to the goal over the cells not known blocked, unknown cells counting as free (the optimism of D*
+    and of frontier exploration: an unseen wall is found on the way, and the way is found again); turn toward its
+    first cell by the shorter way (a tie of lengths goes to the fewer rotations), and fly forward when facing it,
+    only where the learner predicts the move safe. With speed control it cruises at half the goal's distance
+    (1..max_speed) where the way runs straight that far and the learner predicts the faster move safe, as
+    :class:`BugSeeker` does, and slows down where it predicts a collision at the current speed. Where no way is
+    known (a misread cell or a learner's false alarm closing the last one) it forgets what it saw blocked and plans
+    again. Among movers (``forget_after``, ``mover_cost``, ``mover_clearance``) what was seen blocked fades, the way
+    keeps clear of cells where something was seen to move, and the seeker keeps out of the way of what it follows
+    moving.
 
     Why both: the memory needs the actions to be flown as returned (a wrapper that replaces them breaks the
     dead reckoning; the memory then notices the goal's distance contradicting it and begins again from there,
@@ -180,11 +181,14 @@ class MapSeeker:
             field, weight, low = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost, self.mover_cost)
         if not np.isfinite(_ways(field, weight, frame.position - low)).any():  # no way known: forget what blocks
             frame.seen_blocked[:] = frame.vetoed[:] = NEVER
+            frame.barred = frame.barred[:0]
             if not safe(1):
                 frame.veto(heading, memory.step)
             field, weight, low = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost, self.mover_cost)
         here = frame.position - low
         ways = _ways(field, weight, here)
+        barred = frame.barred_moves(memory.step, self.forget_after)
+        ways[barred[np.all(barred[:, :2] == frame.position, axis=1), 2]] = np.inf  # onto the goal, vetoed
         if not np.isfinite(ways).any():
             return self.rotation
         turns = (np.arange(N_HEADINGS) - heading + 3) % N_HEADINGS - 3  # -3..4, right positive

@@ -47,6 +47,7 @@ class Frame:
         self.moved = np.full((size, size), NEVER, dtype=np.int64)  # last seen to change: something moving
         self.goals: np.ndarray | None = None  # (k, 2) candidate cells of the goal
         self.tracks = np.zeros((0, 5), dtype=np.int64)  # row, col, course (d_row, d_col), step begun: what moves
+        self.barred = np.zeros((0, 4), dtype=np.int64)  # row, col, heading, step: moves onto a goal cell vetoed
         self.low = self.position.copy()  # the box of every cell marked so far
         self.high = self.position.copy()
         self._cached: tuple | None = None  # the last distances and what they were computed from
@@ -81,11 +82,26 @@ class Frame:
             self.seen_blocked[row, col] = step
 
     def veto(self, heading: int, step: int) -> None:
-        """The learner predicts the move of one cell along ``heading`` to collide: keep out of that cell."""
+        """The learner predicts the move of one cell along ``heading`` to collide: keep out of that cell, or,
+        where it may be the goal's (which the planner keeps passable whatever was seen there), bar that move
+        alone once vetoed twice (the verdict may change as the UAV waits and looks again), so that the way goes
+        in from another side instead of turning back and forth at this one."""
         cell = self.position + HEADINGS[heading]
-        if self.inside(cell):
+        if not self.inside(cell):
+            return
+        if self.goals is not None and np.all(self.goals == cell, axis=1).any():
+            move = np.array([[*self.position, heading, step]], dtype=np.int64)
+            self.barred = np.concatenate([self.barred, move])
+        else:
             self.vetoed[cell[0], cell[1]] = step
             self._grow(cell[None])
+
+    def barred_moves(self, step: int, forget_after: int | None) -> np.ndarray:
+        """The moves onto a goal cell the learner vetoed twice (``(k, 3)``: row, col, heading), each veto counted
+        ``forget_after`` steps as a vetoed cell is."""
+        barred = self.barred if forget_after is None else self.barred[step - self.barred[:, 3] <= forget_after]
+        moves, counts = np.unique(barred[:, :3], axis=0, return_counts=True)
+        return moves[counts >= 2].reshape(-1, 3)
 
     def fit_goal(self, heading: int, bearing: int, squared: int) -> bool:
         """Keep the goal cells that lie ``sqrt(squared)`` cells away at ``bearing``; False when none is left."""
@@ -198,7 +214,8 @@ class Frame:
                 for d_col in (-1, 0, 1):
                     near[1 + d_row : 1 + d_row + moving.shape[0], 1 + d_col : 1 + d_col + moving.shape[1]] |= moving
             weight = weight + mover_cost * near[1:-1, 1:-1]
-        key = (tuple(low), passable.shape, passable.tobytes(), self.goals.tobytes(), weight.tobytes())
+        barred = self.barred_moves(step, forget_after)
+        key = (tuple(low), passable.shape, passable.tobytes(), self.goals.tobytes(), weight.tobytes(), barred.tobytes())
         if self._cached is not None and self._cached[0] == key:  # rotations and re-seen cells change nothing
             return self._cached[1:]
         height, width = passable.shape
@@ -210,13 +227,18 @@ class Frame:
         through = np.full((height + 2, width + 2), np.inf)
         weights = np.ones((height + 2, width + 2))
         weights[1:-1, 1:-1] = weight
+        bars = np.zeros((N_HEADINGS, height, width), dtype=bool)  # per heading, the cells it may not leave by
+        cells = barred[:, :2] - low
+        kept = np.all((cells >= 0) & (cells < (height, width)), axis=1)
+        bars[barred[kept, 2], cells[kept, 0], cells[kept, 1]] = True
         for _ in range(height * width):
             through[1:-1, 1:-1] = np.where(passable, distance[1:-1, 1:-1], np.inf)
             inner = distance[1:-1, 1:-1]
             best = inner.copy()
-            for (d_row, d_col), cost in zip(HEADINGS, STEP_COST):
+            for heading, ((d_row, d_col), cost) in enumerate(zip(HEADINGS, STEP_COST)):
                 rows, cols = slice(1 + d_row, 1 + d_row + height), slice(1 + d_col, 1 + d_col + width)
-                np.minimum(best, through[rows, cols] + cost * weights[rows, cols], out=best)
+                way = through[rows, cols] + cost * weights[rows, cols]
+                np.minimum(best, np.where(bars[heading], np.inf, way) if kept.any() else way, out=best)
             if np.array_equal(best, inner):
                 break
             distance[1:-1, 1:-1] = best

@@ -365,3 +365,40 @@ def test_confirm_looks_again_before_every_move_a_misread_cell_decides(trained_le
                 if terminated or truncated:
                     break
     assert waits >= 3 and unconfirmed >= 1
+
+
+def test_a_move_onto_the_goal_vetoed_twice_is_barred_and_the_way_goes_in_from_another_side():
+    frame = Frame(0, extent=10)  # at (10, 10), every cell around known free, the goal north-east
+    frame.seen_free[:] = 0
+    frame.low, frame.high = np.array([5, 5]), np.array([15, 15])
+    frame.goals = np.array([[9, 11]])
+    direct = frame.distances(step=1, forget_after=None)
+    assert direct[0][tuple(frame.position - direct[2])] == pytest.approx(np.sqrt(2))
+    frame.veto(1, step=1)  # once: the learner's verdict may change as the UAV looks again
+    assert frame.barred_moves(1, None).shape == (0, 3)
+    frame.veto(1, step=2)
+    assert frame.barred_moves(2, None).tolist() == [[10, 10, 1]]
+    field, _, low = frame.distances(step=2, forget_after=None)
+    assert field[tuple(frame.position - low)] == pytest.approx(2.0)  # in by the north or the east cell
+    assert (frame.vetoed == -1).all()  # the goal's cell stays passable
+    assert frame.barred_moves(5, forget_after=2).shape == (0, 3)  # forgotten with the vetoes
+    frame.veto(0, step=3)  # a cell that is not the goal's is kept out of, as before
+    assert frame.vetoed[9, 10] == 3
+
+
+def test_map_seeker_goes_round_to_a_goal_a_false_alarm_bars_from_one_side(trained_learner, monkeypatch):
+    """A learner that calls every move at a reading of 2 a collision (a false alarm: the goal's cell is free,
+    the wall is behind it) once kept the seeker turning back and forth in front of the goal until time ran out."""
+    grid = "\n".join(["........."] * 4 + [".S..G#..."] + ["........."] * 4)
+    env = envs.UavGridEnv(grid=grid, speed_control=True, max_episode_steps=60)
+    seeker = MapSeeker(trained_learner)
+    window, danger = seeker.model.window, seeker.model.beam_danger
+
+    def alarmed(obs, beams):
+        return danger(obs, beams) | (np.asarray(obs)[:, window - 1] <= 2)[:, None, None]
+
+    monkeypatch.setattr(seeker.model, "beam_danger", alarmed)
+    flight = fly(seeker, env, options={"heading": 2})
+    assert flight.success and not flight.collisions
+    # It came in from another side than the one straight from the start, where the wall stands behind the goal.
+    assert flight.positions[-2] != (4, 3)
