@@ -400,7 +400,8 @@ class BugSeeker:
                 cruise = int(np.clip(distance // 2, 1, max_speed))
                 if speed > 1 and (speed > cruise or ahead_danger) and safe(0, speed - 1):
                     return SLOWER
-                if not ahead_danger and speed < cruise and safe(0, min(speed + 1, cruise)):
+                # Not right after slowing to look again (``confirm``): that would bring the doubt back, for good.
+                if not ahead_danger and speed < cruise and safe(0, min(speed + 1, cruise)) and not waited_before:
                     return FASTER
             if not ahead_danger:
                 if wait(speed):

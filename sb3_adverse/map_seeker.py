@@ -27,7 +27,8 @@ class MapSeeker:
 
     Each step, per env: mark the readings; where the learner predicts forward at speed 1 to collide, keep out of the
     cell ahead (the learner's verdict stands over the readings: it is what decides a move; the goal's cell stays
-    passable, so a move onto it vetoed twice is barred instead, and the way goes in from another side); find the
+    passable, so a move onto it vetoed twice is barred instead, and the way goes in from another side, but with
+    ``confirm``, where a veto may be a misreading, it looks again); find the
     shortest way to the goal over the cells not known blocked, unknown cells counting as free (the optimism of D*
     and of frontier exploration: an unseen wall is found on the way, and the way is found again); turn toward its
     first cell by the shorter way (a tie of lengths goes to the fewer rotations), and fly forward when facing it,
@@ -80,7 +81,8 @@ class MapSeeker:
         way of fewer tracks.
     :param confirm: behind sensor noise, before a forward move that the learner would call a collision were the
         latest reading one cell shorter, wait a step (slower, a no-op at speed 1) and look again, once per move
-        (:class:`BugSeeker`'s ``confirm``). Needs speed control (the wait).
+        (:class:`BugSeeker`'s ``confirm``), and fly on at the speed it slowed to; a move onto the goal the learner
+        vetoes is tried again, not barred. Needs speed control (the wait).
     :param extent: cells the memory reaches from the start in each direction.
     """
 
@@ -152,6 +154,10 @@ class MapSeeker:
             waited, memory.waited = memory.waited, False
             if actions[i] == FORWARD and shaky[i, min(speed, self.model.max_speed) - 1] and not waited:
                 actions[i], memory.waited = SLOWER, True  # look again before a move one misread cell decides
+            elif waited and actions[i] == FASTER and not danger[i][min(speed, self.model.max_speed) - 1]:
+                # Fly at the speed it slowed to to look again: speeding up first would bring the doubt back and
+                # slow down again, and again, for good.
+                actions[i] = FORWARD
             if self.mover_clearance:
                 safe_forward = not danger[i][min(speed, self.model.max_speed) - 1]
                 wait = SLOWER if self.speed_control else self.rotation
@@ -169,9 +175,10 @@ class MapSeeker:
         def safe(at: int) -> bool:
             return not danger[int(np.clip(at, 1, max_speed)) - 1]
 
+        bar = not self.confirm  # behind noise a veto may be a misreading: look again rather than go round
         if not safe(1):
             for frame in memory.frames:
-                frame.veto(memory.heading(frame), memory.step)
+                frame.veto(memory.heading(frame), memory.step, bar)
         frame, heading = memory.frame, memory.heading(memory.frame)
         field, weight, low = frame.distances(
             memory.step, self.forget_after, self.presume_gap, self.unknown_cost, self.mover_cost
@@ -183,7 +190,7 @@ class MapSeeker:
             frame.seen_blocked[:] = frame.vetoed[:] = NEVER
             frame.barred = frame.barred[:0]
             if not safe(1):
-                frame.veto(heading, memory.step)
+                frame.veto(heading, memory.step, bar)
             field, weight, low = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost, self.mover_cost)
         here = frame.position - low
         ways = _ways(field, weight, here)

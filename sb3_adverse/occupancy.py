@@ -29,6 +29,10 @@ NEVER = -1
 MOVER_MEMORY = 3
 
 
+#: Vetoes of one move onto a goal cell after which it is barred (:meth:`Frame.veto`).
+BAR_AFTER = 2
+
+
 class Frame:
     """One hypothesis of the starting heading's parity: a position, what was seen where, and the goal's cells.
 
@@ -81,17 +85,18 @@ class Frame:
                 self.moved[row, col] = step
             self.seen_blocked[row, col] = step
 
-    def veto(self, heading: int, step: int) -> None:
+    def veto(self, heading: int, step: int, bar: bool = True) -> None:
         """The learner predicts the move of one cell along ``heading`` to collide: keep out of that cell, or,
-        where it may be the goal's (which the planner keeps passable whatever was seen there), bar that move
-        alone once vetoed twice (the verdict may change as the UAV waits and looks again), so that the way goes
-        in from another side instead of turning back and forth at this one."""
+        where it may be the goal's (which the planner keeps passable whatever was seen there), with ``bar``
+        bar that move alone once vetoed :data:`BAR_AFTER` times (the verdict may change as the UAV waits and
+        looks again), so that the way goes in from another side instead of turning back and forth at this one."""
         cell = self.position + HEADINGS[heading]
         if not self.inside(cell):
             return
         if self.goals is not None and np.all(self.goals == cell, axis=1).any():
-            move = np.array([[*self.position, heading, step]], dtype=np.int64)
-            self.barred = np.concatenate([self.barred, move])
+            if bar:
+                move = np.array([[*self.position, heading, step]], dtype=np.int64)
+                self.barred = np.concatenate([self.barred, move])
         else:
             self.vetoed[cell[0], cell[1]] = step
             self._grow(cell[None])
@@ -101,7 +106,7 @@ class Frame:
         ``forget_after`` steps as a vetoed cell is."""
         barred = self.barred if forget_after is None else self.barred[step - self.barred[:, 3] <= forget_after]
         moves, counts = np.unique(barred[:, :3], axis=0, return_counts=True)
-        return moves[counts >= 2].reshape(-1, 3)
+        return moves[counts >= BAR_AFTER].reshape(-1, 3)
 
     def fit_goal(self, heading: int, bearing: int, squared: int) -> bool:
         """Keep the goal cells that lie ``sqrt(squared)`` cells away at ``bearing``; False when none is left."""

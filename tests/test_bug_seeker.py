@@ -7,7 +7,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 import envs
-from envs import FORWARD, LEFT, RIGHT, SLOWER
+from envs import FASTER, FORWARD, LEFT, RIGHT, SLOWER
 from envs.goals import shortest_path_length
 from sb3_adverse import BugSeeker, GoalSeeker, fly_to_goals
 from sb3_adverse.agents import FOLLOW, GO
@@ -228,3 +228,25 @@ def test_one_beam_looks_both_ways_at_the_collision_moment(trained_learner, right
     assert state[0].tolist() == [FOLLOW] and state[1].tolist() == [side]
     free = (left if side == RIGHT else right) > 1
     assert action.tolist() == ([FORWARD] if free else [RIGHT if side == LEFT else LEFT])
+
+
+def test_confirm_flies_on_at_the_speed_it_slowed_to_look_again(trained_learner):
+    """Behind noise, right after a wait to look again BugSeeker never speeds up: that once brought the doubt
+    back, and it slowed down and sped up in place until the episode ran out."""
+    env = envs.UavGridEnv(
+        goal="random", randomize_map=True, speed_control=True, max_episode_steps=300, sensor_noise=0.2
+    )
+    seeker = BugSeeker(trained_learner, confirm=True)
+    waits = 0
+    for seed in range(6):
+        obs, _ = env.reset(seed=seed)
+        state = None
+        for _ in range(150):
+            waiting = state is not None and bool(state[8][0])
+            action, state = seeker.predict(obs[None], state)
+            assert not (waiting and action[0] == FASTER)
+            waits += waiting
+            obs, _, terminated, truncated, _ = env.step(int(action[0]))
+            if terminated or truncated:
+                break
+    assert waits >= 3

@@ -9,7 +9,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 import envs
-from envs import FORWARD, LEFT, RIGHT, SLOWER
+from envs import FASTER, FORWARD, LEFT, RIGHT, SLOWER
 from envs.goals import shortest_path_length
 from envs.physics import HEADINGS
 from sb3_adverse import MapSeeker, fly_to_goals
@@ -335,7 +335,8 @@ def test_the_tracks_hold_the_true_course_of_every_mover_seen_to_come(trained_lea
 
 def test_confirm_looks_again_before_every_move_a_misread_cell_decides(trained_learner):
     """Behind noise, with ``confirm`` every forward move the learner would call a collision were the latest
-    reading one cell shorter comes right after a wait (slower) to look again; without it, some do not."""
+    reading one cell shorter comes right after a wait (slower) to look again, and never a speed-up (which once
+    brought the doubt back and slowed down again, for good); without it, some do not."""
     from sb3_adverse.agents import _shaky
 
     env = envs.UavGridEnv(
@@ -349,7 +350,9 @@ def test_confirm_looks_again_before_every_move_a_misread_cell_decides(trained_le
             obs, _ = env.reset(seed=seed)
             state, previous = None, None
             for _ in range(150):
+                waiting = state is not None and state[0][0].waited
                 action, state = seeker.predict(obs[None], state)
+                assert not (waiting and action[0] == FASTER)  # it flies on at the speed it slowed to
                 speed = min(int(obs[judge.model.window]), judge.model.max_speed)
                 shaky = _shaky(judge, obs[None], 1, judge.model.beam_danger(obs[None], 1))[0, speed - 1]
                 if action[0] == FORWARD and shaky:
