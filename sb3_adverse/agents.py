@@ -269,7 +269,8 @@ class BugSeeker:
     :param confirm: before a forward move that the learner would call a collision were the latest reading one
         cell shorter, wait a step (slower, a no-op at speed 1) and look again: a sensor off by one cell at times
         (``UavGridEnv(sensor_noise=p)``) reads a wall 1 cell away as 2 cells, and the boundary following looks
-        at walls that close after every move. Needs speed control (the wait).
+        at walls that close after every move. It then flies on at the speed it slowed to. Needs speed control
+        (the wait).
     """
 
     def __init__(

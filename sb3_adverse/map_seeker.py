@@ -28,17 +28,16 @@ class MapSeeker:
     Each step, per env: mark the readings; where the learner predicts forward at speed 1 to collide, keep out of the
     cell ahead (the learner's verdict stands over the readings: it is what decides a move; the goal's cell stays
     passable, so a move onto it vetoed twice is barred instead, and the way goes in from another side, but with
-    ``confirm``, where a veto may be a misreading, it looks again); find the
-    shortest way to the goal over the cells not known blocked, unknown cells counting as free (the optimism of D*
-    and of frontier exploration: an unseen wall is found on the way, and the way is found again); turn toward its
-    first cell by the shorter way (a tie of lengths goes to the fewer rotations), and fly forward when facing it,
-    only where the learner predicts the move safe. With speed control it cruises at half the goal's distance
-    (1..max_speed) where the way runs straight that far and the learner predicts the faster move safe, as
-    :class:`BugSeeker` does, and slows down where it predicts a collision at the current speed. Where no way is
-    known (a misread cell or a learner's false alarm closing the last one) it forgets what it saw blocked and plans
-    again. Among movers (``forget_after``, ``mover_cost``, ``mover_clearance``) what was seen blocked fades, the way
-    keeps clear of cells where something was seen to move, and the seeker keeps out of the way of what it follows
-    moving.
+    ``confirm``, where a veto may be a misreading, it looks again); find the shortest way to the goal over the cells
+    not known blocked, unknown cells counting as free (the optimism of D* and of frontier exploration: an unseen
+    wall is found on the way, and the way is found again); turn toward its first cell by the shorter way (a tie of
+    lengths goes to the fewer rotations), and fly forward when facing it, only where the learner predicts the move
+    safe. With speed control it cruises at half the goal's distance (1..max_speed) where the way runs straight that
+    far and the learner predicts the faster move safe, as :class:`BugSeeker` does, and slows down where it predicts
+    a collision at the current speed. Where no way is known (a misread cell or a learner's false alarm closing the
+    last one) it forgets what it saw blocked and plans again. Among movers (``forget_after``, ``mover_cost``,
+    ``mover_clearance``) what was seen blocked fades, the way keeps clear of cells where something was seen to move,
+    and the seeker keeps out of the way of what it follows moving.
 
     Why both: the memory needs the actions to be flown as returned (a wrapper that replaces them breaks the
     dead reckoning; the memory then notices the goal's distance contradicting it and begins again from there,

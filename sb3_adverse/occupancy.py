@@ -102,8 +102,8 @@ class Frame:
             self._grow(cell[None])
 
     def barred_moves(self, step: int, forget_after: int | None) -> np.ndarray:
-        """The moves onto a goal cell the learner vetoed twice (``(k, 3)``: row, col, heading), each veto counted
-        ``forget_after`` steps as a vetoed cell is."""
+        """The moves onto a goal cell the learner vetoed :data:`BAR_AFTER` times (``(k, 3)``: row, col, heading),
+        each veto counted ``forget_after`` steps as a vetoed cell is."""
         barred = self.barred if forget_after is None else self.barred[step - self.barred[:, 3] <= forget_after]
         moves, counts = np.unique(barred[:, :3], axis=0, return_counts=True)
         return moves[counts >= BAR_AFTER].reshape(-1, 3)
@@ -200,7 +200,7 @@ class Frame:
         or the cell is blocked. Unknown cells count as free (but see :func:`presumed_walls` for
         ``presume_gap``), a move into one ``unknown_cost`` times its length; a move into a cell next to one
         seen to change in the last ``MOVER_MEMORY`` steps (something moving was there) costs ``mover_cost``
-        more per cell."""
+        more per cell. A barred move onto a goal cell (:meth:`barred_moves`) is no way."""
         size = 2 * self.extent + 1
         low = np.maximum(np.minimum(self.low, self.position) - MARGIN, 0)
         high = np.minimum(np.maximum(self.high, self.position) + MARGIN + 1, size)
