@@ -150,15 +150,16 @@ class MapSeeker:
             memory.observe(offsets, obs[i, last].astype(np.int64).tolist(), int(obs[i, -2]), float(obs[i, -1]))
             actions[i] = self._act(memory, obs[i], danger[i])
             speed = int(obs[i, window])
+            at = min(speed, self.model.max_speed) - 1  # the column of this speed in danger and shaky
+            safe_forward = not danger[i][at]
             waited, memory.waited = memory.waited, False
-            if actions[i] == FORWARD and shaky[i, min(speed, self.model.max_speed) - 1] and not waited:
+            if actions[i] == FORWARD and shaky[i, at] and not waited:
                 actions[i], memory.waited = SLOWER, True  # look again before a move one misread cell decides
-            elif waited and actions[i] == FASTER and not danger[i][min(speed, self.model.max_speed) - 1]:
+            elif waited and actions[i] == FASTER and safe_forward:
                 # Fly at the speed it slowed to to look again: speeding up first would bring the doubt back and
                 # slow down again, and again, for good.
                 actions[i] = FORWARD
             if self.mover_clearance:
-                safe_forward = not danger[i][min(speed, self.model.max_speed) - 1]
                 wait = SLOWER if self.speed_control else self.rotation
                 actions[i] = self._keep_clear(memory, int(actions[i]), speed, safe_forward, wait)
             memories[i] = memory
