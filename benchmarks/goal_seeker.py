@@ -158,8 +158,9 @@ def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None
         hits = [step for step, cause in zip(flight.collisions, flight.causes) if cause == "mover"]
         hitters = [hitter(flight, s, config.max_speed) for s in hits]
         view = (config.beams, config.max_range)
-        unseen = [s for s, h in zip(hits, hitters) if not mover_in_view(flight, s, *view, config.window, h)]
-        never_seen = [s for s, h in zip(hits, hitters) if not mover_in_view(flight, s, *view, s, h)]
+        unseen = [(s, h) for s, h in zip(hits, hitters) if not mover_in_view(flight, s, *view, config.window, h)]
+        # Never seen is unseen in every window, so only the unseen need the whole episode read back.
+        never_seen = [s for s, h in unseen if not mover_in_view(flight, s, *view, s, h)]
         in_place = [s for s in hits if tuple(flight.positions[s]) == tuple(flight.positions[s - 1])]
         shortest = shortest_path_length(flight.grid, tuple(flight.positions[0]), tuple(flight.goal))
         ratio = flight.path_length / shortest if flight.success and shortest > 0 else math.nan

@@ -328,7 +328,7 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
     ]
     if config["movers"]:  # issue 11's targets among movers: the seekers against PPO behind the shield
         bar = mean_of("shielded_ppo", "crashes_per_episode")
-        for seeker in [m for m in SEEKERS[1:] if m in methods]:
+        for seeker in [m for m in SEEKERS if m != "goal_seeker" and m in methods]:
             lines.append(
                 f"Among movers, {seeker}: success {mean_of(seeker, 'success_rate'):.3f} (target >= 0.95), "
                 f"{mean_of(seeker, 'crashes_per_episode'):.3f} crashes per episode, "
