@@ -9,7 +9,7 @@ from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER
 from envs.physics import HEADINGS, N_HEADINGS, beam_offsets
 from sb3_adverse.adverse_event import AdverseEventLearner
 from sb3_adverse.agents import _setup_confirm, _setup_seeker, _shaky, _veto, goal_beams
-from sb3_adverse.occupancy import NEVER, STEP_COST, OccupancyMemory
+from sb3_adverse.occupancy import NEVER, STEP_COST, Distances, OccupancyMemory
 
 #: Path lengths that differ by less than this are the same length (sums of 1 and sqrt(2)).
 SAME_LENGTH = 1e-9
@@ -180,22 +180,16 @@ class MapSeeker:
             for frame in memory.frames:
                 frame.veto(memory.heading(frame), memory.step, bar)
         frame, heading = memory.frame, memory.heading(memory.frame)
-        field, weight, low = frame.distances(
-            memory.step, self.forget_after, self.presume_gap, self.unknown_cost, self.mover_cost
-        )
-        if self.presume_gap > 1 and not np.isfinite(_ways(field, weight, frame.position - low)).any():
-            # a presumed wall closed the way
-            field, weight, low = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost, self.mover_cost)
-        if not np.isfinite(_ways(field, weight, frame.position - low)).any():  # no way known: forget what blocks
+        plan = frame.distances(memory.step, self.forget_after, self.presume_gap, self.unknown_cost, self.mover_cost)
+        if self.presume_gap > 1 and not np.isfinite(_ways(plan, frame.position)).any():  # a presumed wall closed it
+            plan = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost, self.mover_cost)
+        if not np.isfinite(_ways(plan, frame.position)).any():  # no way known: forget what blocks
             frame.seen_blocked[:] = frame.vetoed[:] = NEVER
             frame.barred = frame.barred[:0]
             if not safe(1):
                 frame.veto(heading, memory.step, bar)
-            field, weight, low = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost, self.mover_cost)
-        here = frame.position - low
-        ways = _ways(field, weight, here)
-        barred = frame.barred_moves(memory.step, self.forget_after)
-        ways[barred[np.all(barred[:, :2] == frame.position, axis=1), 2]] = np.inf  # onto the goal, vetoed
+            plan = frame.distances(memory.step, self.forget_after, 0, self.unknown_cost, self.mover_cost)
+        ways = _ways(plan, frame.position)
         if not np.isfinite(ways).any():
             return self.rotation
         turns = (np.arange(N_HEADINGS) - heading + 3) % N_HEADINGS - 3  # -3..4, right positive
@@ -207,7 +201,7 @@ class MapSeeker:
             return RIGHT if turns[best] > 0 or (turns[best] == 4 and prefer > 0) else LEFT
         if self.speed_control:
             cruise = int(np.clip(distance // 2, 1, max_speed))
-            want = int(np.clip(min(_straight_run(field, weight, here, heading, max_speed), cruise), 1, max_speed))
+            want = int(np.clip(min(_straight_run(plan, frame.position, heading, max_speed), cruise), 1, max_speed))
             if speed > want and safe(speed - 1):
                 return SLOWER
             if speed < want and safe(speed + 1):
@@ -231,24 +225,28 @@ class MapSeeker:
         return FORWARD if safe_forward and stay > go else action
 
 
-def _ways(field: np.ndarray, weight: np.ndarray, here: np.ndarray) -> np.ndarray:
-    """Per heading, the cost of the cheapest way to the goal that begins with one move along it."""
+def _ways(plan: Distances, position: np.ndarray) -> np.ndarray:
+    """Per heading, the cost of the cheapest way to the goal from ``position`` (in the frame) that begins with one
+    move along it; ``inf`` where that move is barred or leads nowhere known."""
+    here = np.asarray(position) - plan.low
     cells = here + HEADINGS
-    inside = np.all((cells >= 0) & (cells < field.shape), axis=1)
+    inside = np.all((cells >= 0) & (cells < plan.field.shape), axis=1)
     ways = np.full(N_HEADINGS, np.inf)
     rows, cols = cells[inside, 0], cells[inside, 1]
-    ways[inside] = STEP_COST[inside] * weight[rows, cols] + field[rows, cols]
+    ways[inside] = STEP_COST[inside] * plan.weight[rows, cols] + plan.field[rows, cols]
+    if np.all((here >= 0) & (here < plan.field.shape)):
+        ways[plan.bars[:, here[0], here[1]]] = np.inf
     return ways
 
 
-def _straight_run(field: np.ndarray, weight: np.ndarray, here: np.ndarray, heading: int, most: int) -> int:
-    """How many cells along ``heading`` a cheapest way runs straight from ``here`` (at most ``most``)."""
-    run, cell = 0, here.copy()
+def _straight_run(plan: Distances, position: np.ndarray, heading: int, most: int) -> int:
+    """How many cells along ``heading`` a cheapest way runs straight from ``position`` (at most ``most``)."""
+    run, cell = 0, np.asarray(position).copy()
     while run < most:
-        ways = _ways(field, weight, cell)
+        ways = _ways(plan, cell)
         if not np.isfinite(ways[heading]) or ways[heading] > ways.min() + SAME_LENGTH:
             break
         run, cell = run + 1, cell + HEADINGS[heading]
-        if field[tuple(cell)] == 0:  # the goal: a move over it stops there
+        if plan.field[tuple(cell - plan.low)] == 0:  # the goal: a move over it stops there
             break
     return run

@@ -13,6 +13,7 @@ few; each observation keeps only the cells that fit it.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,6 +32,20 @@ MOVER_MEMORY = 3
 
 #: Vetoes of one move onto a goal cell after which it is barred (:meth:`Frame.veto`).
 BAR_AFTER = 2
+
+
+class Distances(NamedTuple):
+    """What :meth:`Frame.distances` plans with, over the box around what was seen (cells relative to ``low``)."""
+
+    #: The length of the shortest way to the nearest goal cell from every cell; ``inf`` where none is known.
+    field: np.ndarray
+    #: What a move of one cell into each cell costs, per cell of length.
+    weight: np.ndarray
+    #: The box's corner in the frame.
+    low: tuple[int, int]
+    #: ``(N_HEADINGS, height, width)``: True where a move along that heading out of that cell is barred (a move
+    #: onto a goal cell the learner vetoed :data:`BAR_AFTER` times), so no way begins with it.
+    bars: np.ndarray
 
 
 class Frame:
@@ -194,13 +209,14 @@ class Frame:
         presume_gap: int = 0,
         unknown_cost: float = 1.0,
         mover_cost: float = 0.0,
-    ) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    ) -> Distances:
         """The length of the shortest way to the nearest goal cell from every cell of the box around what was
-        seen, the cost of a move of one cell into each cell, and the box's corner; ``inf`` where no way is known
-        or the cell is blocked. Unknown cells count as free (but see :func:`presumed_walls` for
-        ``presume_gap``), a move into one ``unknown_cost`` times its length; a move into a cell next to one
-        seen to change in the last ``MOVER_MEMORY`` steps (something moving was there) costs ``mover_cost``
-        more per cell. A barred move onto a goal cell (:meth:`barred_moves`) is no way."""
+        seen, the cost of a move of one cell into each cell, the box's corner and the barred moves out of each
+        cell (:class:`Distances`); ``inf`` where no way is known or the cell is blocked. Unknown cells count as
+        free (but see :func:`presumed_walls` for ``presume_gap``), a move into one ``unknown_cost`` times its
+        length; a move into a cell next to one seen to change in the last ``MOVER_MEMORY`` steps (something
+        moving was there) costs ``mover_cost`` more per cell. A barred move onto a goal cell
+        (:meth:`barred_moves`) is no way."""
         size = 2 * self.extent + 1
         low = np.maximum(np.minimum(self.low, self.position) - MARGIN, 0)
         high = np.minimum(np.maximum(self.high, self.position) + MARGIN + 1, size)
@@ -222,7 +238,7 @@ class Frame:
         barred = self.barred_moves(step, forget_after)
         key = (tuple(low), passable.shape, passable.tobytes(), self.goals.tobytes(), weight.tobytes(), barred.tobytes())
         if self._cached is not None and self._cached[0] == key:  # rotations and re-seen cells change nothing
-            return self._cached[1:]
+            return self._cached[1]
         height, width = passable.shape
         distance = np.full((height + 2, width + 2), np.inf)
         goals = self.goals[self.inside(self.goals)] - low
@@ -248,9 +264,9 @@ class Frame:
                 break
             distance[1:-1, 1:-1] = best
         field = np.where(passable, distance[1:-1, 1:-1], np.inf)
-        field.flags.writeable = weight.flags.writeable = False
-        self._cached = (key, field, weight, (int(low[0]), int(low[1])))
-        return self._cached[1:]
+        field.flags.writeable = weight.flags.writeable = bars.flags.writeable = False
+        self._cached = (key, Distances(field, weight, (int(low[0]), int(low[1])), bars))
+        return self._cached[1]
 
 
 def presumed_walls(blocked: np.ndarray, free: np.ndarray, gap: int) -> np.ndarray:

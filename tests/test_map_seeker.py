@@ -14,7 +14,8 @@ from envs.goals import shortest_path_length
 from envs.physics import HEADINGS
 from sb3_adverse import MapSeeker, fly_to_goals
 from sb3_adverse.flights import fly
-from sb3_adverse.occupancy import Frame, OccupancyMemory, presumed_walls
+from sb3_adverse.map_seeker import _ways
+from sb3_adverse.occupancy import NEVER, Frame, OccupancyMemory, presumed_walls
 from sb3_adverse.shield import CollisionModel
 
 
@@ -83,7 +84,7 @@ def test_the_planner_is_dijkstra_on_the_cells_it_knows():
     frame.low, frame.high = corner - 1, np.minimum(corner + 25, size - 1)
     goal = (3, 12)
     frame.goals = np.array([corner + goal])
-    field, _, low = frame.distances(step=1, forget_after=None)
+    field, _, low, _ = frame.distances(step=1, forget_after=None)
     rng = np.random.default_rng(0)
     free = np.argwhere(~grid)
     for row, col in free[rng.choice(len(free), 40, replace=False)]:
@@ -231,13 +232,13 @@ def test_a_cell_seen_to_change_marks_something_moving_and_costs_more_to_pass_nea
     frame.look(0, 5, max_range=20, step=4)  # and it is free again: it moved off
     moved = np.argwhere(frame.moved != -1).tolist()
     assert moved == [[7, 10]] and frame.moved[7, 10] == 4
-    _, calm, low = frame.distances(step=4, forget_after=None)
-    _, wary, low = frame.distances(step=4, forget_after=None, mover_cost=5.0)
+    _, calm, low, _ = frame.distances(step=4, forget_after=None)
+    _, wary, low, _ = frame.distances(step=4, forget_after=None, mover_cost=5.0)
     near = [(row, col) for row in (6, 7, 8) for col in (9, 10, 11)]
     for row, col in near:
         assert wary[row - low[0], col - low[1]] == calm[row - low[0], col - low[1]] + 5.0
     assert wary[4 - low[0], 10 - low[1]] == calm[4 - low[0], 10 - low[1]]  # two cells off: as before
-    _, later, low = frame.distances(step=4 + 3 + 1, forget_after=None, mover_cost=5.0)
+    _, later, low, _ = frame.distances(step=4 + 3 + 1, forget_after=None, mover_cost=5.0)
     assert np.array_equal(later, calm)  # remembered for MOVER_MEMORY = 3 steps only
 
 
@@ -381,12 +382,39 @@ def test_a_move_onto_the_goal_vetoed_twice_is_barred_and_the_way_goes_in_from_an
     assert frame.barred_moves(1, None).shape == (0, 3)
     frame.veto(1, step=2)
     assert frame.barred_moves(2, None).tolist() == [[10, 10, 1]]
-    field, _, low = frame.distances(step=2, forget_after=None)
-    assert field[tuple(frame.position - low)] == pytest.approx(2.0)  # in by the north or the east cell
+    plan = frame.distances(step=2, forget_after=None)
+    assert plan.field[tuple(frame.position - plan.low)] == pytest.approx(2.0)  # in by the north or the east cell
+    assert plan.bars[:, 10 - plan.low[0], 10 - plan.low[1]].tolist() == [h == 1 for h in range(8)]
+    ways = _ways(plan, frame.position)
+    assert ways[1] == np.inf and ways.min() == pytest.approx(2.0)
     assert (frame.vetoed == -1).all()  # the goal's cell stays passable
     assert frame.barred_moves(5, forget_after=2).shape == (0, 3)  # forgotten with the vetoes
     frame.veto(0, step=3)  # a cell that is not the goal's is kept out of, as before
     assert frame.vetoed[9, 10] == 3
+
+
+def test_a_barred_move_that_was_the_last_way_out_lets_the_seeker_forget_and_plan_again(trained_learner):
+    """Every cell around blocked but the goal's, and the move onto it barred: no way is known, so the seeker
+    forgets what blocks, as where a misreading closed the last way, instead of turning in place for good (the
+    bars once applied only after that check)."""
+    seeker = MapSeeker(trained_learner)
+    memory = OccupancyMemory(extent=10, max_range=int(seeker.model.event_space.high[0]))
+    frame = memory.frames[0]
+    memory.frames = [frame]
+    frame.seen_free[10, 10] = 0
+    around = frame.position + HEADINGS
+    frame.seen_blocked[around[:, 0], around[:, 1]] = 0
+    frame.goals = np.array([[9, 11]])
+    frame.seen_blocked[9, 11] = NEVER
+    frame.veto(1, step=1)
+    frame.veto(1, step=2)
+    memory.step = 3
+    assert not np.isfinite(_ways(frame.distances(3, None), frame.position)).any()
+    o = np.zeros(seeker.model.window + 3)
+    o[seeker.model.window], o[-1] = 1, np.sqrt(2)
+    action = seeker._act(memory, o, np.zeros(seeker.model.max_speed, dtype=bool))
+    assert action == RIGHT  # towards the goal, north-east of a UAV facing north
+    assert len(frame.barred) == 0 and (frame.seen_blocked == NEVER).all()
 
 
 def test_map_seeker_goes_round_to_a_goal_a_false_alarm_bars_from_one_side(trained_learner, monkeypatch):
