@@ -210,17 +210,16 @@ class BugSeeker:
       slow down where a lower speed is predicted safe. When forward is predicted to collide at every speed
       tried (the collision moment) it chooses the way out and starts **follow**, noting the goal's distance
       there (the hit distance).
-    - **follow**: slow to speed 1, then keep the obstacle on one side (the side it turned away from): move toward
-      that side by 45 degrees where the learner predicts it safe, else forward where that is safe, else rotate
-      away. It leaves for **go** when the goal is closer than ``leave_margin`` cells less than the hit distance,
-      or is a neighbouring cell after a forward move since the collision moment (right after a veto of the move
-      onto the goal, going back would meet the same veto; with ``confirm`` at once), and the goal's bearing is
-      open: straight ahead and safe, a side beam judged safe, or on the side away from the obstacle. Each leave
-      needs this progress, so it cannot circle one obstacle forever as :class:`GoalSeeker` does behind a concave
-      one. A collision moment within ``keep_side`` forward moves after leaving keeps the side it followed (the
-      goal's way was not open after all). After ``reverse_after`` forward moves one way (along the map's edge,
-      perhaps, away from the goal) it turns about (four rotations toward the other side, which puts the obstacle
-      there) and follows the other way for twice as long, and so on.
+    - **follow**: slow to speed 1, then keep the obstacle on one side (the side it turned away from): move
+      toward that side by 45 degrees where the learner predicts it safe, else forward where that is safe,
+      else rotate away. It leaves for **go** when the goal is closer than ``leave_margin`` cells less than the
+      hit distance, or is a neighbouring cell, and the goal's bearing is open: straight ahead and safe, a side
+      beam judged safe, or on the side away from the obstacle. Each leave needs this progress, so it cannot
+      circle one obstacle forever as :class:`GoalSeeker` does behind a concave one. A collision moment within
+      ``keep_side`` forward moves after leaving keeps the side it followed (the goal's way was not open after
+      all). After ``reverse_after`` forward moves one way (along the map's edge, perhaps, away from the goal)
+      it turns about (four rotations toward the other side, which puts the obstacle there) and follows the
+      other way for twice as long, and so on.
 
     The way out and the look toward the obstacle depend on the sensor:
 
@@ -236,13 +235,12 @@ class BugSeeker:
       back to the right one if need be: 3 to 5 rotations. While following it looks toward the obstacle by
       rotating after every forward move, then rotates back away from it until forward is safe.
 
-    ``predict`` has SB3's signature; the state is ``(mode, side, hit distance, looked, moves since leaving, moves
-    this way, moves before turning back, rotations of the about-face left, waited to look again, stage of the
-    look both ways, the right diagonal's free reading, forward moves since the collision moment)`` per env (pass
-    it back; ``evaluate_policy`` does), reset where ``episode_start`` is True. Every forward move is one the
-    learner predicts safe, with movers too (they are readings like any other); the rules know nothing about
-    movers, and with ``shield=True`` also turn the other way or wait where the learner predicts a rotation or a
-    speed change to be hit.
+    ``predict`` has SB3's signature; the state is ``(mode, side, hit distance, looked, moves since leaving,
+    moves this way, moves before turning back, rotations of the about-face left, waited to look again, stage
+    of the look both ways, the right diagonal's free reading)`` per env (pass it back; ``evaluate_policy``
+    does), reset where ``episode_start`` is True. Every forward move is one the learner predicts safe, with movers
+    too (they are readings like any other); the rules know nothing about movers, and with ``shield=True`` also turn
+    the other way or wait where the learner predicts a rotation or a speed change to be hit.
 
     :param learner: the trained :class:`AdverseEventLearner` (``observation="window"``): of one beam, or of
         the env's beams with ``beam_model="per_beam"``.
@@ -320,7 +318,6 @@ class BugSeeker:
             np.zeros(n, dtype=np.int64),
             np.zeros(n, dtype=np.int64),
             np.zeros(n),
-            np.zeros(n, dtype=np.int64),
         )
 
     def predict(
@@ -355,13 +352,12 @@ class BugSeeker:
             readings = {offset: obs[i, last[j]] for offset, j in beam.items()}
             actions[i] = self._act(obs[i], beam, verdicts, readings, shaky[i], state, i)
         actions = _veto(self, obs, actions)
-        state[11][actions == FORWARD] += 1
         return (actions if vectorized else actions[0]), state
 
     def _act(
         self, o: np.ndarray, beam: dict, verdicts: np.ndarray, readings: dict, shaky: np.ndarray, state: tuple, i: int
     ) -> int:
-        mode, side, hit, looked, since, moves, budget, turning, waited, scan, right_free, flown = state
+        mode, side, hit, looked, since, moves, budget, turning, waited, scan, right_free = state
         bearing, distance = int(o[-2]), float(o[-1])
         speed = int(o[self.model.window])
         max_speed = self.model.max_speed
@@ -384,13 +380,8 @@ class BugSeeker:
             # The goal's way is closed where a beam sees it blocked; elsewhere go and look.
             closed = bearing in beam and not safe(bearing, slow)
             # Progress: closer than at the hit by leave_margin, or the goal a neighbouring cell (a hit within
-            # leave_margin + 1 cells of the goal could otherwise never be left) and a forward move flown since the
-            # collision moment: where the learner vetoed the move onto the goal, going back at once to the same
-            # veto turned the UAV back and forth in front of the goal until time ran out; one move along the
-            # boundary tries it from another side. Not with ``confirm``: behind noise a veto may be a misreading,
-            # and looking again gets in (going round cost tuning learners 1-7 % of the random-map goals).
-            near = distance < NEIGHBOUR and (flown[i] > 0 or self.confirm)
-            progress = distance < hit[i] - self.leave_margin or near
+            # leave_margin + 1 cells of the goal could otherwise never be left).
+            progress = distance < hit[i] - self.leave_margin or distance < NEIGHBOUR
             if progress and not closed:
                 mode[i], since[i] = GO, 0
             elif moves[i] >= budget[i]:
@@ -419,7 +410,6 @@ class BugSeeker:
                 since[i] += 1
                 return FORWARD
             # The collision moment: choose the way out, then follow the obstacle on the other side.
-            flown[i] = 0
             if since[i] < self.keep_side:  # the same boundary again: keep its side and its reversal budget
                 away = RIGHT if side[i] == LEFT else LEFT
             else:

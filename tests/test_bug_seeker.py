@@ -159,13 +159,11 @@ def one_beam(readings, bearing, distance, speed=1):
     return np.array([[*readings, speed, bearing, distance]], dtype=np.float32)
 
 
-def following(side, hit, moves, budget, flown=None):
-    """A BugSeeker state: following with the obstacle on ``side``, ``moves`` of ``budget`` forward moves made,
-    ``flown`` of them since the collision moment (``None``: all)."""
+def following(side, hit, moves, budget):
+    """A BugSeeker state: following with the obstacle on ``side``, ``moves`` of ``budget`` forward moves made."""
     state = BugSeeker.initial_state(1)
     mode, sides, hits, looked, since, made, budgets = state[:7]
     mode[:], sides[:], hits[:], made[:], budgets[:], looked[:] = FOLLOW, side, hit, moves, budget, 1
-    state[11][:] = moves if flown is None else flown
     return state
 
 
@@ -190,12 +188,6 @@ def test_a_goal_next_to_the_boundary_is_left_for(trained_learner):
     assert state[0].tolist() == [GO] and action.tolist() == [LEFT]
     action, state = seeker.predict(one_beam((9, 9, 9), -2, 1.5), following(LEFT, hit=2.0, moves=3, budget=120))
     assert state[0].tolist() == [FOLLOW]  # 1.5 cells is not a neighbour, nor 1 cell nearer than the hit
-    # Right after the collision moment (no forward move since) the same veto would meet it: follow on first.
-    action, state = seeker.predict(one_beam((9, 9, 9), -2, 1.0), following(LEFT, hit=1.0, moves=3, budget=120, flown=0))
-    assert state[0].tolist() == [FOLLOW]
-    confirming = BugSeeker(trained_learner, confirm=True)  # behind noise a veto may be a misreading: at once
-    state = following(LEFT, hit=1.0, moves=3, budget=120, flown=0)
-    assert confirming.predict(one_beam((9, 9, 9), -2, 1.0), state)[1][0].tolist() == [GO]
 
 
 def test_confirm_looks_again_before_a_move_a_reading_one_cell_off_would_forbid(trained_learner):
@@ -258,22 +250,3 @@ def test_confirm_flies_on_at_the_speed_it_slowed_to_look_again(trained_learner):
             if terminated or truncated:
                 break
     assert waits >= 3
-
-
-@pytest.mark.parametrize("beams", [1, 3])
-def test_bug_seeker_goes_round_to_a_goal_a_false_alarm_vetoes_from_one_side(trained_learner, monkeypatch, beams):
-    """A learner that calls every move at a reading of 2 a collision (a false alarm: the goal's cell is free, the
-    wall is behind it) once kept the seeker with three beams turning back and forth in front of the goal until time
-    ran out (with one beam the look both ways took it round)."""
-    grid = "\n".join(["........."] * 4 + [".S..G#..."] + ["........."] * 4)
-    env = envs.UavGridEnv(grid=grid, speed_control=True, max_episode_steps=80, beams=beams)
-    seeker = BugSeeker(trained_learner)
-    window, danger = seeker.model.window, seeker.model.beam_danger
-
-    def alarmed(obs, n_beams):
-        return danger(obs, n_beams) | (np.asarray(obs)[:, window - 1] <= 2)[:, None, None]
-
-    monkeypatch.setattr(seeker.model, "beam_danger", alarmed)
-    flight = fly(seeker, env, options={"heading": 2})
-    assert flight.success and not flight.collisions
-    assert flight.positions[-2] != (4, 3)  # in from another side than the one straight from the start
