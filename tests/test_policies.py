@@ -127,8 +127,10 @@ def test_distinct_sequences_give_the_same_classifier(beams, beam_model):
 
     plain, plain_grads = logits_and_gradients(None)
     once, once_grads = logits_and_gradients(distinct)
-    assert th.equal(plain, once)  # each row's sequence through the same LSTM: the same numbers
-    assert th.equal(p(events), p(events, distinct))
+    # Each row's sequence through the same LSTM: the same numbers, but for the last bit or two where the CPU's
+    # matrix kernels block a batch of another size otherwise (seen on an AMD EPYC, not on an Intel Xeon).
+    th.testing.assert_close(plain, once, rtol=1e-6, atol=1e-7)
+    th.testing.assert_close(p(events), p(events, distinct), rtol=1e-6, atol=1e-7)
     for a, b in zip(plain_grads, once_grads):
         assert th.allclose(a, b, rtol=1e-4, atol=1e-5)  # the same sums, added in another order
     # Where nothing repeats (the static world's memory: one beam, forward moves) training computes as before.
