@@ -59,8 +59,9 @@ from common import (
     MAP_SEEKER_AMONG_MOVERS,
     MOVING_LEARNER,
     claim_results_dir,
-    first_seen,
+    hitter,
     learn_goal_learner,
+    mover_in_view,
     release_results_dir,
     run_grid,
     write_csv,
@@ -109,42 +110,6 @@ parser.add_argument("--out", type=Path, default=Path("results/goal_seeker"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
 EARLIER = ("summary.md", "episodes.csv", "escape.png")
-
-
-def hitter(flight: Any, step: int, max_speed: int) -> int | None:
-    """Evaluation only: the index of the mover that hit the UAV in the step that ended at ``step`` (one of
-    ``flight.collisions``): the one that entered the UAV's cell, else the first one on the way of the forward
-    move that met it (within ``max_speed`` cells, before any blocked cell); None where no mover did."""
-    from envs.physics import HEADINGS
-
-    after = tuple(flight.positions[step])
-    entered = [k for k, (row, col, _) in enumerate(flight.movers[step]) if (row, col) == after]
-    if entered:
-        return entered[0]
-    cells = {(row, col): k for k, (row, col, _) in enumerate(flight.movers[step - 1])}
-    (row, col), course = flight.positions[step - 1], HEADINGS[flight.headings[step - 1]]
-    for _ in range(max_speed):
-        row, col = row + int(course[0]), col + int(course[1])
-        if (row, col) in cells:
-            return cells[row, col]
-        if not (0 <= row < flight.grid.shape[0] and 0 <= col < flight.grid.shape[1]) or flight.grid[row, col]:
-            return None
-    return None
-
-
-def mover_in_view(flight: Any, step: int, beams: int, max_range: int, window: int, mover: int | None = None) -> bool:
-    """Evaluation only (it reads the true map and the movers): whether a mover (the one of index ``mover``,
-    or any where None) was the first thing some beam saw in the ``window`` observations before ``step``, i.e.
-    whether the agent's observation could show it."""
-    from envs.physics import beam_offsets
-
-    offsets = beam_offsets(beams).tolist()
-    for k in range(max(0, step - window), step):
-        (row, col), heading = flight.positions[k], flight.headings[k]
-        seen = first_seen(flight.grid, flight.movers[k], row, col, heading, offsets, max_range)
-        if any(m is not None and (mover is None or m == mover) for m in seen.values()):
-            return True
-    return False
 
 
 def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None) -> list[dict[str, Any]]:

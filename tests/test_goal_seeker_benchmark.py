@@ -57,7 +57,7 @@ def test_goal_seeker_benchmark_quick_behind_noise(tmp_path):
 
 def test_a_mover_is_in_view_when_a_beam_met_it_first():
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from goal_seeker import mover_in_view
+    from common import mover_in_view
 
     from sb3_adverse.flights import Flight
 
@@ -81,7 +81,7 @@ def test_a_mover_is_in_view_when_a_beam_met_it_first():
 
 def test_the_crash_is_charged_to_the_mover_that_hit():
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from goal_seeker import hitter, mover_in_view
+    from common import hitter, mover_in_view
 
     from sb3_adverse.flights import Flight
 
@@ -106,21 +106,34 @@ def test_the_crash_is_charged_to_the_mover_that_hit():
 
 
 @pytest.mark.slow
-def test_mover_crashes_quick(tmp_path):
+@pytest.mark.parametrize("agent", ["bug_seeker", "map_seeker"])
+def test_mover_crashes_quick(tmp_path, agent):
     out = tmp_path / "mc"
-    run = [sys.executable, str(ROOT / "benchmarks" / "mover_crashes.py"), "--quick", "--out", str(out)]
+    script = str(ROOT / "benchmarks" / "mover_crashes.py")
+    run = [sys.executable, script, "--quick", "--agent", agent, "--out", str(out)]
     subprocess.run(run, check=True, cwd=ROOT, capture_output=True)
-    assert "| episodes | success | crashes |" in (out / "summary.md").read_text()
+    summary = (out / "summary.md").read_text()
+    assert "| episodes | success | crashes |" in summary and "| action | learner calls forward |" in summary
+    assert summary.startswith("# BugSeeker" if agent == "bug_seeker" else "# MapSeeker")
     with open(out / "crashes.csv") as file:
         rows = list(csv.DictReader(file))
     for row in rows:  # a crash the learner foresaw has its risk at or above the threshold (0.5 by default)
         assert (float(row["risk_of_action"]) >= 0.5) == bool(int(row["foreseen"]))
         assert row["action"] not in row["safe_actions"].split()  # it collided, so the oracle called it unsafe
+        assert (row["hitter_seen"] == "-") == (row["cause"] != "mover")
+    with open(out / "hazards.csv") as file:
+        hazards = list(csv.DictReader(file))
+    assert sum(int(h["crashes"]) for h in hazards) == len(rows)
+    assert sum(int(h["steps"]) for h in hazards) > 0
+    for h in hazards:
+        assert int(h["mover_crashes"]) <= int(h["crashes"]) <= int(h["steps"])
+        if h["action"] == "forward":  # the oracle steps a copy of the env: a forward move it says collides does
+            assert int(h["crashes"]) == (int(h["steps"]) if h["forward_truly"] == "collides" else 0)
 
 
 def test_every_mover_crash_of_real_flights_finds_its_hitter():
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from goal_seeker import hitter
+    from common import hitter
 
     import envs
     from sb3_adverse.flights import fly
