@@ -254,7 +254,8 @@ def run_grid(
 def first_seen(grid: np.ndarray, movers: list, row: int, col: int, heading: int, offsets: list[int], max_range: int):
     """Evaluation only (it reads the true map and the movers): per beam offset, the index of the mover that
     beam sees first at (row, col, heading), or None: the mover whose removal lengthens that beam's reading (the
-    beams see movers as blocked cells). band_causes.py names the mover; goal_seeker.py asks whether any."""
+    beams see movers as blocked cells). band_causes.py names the mover; :func:`mover_in_view` asks whether it
+    (or any) was seen."""
     from envs.physics import N_HEADINGS, sense
 
     blocked = grid.copy()
