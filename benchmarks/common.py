@@ -310,3 +310,16 @@ def mover_in_view(flight: Any, step: int, beams: int, max_range: int, window: in
         if any(m is not None and (mover is None or m == mover) for m in seen.values()):
             return True
     return False
+
+
+#: How the mover that hit was seen (:func:`sighting`), from the most to the least recent.
+SIGHTINGS = ("in the window", "earlier", "never")
+
+
+def sighting(flight: Any, step: int, mover: int | None, beams: int, max_range: int, window: int) -> str:
+    """Evaluation only: one of :data:`SIGHTINGS`: whether some beam showed ``mover`` (the one that hit in the step
+    that ended at ``step``, :func:`hitter`) in the ``window`` observations before, only earlier in the episode, or
+    never. The whole episode is read back only where the window did not show it."""
+    if mover_in_view(flight, step, beams, max_range, window, mover):
+        return SIGHTINGS[0]
+    return SIGHTINGS[1] if mover_in_view(flight, step, beams, max_range, step, mover) else SIGHTINGS[2]

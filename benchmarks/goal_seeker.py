@@ -58,12 +58,13 @@ import numpy as np
 from common import (
     MAP_SEEKER_AMONG_MOVERS,
     MOVING_LEARNER,
+    SIGHTINGS,
     claim_results_dir,
     hitter,
     learn_goal_learner,
-    mover_in_view,
     release_results_dir,
     run_grid,
+    sighting,
     write_csv,
     write_summary,
 )
@@ -122,10 +123,10 @@ def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None
     for i, flight in enumerate(stats.flights):
         hits = [step for step, cause in zip(flight.collisions, flight.causes) if cause == "mover"]
         hitters = [hitter(flight, s, config.max_speed) for s in hits]
-        view = (config.beams, config.max_range)
-        unseen = [(s, h) for s, h in zip(hits, hitters) if not mover_in_view(flight, s, *view, config.window, h)]
-        # Never seen is unseen in every window, so only the unseen need the whole episode read back.
-        never_seen = [s for s, h in unseen if not mover_in_view(flight, s, *view, s, h)]
+        view = (config.beams, config.max_range, config.window)
+        seen = [sighting(flight, s, h, *view) for s, h in zip(hits, hitters)]
+        unseen = [s for s in seen if s != SIGHTINGS[0]]
+        never_seen = [s for s in seen if s == SIGHTINGS[2]]
         in_place = [s for s in hits if tuple(flight.positions[s]) == tuple(flight.positions[s - 1])]
         shortest = shortest_path_length(flight.grid, tuple(flight.positions[0]), tuple(flight.goal))
         ratio = flight.path_length / shortest if flight.success and shortest > 0 else math.nan

@@ -37,12 +37,13 @@ from typing import Any
 
 import numpy as np
 from common import (
+    SIGHTINGS,
     claim_results_dir,
     hitter,
     learn_goal_learner,
     map_seeker_settings,
-    mover_in_view,
     release_results_dir,
+    sighting,
     write_csv,
     write_summary,
 )
@@ -127,15 +128,10 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], C
                 hazards[key, "crashes"] += 1
                 hazards[key, "mover crashes"] += cause == "mover"
                 risks = model.risks(seen[None])[0]
-                sighting = "-"
+                seen_as = "-"
                 if cause == "mover":
                     who = hitter(flight, step + 1, max_speed)
-                    if mover_in_view(flight, step + 1, BEAMS, max_range, window, who):
-                        sighting = "in the window"
-                    elif mover_in_view(flight, step + 1, BEAMS, max_range, step + 1, who):
-                        sighting = "earlier"
-                    else:
-                        sighting = "never"
+                    seen_as = sighting(flight, step + 1, who, BEAMS, max_range, window)
                 rows.append(
                     {
                         "seed": seed,
@@ -144,7 +140,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], C
                         "cause": cause,
                         "action": ACTION_NAMES[action],
                         "in_place": int(tuple(flight.positions[-1]) == tuple(flight.positions[-2])),
-                        "hitter_seen": sighting,
+                        "hitter_seen": seen_as,
                         "foreseen": int(risks[action] >= model.threshold),
                         "avoidable": int(not collides.all()),
                         "risk_of_action": round(float(risks[action]), 4),
@@ -236,9 +232,7 @@ def summary_lines(
     risks = np.array([row["risk_of_action"] for row in crashes])
     n = len(crashes)
     movers = [r for r in crashes if r["cause"] == "mover"]
-    sightings = " / ".join(
-        str(sum(r["hitter_seen"] == s for r in movers)) for s in ("in the window", "earlier", "never")
-    )
+    sightings = " / ".join(str(sum(r["hitter_seen"] == s for r in movers)) for s in SIGHTINGS)
     learner = (
         "goal_seeker.py's per-beam learner of 3 beams"
         if config["learner_beams"] == 3
