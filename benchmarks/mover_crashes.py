@@ -168,16 +168,16 @@ def hazard_key(action: int, forward_called_safe: bool, forward_safe: bool) -> tu
 def hazard_rows(hazards: Counter) -> list[dict[str, Any]]:
     keys = sorted({key for key, _ in hazards}, key=lambda k: (ACTION_NAMES.index(k[0]), k[1] != "safe", k[2]))
     rows = []
-    for action, called, truly in keys:
-        steps, crashes = hazards[(action, called, truly), "steps"], hazards[(action, called, truly), "crashes"]
+    for key in keys:
+        steps, crashes = hazards[key, "steps"], hazards[key, "crashes"]
         rows.append(
             {
-                "action": action,
-                "forward_called": called,
-                "forward_truly": truly,
+                "action": key[0],
+                "forward_called": key[1],
+                "forward_truly": key[2],
                 "steps": steps,
                 "crashes": crashes,
-                "mover_crashes": hazards[(action, called, truly), "mover crashes"],
+                "mover_crashes": hazards[key, "mover crashes"],
                 "crashes_per_1000_steps": round(1000 * crashes / steps, 2) if steps else float("nan"),
             }
         )
