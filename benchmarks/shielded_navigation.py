@@ -19,8 +19,10 @@ Per seed:
    ``bug_seeker_3beams`` flown with ``beams=3`` (the learner, trained on one beam, judges each diagonal
    beam's event as if the UAV faced it).
 7. ``map_seeker``: ``MapSeeker`` with the same learner (the shortest way through an occupancy memory of its
-   own readings), and ``map_seeker_3beams`` flown with ``beams=3``; among movers and behind noise with the
-   settings ``goal_seeker.py`` chose on its tuning set (``common.map_seeker_settings``).
+   own readings), ``map_seeker_3beams`` flown with ``beams=3`` and ``map_seeker_7beams`` with ``beams=7`` (every
+   heading but straight behind; the learner judges each beam as if it faced it, and the memory marks them all);
+   among movers and behind noise with the settings ``goal_seeker.py`` chose on its tuning set
+   (``common.map_seeker_settings``).
 8. With ``--per-beam-learner``: ``bug_seeker_per_beam``, BugSeeker flown with ``beams=3`` and a second learner,
    trained as in step 1 but with 3 beams (a new learner of several beams: ``beam_model="per_beam"``), which
    judges each diagonal by its forward beam's term and the way ahead by all three beams (as goal_seeker.py's
@@ -96,6 +98,7 @@ METHODS = (
     "bug_seeker_3beams",
     "map_seeker",
     "map_seeker_3beams",
+    "map_seeker_7beams",
     "bug_seeker_per_beam",
 )
 SEEKERS = METHODS[3:]
@@ -203,9 +206,9 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
         "bug_seeker": (BugSeeker(learner), 0, learner_crashes, learner_wall),
         "bug_seeker_3beams": (BugSeeker(learner), 0, learner_crashes, learner_wall),
     }
-    for method in ("map_seeker", "map_seeker_3beams"):
+    for method in ("map_seeker", "map_seeker_3beams", "map_seeker_7beams"):
         agents[method] = (MapSeeker(learner, **map_seeker_settings(**world(config))), 0, learner_crashes, learner_wall)
-    beams = {"bug_seeker_3beams": 3, "map_seeker_3beams": 3, "bug_seeker_per_beam": 3}
+    beams = {"bug_seeker_3beams": 3, "map_seeker_3beams": 3, "map_seeker_7beams": 7, "bug_seeker_per_beam": 3}
     if config["per_beam_learner"]:
         beam_learner, beam_crashes, beam_wall = learn(3, "adverse_per_beam")
         agents["bug_seeker_per_beam"] = (BugSeeker(beam_learner), 0, beam_crashes, beam_wall)

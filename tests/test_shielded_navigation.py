@@ -19,7 +19,8 @@ def test_quick_run(tmp_path):
     methods = [row["method"] for row in rows]
     assert methods[:4] == ["ppo", "shielded_ppo", "ppo_shield_at_test", "goal_seeker"]
     assert {f"goal_seeker_{name}" for name in ("pillars", "wall", "two_blocks")} <= set(methods)
-    assert {f"map_seeker{beams}_{name}" for beams in ("", "_3beams") for name in ("u_shape", "ring")} <= set(methods)
+    map_seekers = {f"map_seeker{beams}" for beams in ("", "_3beams", "_7beams")}
+    assert {f"{seeker}_{name}" for seeker in map_seekers for name in ("u_shape", "ring")} <= set(methods)
     by_method = {row["method"]: row for row in rows}
     # The learner's crashes are counted in wherever the learner is used, and only there.
     assert by_method["ppo"]["learner_crashes"] == "0"
@@ -57,3 +58,4 @@ def test_quick_run_among_movers(tmp_path):
     assert "4 movers, sensor noise 0.0" in summary and "Among movers, bug_seeker_3beams: success" in summary
     assert "Among movers, bug_seeker_per_beam: success" in summary and "beam_model='per_beam'" in summary
     assert "Among movers, map_seeker_3beams: success" in summary and "'mover_clearance': 4" in summary
+    assert "Among movers, map_seeker_7beams: success" in summary
