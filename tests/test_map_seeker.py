@@ -40,7 +40,7 @@ def fly_keeping_memory(seeker, env, seed):
     return start, start_heading, steps, info
 
 
-@pytest.mark.parametrize("beams", [1, 3])
+@pytest.mark.parametrize("beams", [1, 3, 7])
 def test_the_memory_is_the_true_map_seen_from_the_start(trained_learner, beams):
     """Dead-reckoned from the actions alone, the memory's frame is the true map turned about the start by whole
     quarter turns: its position, heading, free and blocked cells and goal are the env's, cell for cell."""
@@ -108,7 +108,7 @@ def test_walls_are_presumed_between_wall_cells_but_never_over_a_free_one():
 
 
 @pytest.mark.parametrize("name", envs.CONCAVE_GOAL_MAPS)
-@pytest.mark.parametrize("beams", [1, 3])
+@pytest.mark.parametrize("beams", [1, 3, 7])
 def test_map_seeker_leaves_the_concave_maps_from_their_start(trained_learner, name, beams):
     env = envs.UavGridEnv(grid=envs.GOAL_MAPS[name], speed_control=True, max_episode_steps=300, beams=beams)
     flight = fly(MapSeeker(trained_learner), env)
