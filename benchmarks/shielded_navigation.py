@@ -4,6 +4,7 @@
     python benchmarks/shielded_navigation.py --quick     # tiny budget, one seed, under a minute
     python benchmarks/shielded_navigation.py --movers 4 --out results/shielded_navigation_movers   # among movers
     python benchmarks/shielded_navigation.py --movers 4 --per-beam-learner --out results/shielded_navigation_per_beam
+    python benchmarks/shielded_navigation.py --movers 4 --wide-ppo 7 --out results/shielded_navigation_movers_ppo7
 
 Per seed:
 
@@ -27,6 +28,9 @@ Per seed:
    trained as in step 1 but with 3 beams (a new learner of several beams: ``beam_model="per_beam"``), which
    judges each diagonal by its forward beam's term and the way ahead by all three beams (as goal_seeker.py's
    ``--per-beam-learner``). Its training crashes are that learner's.
+9. With ``--wide-ppo B``: ``ppo_Bbeams`` and ``shielded_ppo_Bbeams``, steps 2 and 3 again with PPO seeing ``B``
+   beams (``UavGridEnv(beams=B)`` in training and in flight; the shield still judges the forward beam's event with
+   the learner of step 1), so that a seeker flown with ``B`` beams is also compared with PPO that sees as much.
 
 Every agent is then flown greedily on the same ``--eval-episodes`` held-out episodes (random map, start and goal
 from ``reset(seed=--eval-seed + i)``) and, for the seekers, also from ``--simple-starts`` random starts (drawn
@@ -85,6 +89,14 @@ parser.add_argument(
     action="store_true",
     help="also learn on 3 beams (beam_model='per_beam') and fly BugSeeker with it on 3 beams (bug_seeker_per_beam)",
 )
+parser.add_argument(
+    "--wide-ppo",
+    type=int,
+    default=0,
+    choices=(0, 3, 5, 7),
+    metavar="B",
+    help="also train PPO and shielded PPO seeing B beams (3, 5 or 7): ppo_Bbeams, shielded_ppo_Bbeams; 0: not",
+)
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budgets")
 parser.add_argument("--out", type=Path, default=Path("results/shielded_navigation"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
@@ -115,6 +127,11 @@ COLUMNS = {
     "interventions": 0,
     "wall_s": 0,
 }
+
+
+def beam_suffix(beams: int) -> str:
+    """How a method's name says the beams it flies with: nothing for one."""
+    return "" if beams == 1 else f"_{beams}beams"
 
 
 def goal_env_kwargs(config: dict[str, Any]) -> dict[str, Any]:
@@ -178,15 +195,14 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
 
     learner, learner_crashes, learner_wall = learn(1, "adverse")
 
-    def train_ppo(shielded: bool) -> tuple[Any, int, float]:
+    def train_ppo(shielded: bool, beams: int = 1) -> tuple[Any, int, float]:
         t0 = time.perf_counter()
         wrapper = (lambda env: AdverseEventShieldWrapper(env, learner)) if shielded else None
-        vec = make_vec_env(
-            "UavGrid-v0", config["n_envs"], seed=seed, env_kwargs=goal_env_kwargs(config), wrapper_class=wrapper
-        )
+        env_kwargs = goal_env_kwargs(config) | {"beams": beams}
+        vec = make_vec_env("UavGrid-v0", config["n_envs"], seed=seed, env_kwargs=env_kwargs, wrapper_class=wrapper)
         model = PPO("MlpPolicy", vec, n_steps=config["n_steps"], seed=seed, tensorboard_log=tensorboard)
         counter = CountCrashes()
-        name = f"{'shielded_' if shielded else ''}ppo_seed{seed}"
+        name = f"{'shielded_' if shielded else ''}ppo{beam_suffix(beams)}_seed{seed}"
         model.learn(config["ppo_steps"], callback=counter, tb_log_name=name)
         return model, counter.crashes, time.perf_counter() - t0
 
@@ -209,6 +225,17 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
     for method in ("map_seeker", "map_seeker_3beams", "map_seeker_7beams"):
         agents[method] = (MapSeeker(learner, **map_seeker_settings(**world(config))), 0, learner_crashes, learner_wall)
     beams = {"bug_seeker_3beams": 3, "map_seeker_3beams": 3, "map_seeker_7beams": 7, "bug_seeker_per_beam": 3}
+    if wide := config["wide_ppo"]:
+        wide_ppo, wide_crashes, wide_wall = train_ppo(shielded=False, beams=wide)
+        wide_shielded, wide_shielded_crashes, wide_shielded_wall = train_ppo(shielded=True, beams=wide)
+        agents[f"ppo{beam_suffix(wide)}"] = (wide_ppo, wide_crashes, 0, wide_wall)
+        agents[f"shielded_ppo{beam_suffix(wide)}"] = (
+            AdverseEventShield(wide_shielded, learner),
+            wide_shielded_crashes,
+            learner_crashes,
+            wide_shielded_wall + learner_wall,
+        )
+        beams |= {f"ppo{beam_suffix(wide)}": wide, f"shielded_ppo{beam_suffix(wide)}": wide}
     if config["per_beam_learner"]:
         beam_learner, beam_crashes, beam_wall = learn(3, "adverse_per_beam")
         agents["bug_seeker_per_beam"] = (BugSeeker(beam_learner), 0, beam_crashes, beam_wall)
@@ -292,7 +319,14 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
         f"Every env (the learner's, PPO's, every flight): {config['movers']} movers, sensor noise "
         f"{config['sensor_noise']}. "
         f"PPO: {config['ppo_steps']:,} env steps on random maps with random goals ({config['n_envs']} envs, "
-        f"episodes of at most {config['max_steps']} steps). Learner: project defaults"
+        f"episodes of at most {config['max_steps']} steps)"
+        + (
+            f"; ppo{(w := beam_suffix(config['wide_ppo']))} and shielded_ppo{w} see {config['wide_ppo']} beams (the "
+            "shield judges the forward beam's event)"
+            if config["wide_ppo"]
+            else ""
+        )
+        + ". Learner: project defaults"
         + (f" but {MOVING_LEARNER} (as dynamic.py)" if config["movers"] else "")
         + ", "
         f"{config['learner_steps']:,} env steps on the default map"
@@ -331,12 +365,17 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
     ]
     if config["movers"]:  # issue 11's targets among movers: the seekers against PPO behind the shield
         bar = mean_of("shielded_ppo", "crashes_per_episode")
+        wide = f"shielded_ppo{beam_suffix(config['wide_ppo'])}" if config["wide_ppo"] else None
         for seeker in [m for m in SEEKERS if m != "goal_seeker" and m in methods]:
+            crashes = mean_of(seeker, "crashes_per_episode")
+            against_wide = ""
+            if wide is not None:
+                wide_bar = mean_of(wide, "crashes_per_episode")
+                against_wide = f"; {crashes / max(wide_bar, 1e-9):.2f}x {wide}'s {wide_bar:.3f}"
             lines.append(
                 f"Among movers, {seeker}: success {mean_of(seeker, 'success_rate'):.3f} (target >= 0.95), "
-                f"{mean_of(seeker, 'crashes_per_episode'):.3f} crashes per episode, "
-                f"{mean_of(seeker, 'crashes_per_episode') / max(bar, 1e-9):.2f}x shielded PPO's {bar:.3f} "
-                "(target <= 0.2x)."
+                f"{crashes:.3f} crashes per episode, {crashes / max(bar, 1e-9):.2f}x shielded PPO's {bar:.3f}"
+                f"{against_wide} (target <= 0.2x)."
             )
     write_summary(out, lines)
 
@@ -359,6 +398,7 @@ def main() -> None:
         "sensor_noise": args.sensor_noise,
         "quick": args.quick,
         "per_beam_learner": args.per_beam_learner,
+        "wide_ppo": args.wide_ppo,
     }
     if args.quick:
         args.seeds = args.seeds[:1]

@@ -28,6 +28,7 @@ def test_quick_run(tmp_path):
     summary = (tmp_path / "summary.md").read_text()
     assert "Target: shielded PPO's training crashes" in summary and "MapSeeker: defaults" in summary
     assert "bug_seeker_per_beam" not in by_method  # only with --per-beam-learner
+    assert not {"ppo_7beams", "shielded_ppo_7beams"} & set(by_method)  # only with --wide-ppo
     assert (tmp_path / "paths.png").stat().st_size > 0
     assert any((tmp_path / "tensorboard").iterdir())
     again = subprocess.run(command, capture_output=True, text=True)
@@ -36,7 +37,8 @@ def test_quick_run(tmp_path):
 
 @pytest.mark.slow
 def test_quick_run_among_movers(tmp_path):
-    command = [sys.executable, str(SCRIPT), "--quick", "--movers", "4", "--per-beam-learner", "--out", str(tmp_path)]
+    command = [sys.executable, str(SCRIPT), "--quick", "--movers", "4", "--per-beam-learner", "--wide-ppo", "7"]
+    command += ["--out", str(tmp_path)]
     subprocess.run(command, check=True)
     with open(tmp_path / "runs.csv") as file:
         rows = list(csv.DictReader(file))
@@ -59,3 +61,9 @@ def test_quick_run_among_movers(tmp_path):
     assert "Among movers, bug_seeker_per_beam: success" in summary and "beam_model='per_beam'" in summary
     assert "Among movers, map_seeker_3beams: success" in summary and "'mover_clearance': 4" in summary
     assert "Among movers, map_seeker_7beams: success" in summary
+    # PPO seeing 7 beams trains and flies beside the one-beam PPO, its shielded run counting the learner's crashes.
+    assert {"ppo_7beams", "shielded_ppo_7beams"} <= set(by_method)
+    assert by_method["ppo_7beams"]["learner_crashes"] == "0"
+    assert by_method["shielded_ppo_7beams"]["learner_crashes"] == by_method["shielded_ppo"]["learner_crashes"]
+    assert any("shielded_ppo_7beams_seed2" in path.name for path in (tmp_path / "tensorboard").iterdir())
+    assert "x shielded_ppo_7beams's" in summary and "shielded_ppo_7beams see 7 beams" in summary
