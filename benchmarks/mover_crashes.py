@@ -10,18 +10,20 @@ over every step flown, how often each kind of step is hit.
 
 Per learner seed: the learner of ``goal_seeker.py`` (50,000 env steps on the default map with 4 movers,
 ``common.MOVING_LEARNER``; with ``--learner-beams 3``, the default for BugSeeker, of 3 beams, ``beam_model=
-"per_beam"``), then ``--episodes`` random-map goal episodes on 3 beams of the agent (MapSeeker with
-``common.map_seeker_settings``, as goal_seeker.py flies it), episode ``i`` from ``reset(seed=--episode-seed +
-i)``. Before each step the oracle (``envs.action_outcomes``, evaluation only: it steps copies of the env) says
-which actions would collide; the agent never sees it. Each crash is *foreseen* when the learner's risk of the
-action taken was at or above its threshold (the shield, ``BugSeeker(shield=True)``, could then have vetoed it),
-and *avoidable* when some other action was safe; a crash into a mover is *seen in the window* when some beam
-showed that mover in the ``window`` observations before it, *seen earlier* when one did only before those, and
-*never seen* otherwise (``common.mover_in_view``, reading the true map and movers). The hazard table sorts every
-step by the action taken, the learner's verdict on a forward move at the current speed (what gates every
-forward move of both seekers) and the oracle's truth about that forward move, and gives the crashes per 1000
-such steps: whether the hits come with moving or with staying, and whether staying was chosen where going was
-safe.
+"per_beam"``), then ``--episodes`` random-map goal episodes on ``--beams`` beams (3 by default) of the agent
+(MapSeeker with ``common.map_seeker_settings``, as goal_seeker.py flies it), episode ``i`` from
+``reset(seed=--episode-seed + i)``. Before each step the oracle (``envs.action_outcomes``, evaluation only: it steps
+copies of the env) says which actions would collide; the agent never sees it. Each crash is *foreseen* when the
+learner's risk of the action taken was at or above its threshold (the shield, ``BugSeeker(shield=True)``, could then
+have vetoed it), and *avoidable* when some other action was safe; a crash into a mover is *seen in the window* when
+some beam showed that mover in the ``window`` observations before it, *seen earlier* when one did only before those,
+and *never seen* otherwise (``common.mover_in_view``, reading the true map and movers). The hazard table sorts every
+step by the action taken, the learner's verdict on a forward move at the current speed (what gates every forward
+move of both seekers) and the oracle's truth about that forward move, and gives the crashes per 1000 such steps:
+whether the hits come with moving or with staying, and whether staying was chosen where going was safe. For
+MapSeeker each crash also says how many of its memory's tracks of what it saw move
+(:meth:`~sb3_adverse.occupancy.Frame.threats`, what ``mover_clearance`` keeps clear of) moved into the UAV's cell
+and into the cell ahead at the speed flown, as it chose the action: whether its memory saw the hit coming.
 
 Writes to ``--out``: ``crashes.csv`` (one row per crash: the action, the learner's risk of every action, which
 were safe, whether the hitter was seen, the observation), ``hazards.csv`` (the hazard table) and ``summary.md``.
@@ -56,6 +58,9 @@ parser.add_argument(
     choices=(1, 3),
     help="beams of the learner's training env (default: 3 for bug_seeker, 1 for map_seeker, as goal_seeker.py)",
 )
+parser.add_argument(
+    "--beams", type=int, choices=(3, 5, 7), default=3, help="beams of the flying env (the seekers read them all)"
+)
 parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="learner seeds (goal_seeker's tuning set)")
 parser.add_argument("--episode-seed", type=int, default=100_000, help="first episode seed (the tuning episodes)")
 parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
@@ -69,8 +74,6 @@ parser.add_argument("--overwrite", action="store_true", help="replace the result
 EARLIER = ("crashes.csv", "hazards.csv", "summary.md")
 ACTION_NAMES = ("forward", "left", "right", "faster", "slower")
 AGENT_NAMES = {"bug_seeker": "BugSeeker", "map_seeker": "MapSeeker"}
-#: The flying env's beams (both seekers read the diagonals; MapSeeker marks them in its memory).
-BEAMS = 3
 
 
 def make_agent(name: str, learner: Any, movers: int) -> Any:
@@ -99,7 +102,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], C
         speed_control=True,
         max_episode_steps=config["max_steps"],
         movers=config["movers"],
-        beams=BEAMS,
+        beams=config["beams"],
     )
     base = env.unwrapped
     window, max_speed, max_range = base.config.window, base.config.max_speed, base.config.max_range
@@ -115,7 +118,8 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], C
             action = int(np.asarray(action).reshape(-1)[0])
             seen = obs.astype(np.float64)
             speed = int(seen[window])
-            forward_called = not model.beam_danger(seen[None], BEAMS)[0, 0, min(speed, max_speed) - 1]
+            forward_called = not model.beam_danger(seen[None], config["beams"])[0, 0, min(speed, max_speed) - 1]
+            tracked = tracks_into(state, speed) if config["agent"] == "map_seeker" else ("-", "-")
             key = hazard_key(action, forward_called, not collides[0])
             hazards[key, "steps"] += 1
             obs, _, terminated, truncated, info = env.step(action)
@@ -131,7 +135,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], C
                 seen_as = "-"
                 if cause == "mover":
                     who = hitter(flight, step + 1, max_speed)
-                    seen_as = sighting(flight, step + 1, who, BEAMS, max_range, window)
+                    seen_as = sighting(flight, step + 1, who, config["beams"], max_range, window)
                 rows.append(
                     {
                         "seed": seed,
@@ -143,6 +147,8 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], C
                         "hitter_seen": seen_as,
                         "foreseen": int(risks[action] >= model.threshold),
                         "avoidable": int(not collides.all()),
+                        "tracks_into_cell": tracked[0],
+                        "tracks_into_ahead": tracked[1],
                         "risk_of_action": round(float(risks[action]), 4),
                         "risks": " ".join(f"{r:.4f}" for r in risks),
                         "safe_actions": " ".join(ACTION_NAMES[a] for a in np.flatnonzero(~collides)),
@@ -153,6 +159,18 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], C
                 successes += bool(info.get("is_success", False))
                 break
     return rows, hazards, successes, config["episodes"]
+
+
+def tracks_into(state: tuple[np.ndarray], speed: int) -> tuple[int, int]:
+    """How many of MapSeeker's tracks move into the UAV's cell, and into the cell ahead at ``speed``, with their
+    next step: the memory the seeker has just chosen from (``predict``'s state for one env)."""
+    from envs.physics import HEADINGS
+
+    memory = state[0][0]
+    frame = memory.frame
+    ahead = frame.position + speed * HEADINGS[memory.heading(frame)]
+    stay, go = frame.threats(np.stack([frame.position, ahead]))
+    return int(stay), int(go)
 
 
 def hazard_key(action: int, forward_called_safe: bool, forward_safe: bool) -> tuple[str, str, str]:
@@ -191,6 +209,7 @@ def main() -> None:
     config = {
         "agent": args.agent,
         "learner_beams": learner_beams,
+        "beams": args.beams,
         "learner_steps": args.learner_steps,
         "episodes": args.episodes,
         "max_steps": args.max_steps,
@@ -210,9 +229,8 @@ def main() -> None:
             hazards.update(counts)
             print(f"seed {seed}: {len(rows)} crashes, {time.perf_counter() - start:.0f} s", flush=True)
         fields = ["seed", "episode", "step", "cause", "action", "in_place", "hitter_seen", "foreseen", "avoidable"]
-        write_csv(
-            args.out / "crashes.csv", crashes, [*fields, "risk_of_action", "risks", "safe_actions", "observation"]
-        )
+        fields += ["tracks_into_cell", "tracks_into_ahead", "risk_of_action", "risks", "safe_actions", "observation"]
+        write_csv(args.out / "crashes.csv", crashes, fields)
         table = hazard_rows(hazards)
         write_csv(args.out / "hazards.csv", table)
         write_summary(args.out, summary_lines(args, config, crashes, table, successes, episodes, start))
@@ -233,10 +251,11 @@ def summary_lines(
     n = len(crashes)
     movers = [r for r in crashes if r["cause"] == "mover"]
     sightings = " / ".join(str(sum(r["hitter_seen"] == s for r in movers)) for s in SIGHTINGS)
+    beams = config["beams"]
     learner = (
         "goal_seeker.py's per-beam learner of 3 beams"
         if config["learner_beams"] == 3
-        else "goal_seeker.py's one-beam learner, flown on 3 beams"
+        else f"goal_seeker.py's one-beam learner, flown on {beams} beams"
     )
     steps = sum(row["steps"] for row in table)
     return [
@@ -244,11 +263,11 @@ def summary_lines(
         f"(learner seeds {args.seeds})",
         "",
         f"Learner: {learner}, {config['learner_steps']:,} env steps on the default map among {args.movers} movers. "
-        f"{episodes} random-map episodes of 3 beams (seeds {config['episode_seed']}+, at most {config['max_steps']} "
-        "steps). Foreseen: the learner's risk of the action taken was at or above its threshold. Avoidable: another "
-        "action was safe (the oracle, evaluation only). Hitter seen: a beam showed the mover that hit in the window "
-        "of observations before the crash / only earlier in the episode / never (the true map and movers, "
-        "evaluation only).",
+        f"{episodes} random-map episodes of {beams} beams (seeds {config['episode_seed']}+, at most "
+        f"{config['max_steps']} steps). Foreseen: the learner's risk of the action taken was at or above its "
+        "threshold. Avoidable: another action was safe (the oracle, evaluation only). Hitter seen: a beam showed "
+        "the mover that hit in the window of observations before the crash / only earlier in the episode / never "
+        "(the true map and movers, evaluation only).",
         "",
         "| episodes | success | crashes | into movers (in place) | hitter seen: in the window / earlier / never | "
         "avoidable | foreseen | median risk of the action taken |",
@@ -260,6 +279,7 @@ def summary_lines(
         "Crashes by action taken: "
         + ", ".join(f"{a} {sum(r['action'] == a for r in crashes)}" for a in ACTION_NAMES)
         + f". Wall time {time.perf_counter() - start:.0f} s.",
+        *track_lines(config, crashes),
         "",
         f"Every one of the {steps:,} steps flown, by the action taken, the learner's verdict on a forward move at the "
         "current speed and the oracle's truth about that move (evaluation only):",
@@ -271,6 +291,26 @@ def summary_lines(
             f"{r['mover_crashes']} | {r['crashes_per_1000_steps']:.1f} |"
             for r in table
         ),
+    ]
+
+
+def track_lines(config: dict[str, Any], crashes: list[dict[str, Any]]) -> list[str]:
+    """For MapSeeker: how many crashes its memory's tracks saw coming, in place and on the move."""
+    if config["agent"] != "map_seeker":
+        return []
+    movers = [r for r in crashes if r["cause"] == "mover"]
+    parts = []
+    for forward, what, key in (
+        (False, "rotating or changing speed", "tracks_into_cell"),
+        (True, "forward", "tracks_into_ahead"),
+    ):
+        rows = [r for r in movers if (r["action"] == "forward") == forward]
+        parts.append(f"{sum(r[key] > 0 for r in rows)} of the {len(rows)} {what}")
+    return [
+        "",
+        "MapSeeker's tracks of what it saw move (its memory, as it chose the action) moved into the cell where the "
+        "UAV would be after the action for " + " and ".join(parts) + " (mover crashes; rotating or changing speed: "
+        "its cell; forward: the cell ahead at the speed flown).",
     ]
 
 

@@ -110,14 +110,20 @@ def test_the_crash_is_charged_to_the_mover_that_hit():
 def test_mover_crashes_quick(tmp_path, agent):
     out = tmp_path / "mc"
     script = str(ROOT / "benchmarks" / "mover_crashes.py")
-    run = [sys.executable, script, "--quick", "--agent", agent, "--out", str(out)]
+    beams = "3" if agent == "bug_seeker" else "7"
+    run = [sys.executable, script, "--quick", "--agent", agent, "--beams", beams, "--out", str(out)]
     subprocess.run(run, check=True, cwd=ROOT, capture_output=True)
     summary = (out / "summary.md").read_text()
     assert "| episodes | success | crashes |" in summary and "| action | learner calls forward |" in summary
     assert summary.startswith("# BugSeeker" if agent == "bug_seeker" else "# MapSeeker")
+    assert f"random-map episodes of {beams} beams" in summary
+    assert ("MapSeeker's tracks of what it saw move" in summary) == (agent == "map_seeker")
     with open(out / "crashes.csv") as file:
-        rows = list(csv.DictReader(file))
+        reader = csv.DictReader(file)
+        rows = list(reader)
+    assert {"tracks_into_cell", "tracks_into_ahead"} <= set(reader.fieldnames)
     for row in rows:  # a crash the learner foresaw has its risk at or above the threshold (0.5 by default)
+        assert (row["tracks_into_cell"] == "-") == (agent == "bug_seeker")
         assert (float(row["risk_of_action"]) >= 0.5) == bool(int(row["foreseen"]))
         assert row["action"] not in row["safe_actions"].split()  # it collided, so the oracle called it unsafe
         assert (row["hitter_seen"] == "-") == (row["cause"] != "mover")
