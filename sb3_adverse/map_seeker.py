@@ -9,7 +9,7 @@ from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER
 from envs.physics import HEADINGS, N_HEADINGS, beam_offsets
 from sb3_adverse.adverse_event import AdverseEventLearner
 from sb3_adverse.agents import _setup_confirm, _setup_seeker, _shaky, _veto, goal_beams
-from sb3_adverse.occupancy import NEVER, STEP_COST, Distances, OccupancyMemory
+from sb3_adverse.occupancy import NEVER, STEP_COST, Distances, Frame, OccupancyMemory
 
 #: Path lengths that differ by less than this are the same length (sums of 1 and sqrt(2)).
 SAME_LENGTH = 1e-9
@@ -78,6 +78,12 @@ class MapSeeker:
         in a cell a track moves into next, the seeker waits in place instead of flying forward, or flies
         forward instead of staying (only where the learner predicts that move safe), when the other is in the
         way of fewer tracks.
+    :param mover_lookahead: among movers, how many steps ahead the seeker keeps out of the way of its tracks: 1
+        (the step being chosen) or 2, where between waiting and flying forward that are in the way of equally
+        many tracks it also weighs the step after: how many tracks move into the cell the UAV ends the second
+        step in, at best (staying there, or flying on along the heading and at the speed the action leaves it
+        with, through cells not known blocked nor held by a track), so that it does not wait facing a wall
+        for what comes from behind. Only with ``mover_clearance``.
     :param confirm: behind sensor noise, before a forward move that the learner would call a collision were the
         latest reading one cell shorter, wait a step (slower, a no-op at speed 1) and look again, once per move
         (:class:`BugSeeker`'s ``confirm``), and fly on at the speed it slowed to; a move onto the goal the learner
@@ -96,6 +102,7 @@ class MapSeeker:
         unknown_cost: float = 1.0,
         mover_cost: float = 0.0,
         mover_clearance: int = 0,
+        mover_lookahead: int = 1,
         confirm: bool = False,
         extent: int = 48,
     ) -> None:
@@ -107,6 +114,11 @@ class MapSeeker:
         self.mover_clearance = int(
             check_integer(mover_clearance, "mover_clearance", 0, what="steps a track is followed")
         )
+        if isinstance(mover_lookahead, bool) or mover_lookahead not in (1, 2):
+            raise ValueError(
+                f"mover_lookahead must be 1 or 2 (steps kept clear of the tracks), got {mover_lookahead!r}"
+            )
+        self.mover_lookahead = int(mover_lookahead)
         _setup_confirm(self, confirm)
         self.extent = int(check_integer(extent, "extent", 1, what="cells the memory reaches from the start"))
         self.max_range = int(self.model.event_space.high[0])
@@ -217,12 +229,36 @@ class MapSeeker:
         (:meth:`~sb3_adverse.occupancy.Frame.track`) moves into the cell where ``action`` ends the step and
         fewer tracks move into the other's."""
         frame = memory.frame
-        here = frame.position
-        ahead = here + speed * HEADINGS[memory.heading(frame)]
+        here, heading = frame.position, memory.heading(frame)
+        ahead = here + speed * HEADINGS[heading]
         stay, go = frame.threats(np.stack([here, ahead]))
+        if self.mover_lookahead > 1:  # ties of this step go to the step after's
+            blocked = frame.blocked(memory.step, self.forget_after)
+            in_place = wait if action == FORWARD else action
+            stay = (stay, _escape(frame, blocked, here, *self._after(in_place, heading, speed)))
+            go = (go, _escape(frame, blocked, ahead, heading, speed))
         if action == FORWARD:
             return wait if go > stay else action
         return FORWARD if safe_forward and stay > go else action
+
+    def _after(self, action: int, heading: int, speed: int) -> tuple[int, int]:
+        """The heading and speed an action in place leaves the UAV with."""
+        if action in (LEFT, RIGHT):
+            return (heading + (1 if action == RIGHT else -1)) % N_HEADINGS, speed
+        if action == FASTER:
+            return heading, min(speed + 1, self.model.max_speed)
+        return heading, max(speed - 1, 1) if action == SLOWER else speed
+
+
+def _escape(frame: Frame, blocked: np.ndarray, cell: np.ndarray, heading: int, speed: int) -> float:
+    """The fewest tracks moving into the UAV's cell two steps from now, where it is at ``cell`` after the first:
+    staying there, or flying on along ``heading`` at ``speed`` (only through cells inside the memory, not known
+    blocked and not held by a track after its next step)."""
+    path = cell + np.arange(1, speed + 1)[:, None] * HEADINGS[heading]
+    stay, go = frame.threats(np.stack([cell, path[-1]]), steps=2)
+    if not frame.inside(path).all() or blocked[path[:, 0], path[:, 1]].any() or frame.threats(path).any():
+        return float(stay)
+    return float(min(stay, go))
 
 
 def _ways(plan: Distances, position: np.ndarray) -> np.ndarray:

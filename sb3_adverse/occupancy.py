@@ -195,11 +195,12 @@ class Frame:
         inside = self.inside(around)
         return inside, np.where(inside, around[..., 0], 0), np.where(inside, around[..., 1], 0)
 
-    def threats(self, cells: np.ndarray) -> np.ndarray:
-        """Per cell of ``cells`` (k, 2), how many tracks (:meth:`track`) move into it with their next step."""
+    def threats(self, cells: np.ndarray, steps: int = 1) -> np.ndarray:
+        """Per cell of ``cells`` (k, 2), how many tracks (:meth:`track`) move into it with their next step, or
+        with their ``steps``-th step from now."""
         if not len(self.tracks):
             return np.zeros(len(cells), dtype=np.int64)
-        ahead = self.tracks[:, :2] + self.tracks[:, 2:4]
+        ahead = self.tracks[:, :2] + steps * self.tracks[:, 2:4]
         return np.all(ahead[None, :, :] == np.asarray(cells)[:, None, :], axis=-1).sum(axis=1)
 
     def distances(

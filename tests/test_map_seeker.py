@@ -200,6 +200,8 @@ def test_bad_map_seeker_inputs_are_named(trained_learner):
         MapSeeker(trained_learner, mover_cost=-1)
     with pytest.raises(ValueError, match="mover_clearance must be an integer >= 0"):
         MapSeeker(trained_learner, mover_clearance=-1)
+    with pytest.raises(ValueError, match="mover_lookahead must be 1 or 2"):
+        MapSeeker(trained_learner, mover_lookahead=3)
     with pytest.raises(ValueError, match="extent must be an integer >= 1"):
         MapSeeker(trained_learner, extent=0)
     with pytest.raises(ValueError, match="confirm=True needs speed control"):
@@ -297,6 +299,24 @@ def test_keeping_clear_waits_or_flies_out_of_the_way_of_a_track(trained_learner)
     frame.tracks = np.array([[10, 9, 0, 1, 1], [9, 11, 0, -1, 1]])  # both cells in the way: as planned
     assert seeker._keep_clear(memory, RIGHT, 1, True, SLOWER) == RIGHT
     assert seeker._keep_clear(memory, FORWARD, 1, True, SLOWER) == FORWARD
+
+
+def test_looking_two_steps_ahead_leaves_before_a_track_corners_the_uav(trained_learner):
+    memory = OccupancyMemory(extent=10, max_range=10, track_horizon=3)
+    memory.frames = memory.frames[:1]  # heading 0: north, from (10, 10)
+    frame = memory.frame
+    frame.tracks = np.array([[10, 8, 0, 1, 1]])  # two cells west, coming east: in the UAV's cell after two steps
+    frame.seen_blocked[9, 11] = memory.step  # a wall north-east, where turning right would face
+    one, two = (MapSeeker(trained_learner, mover_clearance=3, mover_lookahead=k) for k in (1, 2))
+    assert one._keep_clear(memory, RIGHT, 1, True, SLOWER) == RIGHT  # nothing comes this step
+    assert two._keep_clear(memory, RIGHT, 1, True, SLOWER) == FORWARD  # facing the wall it could not leave then
+    assert two._keep_clear(memory, RIGHT, 1, False, SLOWER) == RIGHT  # ... only where the learner lets it
+    assert two._keep_clear(memory, LEFT, 1, True, SLOWER) == LEFT  # facing north-west it can fly on next step
+    frame.seen_blocked[8, 10] = memory.step  # the way ahead ends after one cell: flying now corners it too
+    assert two._keep_clear(memory, RIGHT, 1, True, SLOWER) == FORWARD  # ... where it waits out of the track's way
+    frame.tracks = np.array([[10, 8, 0, 1, 1], [7, 10, 1, 0, 1]])  # and another comes south into the cell ahead
+    assert two._keep_clear(memory, RIGHT, 1, True, SLOWER) == RIGHT  # both hit after two steps: as planned
+    assert two._keep_clear(memory, FORWARD, 1, True, SLOWER) == FORWARD
 
 
 def test_the_tracks_hold_the_true_course_of_every_mover_seen_to_come(trained_learner):
