@@ -27,7 +27,9 @@ the summary gives its median. Tune on learner seeds 0-1 and episode seeds 100_00
 MapSeeker flies with ``presume_gap=--presume-gap`` and, among movers, ``forget_after=--forget-after`` and
 ``mover_cost=--mover-cost`` (30 and 10 were chosen on the tuning set, learner seeds 0-1 among 4 movers: forget
 after 3, 10, 30 steps, then a mover cost of 0, 3, 10, 30) and ``mover_clearance=--mover-clearance`` (4, chosen
-on the same set after those: 0, 2, 4, 8 steps of following what it saw move).
+on the same set after those: 0, 2, 4, 8 steps of following what it saw move) and
+``mover_lookahead=--mover-lookahead`` (2, chosen on the same learners with 7 beams, episodes 100,000-104,999:
+keeping clear of the tracks for one step or two).
 
 ``--movers K`` and ``--sensor-noise p`` put the learner's training env and every flight in that world (the
 learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``); among
@@ -98,6 +100,13 @@ parser.add_argument(
     default=MAP_SEEKER_AMONG_MOVERS["mover_clearance"],
     help="MapSeeker among movers: steps it follows what it saw move",
 )
+parser.add_argument(
+    "--mover-lookahead",
+    type=int,
+    choices=(1, 2),
+    default=MAP_SEEKER_AMONG_MOVERS["mover_lookahead"],
+    help="MapSeeker among movers: steps ahead it keeps out of the way of what it saw move",
+)
 parser.add_argument("--movers", type=int, default=0, help="moving obstacles, while learning and while flying")
 parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise, while learning and flying")
 parser.add_argument(
@@ -165,7 +174,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
     bug = {"reverse_after": config["reverse_after"], "leave_margin": config["leave_margin"]}
     memory = {"presume_gap": config["presume_gap"]}
     if config["movers"]:
-        memory |= {k: config[k] for k in ("forget_after", "mover_cost", "mover_clearance")}
+        memory |= {k: config[k] for k in ("forget_after", "mover_cost", "mover_clearance", "mover_lookahead")}
     agents = {
         "goal_seeker": GoalSeeker(learner),
         "bug_seeker": BugSeeker(learner, **bug),
@@ -237,7 +246,7 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
         + f"MapSeeker: presume_gap={config['presume_gap']}"
         + (
             f", forget_after={config['forget_after']}, mover_cost={config['mover_cost']}, "
-            f"mover_clearance={config['mover_clearance']}. "
+            f"mover_clearance={config['mover_clearance']}, mover_lookahead={config['mover_lookahead']}. "
             if config["movers"]
             else ". "
         )
@@ -290,6 +299,7 @@ def main() -> None:
         "forget_after": args.forget_after,
         "mover_cost": args.mover_cost,
         "mover_clearance": args.mover_clearance,
+        "mover_lookahead": args.mover_lookahead,
         "movers": args.movers,
         "sensor_noise": args.sensor_noise,
         "per_beam_learner": args.per_beam_learner,
