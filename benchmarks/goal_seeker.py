@@ -174,7 +174,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
     bug = {"reverse_after": config["reverse_after"], "leave_margin": config["leave_margin"]}
     memory = {"presume_gap": config["presume_gap"]}
     if config["movers"]:
-        memory |= {k: config[k] for k in ("forget_after", "mover_cost", "mover_clearance", "mover_lookahead")}
+        memory |= {k: config[k] for k in MAP_SEEKER_AMONG_MOVERS}
     agents = {
         "goal_seeker": GoalSeeker(learner),
         "bug_seeker": BugSeeker(learner, **bug),
@@ -244,12 +244,8 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
         )
         + f" BugSeeker: reverse_after={config['reverse_after']}, leave_margin={config['leave_margin']}. "
         + f"MapSeeker: presume_gap={config['presume_gap']}"
-        + (
-            f", forget_after={config['forget_after']}, mover_cost={config['mover_cost']}, "
-            f"mover_clearance={config['mover_clearance']}, mover_lookahead={config['mover_lookahead']}. "
-            if config["movers"]
-            else ". "
-        )
+        + ("".join(f", {k}={config[k]}" for k in MAP_SEEKER_AMONG_MOVERS) if config["movers"] else "")
+        + ". "
         + "Success and crashes pooled over seeds; path ratio = flown / shortest path (true map, benchmark only), "
         "median over successful episodes; steps: mean over successful episodes. mover crashes (unseen / never "
         "seen / in place): crashes into a mover, and of those the ones where no beam showed the mover that hit in "

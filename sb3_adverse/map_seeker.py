@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.checks import check_integer, check_number
+from envs.checks import check_integer, check_number, is_integer
 from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER
 from envs.physics import HEADINGS, N_HEADINGS, beam_offsets
 from sb3_adverse.adverse_event import AdverseEventLearner
@@ -114,7 +114,7 @@ class MapSeeker:
         self.mover_clearance = int(
             check_integer(mover_clearance, "mover_clearance", 0, what="steps a track is followed")
         )
-        if isinstance(mover_lookahead, bool) or mover_lookahead not in (1, 2):
+        if not (is_integer(mover_lookahead) and mover_lookahead in (1, 2)):
             raise ValueError(
                 f"mover_lookahead must be 1 or 2 (steps kept clear of the tracks), got {mover_lookahead!r}"
             )
@@ -250,15 +250,15 @@ class MapSeeker:
         return heading, max(speed - 1, 1) if action == SLOWER else speed
 
 
-def _escape(frame: Frame, blocked: np.ndarray, cell: np.ndarray, heading: int, speed: int) -> float:
+def _escape(frame: Frame, blocked: np.ndarray, cell: np.ndarray, heading: int, speed: int) -> int:
     """The fewest tracks moving into the UAV's cell two steps from now, where it is at ``cell`` after the first:
     staying there, or flying on along ``heading`` at ``speed`` (only through cells inside the memory, not known
     blocked and not held by a track after its next step)."""
     path = cell + np.arange(1, speed + 1)[:, None] * HEADINGS[heading]
     stay, go = frame.threats(np.stack([cell, path[-1]]), steps=2)
     if not frame.inside(path).all() or blocked[path[:, 0], path[:, 1]].any() or frame.threats(path).any():
-        return float(stay)
-    return float(min(stay, go))
+        return int(stay)
+    return int(min(stay, go))
 
 
 def _ways(plan: Distances, position: np.ndarray) -> np.ndarray:
