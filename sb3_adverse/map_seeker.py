@@ -79,11 +79,12 @@ class MapSeeker:
         forward instead of staying (only where the learner predicts that move safe), when the other is in the
         way of fewer tracks.
     :param mover_lookahead: among movers, how many steps ahead the seeker keeps out of the way of its tracks: 1
-        (the step being chosen) or 2, where between waiting and flying forward that are in the way of equally
-        many tracks it also weighs the step after: how many tracks move into the cell the UAV ends the second
-        step in, at best (staying there, or flying on along the heading and at the speed the action leaves it
-        with, through cells not known blocked nor held by a track), so that it does not wait facing a wall
-        for what comes from behind. Only with ``mover_clearance``.
+        (the step being chosen: waiting or flying forward) or 2, where it takes, of every action (forward only
+        where the learner predicts it safe), the one in the way of the fewest tracks this step and then the
+        step after: how many tracks move into the cell the UAV ends the second step in, at best (staying
+        there, or flying on along the heading and at the speed the action leaves it with, through cells not
+        known blocked nor held by a track), so that it does not wait facing a wall for what comes from behind
+        but turns to where it can fly on. Ties keep the planned action. Only with ``mover_clearance``.
     :param confirm: behind sensor noise, before a forward move that the learner would call a collision were the
         latest reading one cell shorter, wait a step (slower, a no-op at speed 1) and look again, once per move
         (:class:`BugSeeker`'s ``confirm``), and fly on at the speed it slowed to; a move onto the goal the learner
@@ -228,18 +229,36 @@ class MapSeeker:
         """``action``, or the other of waiting and flying forward where a track of something seen moving
         (:meth:`~sb3_adverse.occupancy.Frame.track`) moves into the cell where ``action`` ends the step and
         fewer tracks move into the other's."""
+        if self.mover_lookahead > 1:
+            return self._keep_clear_two_steps(memory, action, speed, safe_forward, wait)
         frame = memory.frame
         here, heading = frame.position, memory.heading(frame)
         ahead = here + speed * HEADINGS[heading]
         stay, go = frame.threats(np.stack([here, ahead]))
-        if self.mover_lookahead > 1:  # ties of this step go to the step after's
-            blocked = frame.blocked(memory.step, self.forget_after)
-            in_place = wait if action == FORWARD else action
-            stay = (stay, _escape(frame, blocked, here, *self._after(in_place, heading, speed)))
-            go = (go, _escape(frame, blocked, ahead, heading, speed))
         if action == FORWARD:
             return wait if go > stay else action
         return FORWARD if safe_forward and stay > go else action
+
+    def _keep_clear_two_steps(
+        self, memory: OccupancyMemory, action: int, speed: int, safe_forward: bool, wait: int
+    ) -> int:
+        """Of every action (forward only where the learner predicts it safe), the one in the way of the fewest
+        tracks this step, then the step after (:func:`_escape`); ties go to ``action``, then to waiting, the
+        rotations, the speed changes and forward, in that order."""
+        frame = memory.frame
+        here, heading = frame.position, memory.heading(frame)
+        blocked = frame.blocked(memory.step, self.forget_after)
+
+        def in_the_way(a: int) -> tuple[int, int]:
+            if a == FORWARD:
+                cell, after = here + speed * HEADINGS[heading], (heading, speed)
+            else:
+                cell, after = here, self._after(a, heading, speed)
+            return int(frame.threats(cell[None])[0]), _escape(frame, blocked, cell, *after)
+
+        options = [action, wait, LEFT, RIGHT] + ([FASTER, SLOWER] if self.speed_control else [])
+        options += [FORWARD] if safe_forward else []
+        return min(dict.fromkeys(options), key=in_the_way)  # min keeps the first of equals
 
     def _after(self, action: int, heading: int, speed: int) -> tuple[int, int]:
         """The heading and speed an action in place leaves the UAV with."""

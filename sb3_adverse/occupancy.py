@@ -26,6 +26,9 @@ STEP_COST = np.hypot(HEADINGS[:, 0], HEADINGS[:, 1])
 #: Cells of margin around what the memory has seen, where the planner may also route through unknown cells.
 MARGIN = 2
 NEVER = -1
+#: The heading of each course: ``COURSES[d_row, d_col]`` is the ``h`` with ``HEADINGS[h] == (d_row, d_col)``.
+COURSES = np.full((3, 3), -1, dtype=np.int64)
+COURSES[HEADINGS[:, 0], HEADINGS[:, 1]] = np.arange(N_HEADINGS)
 #: Steps for which a cell seen to change (blocked after free, or free after blocked) marks something moving near.
 MOVER_MEMORY = 3
 
@@ -164,8 +167,13 @@ class Frame:
         hold something from a neighbour not seen free at the last observation (``previous_free``, the steps
         each cell was last seen free before this observation) and not seen blocked now: one track per such
         course. A cell seen blocked again after something came there holds what turned back (or waits): one
-        track per course out of it. Each step a track moves on by its course, and is dropped where a reading
-        shows its cell free, and ``horizon`` steps after it began."""
+        track per course out of it. A cell seen free this step that was seen blocked at the last observation
+        was left for a neighbour, unless a track already follows what came from it: one track per course into
+        a neighbour seen blocked now, or where none is, into a neighbour not seen free now, but for courses a
+        track already follows out of it (so what was first seen where nothing had been seen free, and may have
+        been a wall, is followed once it leaves). Each
+        step a track moves on by its course, and is dropped where a reading shows its cell free, and
+        ``horizon`` steps after it began."""
         tracks = self.tracks.copy()
         if len(tracks):
             tracks[:, :2] += tracks[:, 2:4]
@@ -182,10 +190,23 @@ class Frame:
         )
         inside_too, rows, cols = self._neighbours(stayed, 1)  # where each may go next: it turned back
         leaving = inside_too & (self.seen_blocked[rows, cols] != step)
+        left = np.argwhere((self.seen_free == step) & (self.seen_blocked == step - 1))
+        inside_left, rows, cols = self._neighbours(left, 1)  # where each may have gone, per course
+        followed = (inside_left & (self.seen_blocked[rows, cols] == step) & (self.moved[rows, cols] == step)).any(1)
+        gone = inside_left & (self.seen_free[rows, cols] != step) & ~followed[:, None]
+        seen_there = gone & (self.seen_blocked[rows, cols] == step)
+        gone = np.where(seen_there.any(axis=1)[:, None], seen_there, gone)
+        if len(left) and len(tracks):  # a course a track follows out of the cell already is not begun again
+            index = {cell: k for k, cell in enumerate(map(tuple, left.tolist()))}
+            for row, col, d_row, d_col, _ in tracks.tolist():
+                k = index.get((row - d_row, col - d_col))
+                if k is not None:
+                    gone[k, COURSES[d_row, d_col]] = False
         born = [tracks]
-        for cells, courses in ((came, possible), (stayed, leaving)):
+        for cells, courses, sign in ((came, possible, 0), (stayed, leaving, 0), (left, gone, 1)):
             cell, course = np.nonzero(courses)
-            born.append(np.column_stack([cells[cell], HEADINGS[course], np.full(len(cell), step)]).astype(np.int64))
+            at = cells[cell] + sign * HEADINGS[course]  # the cell it is in now
+            born.append(np.column_stack([at, HEADINGS[course], np.full(len(cell), step)]).astype(np.int64))
         self.tracks = np.concatenate(born)
 
     def _neighbours(self, cells: np.ndarray, sign: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -286,6 +286,33 @@ def test_a_track_follows_what_came_along_each_course_it_may_have_come_by():
     assert (frame.tracks[:, 4] == 3).all() and len(frame.tracks) == 6  # those begun at step 2: 3 steps old
 
 
+def test_a_track_follows_what_was_first_seen_where_nothing_was_seen_free_once_it_leaves():
+    def frame_after(came_from_free: bool, seen_there: tuple[int, int] | None) -> Frame:
+        frame = Frame(0, extent=10)  # the start at (10, 10), heading 0 is north
+        frame.look(0, 4, max_range=20, step=1)  # (6, 10) blocked, never seen free: a wall, or a mover
+        frame.track(1, frame.seen_free.copy(), horizon=3)
+        assert len(frame.tracks) == 0
+        if came_from_free:
+            frame.seen_free[6, 11] = 1  # another beam saw it free
+        before = frame.seen_free.copy()
+        frame.look(0, 6, max_range=20, step=2)  # (6, 10) free now: what was there went to a neighbour
+        if seen_there is not None:  # as another beam would mark it
+            frame.moved[seen_there] = 2 if frame.seen_free[seen_there] != NEVER else frame.moved[seen_there]
+            frame.seen_blocked[seen_there] = 2
+        frame.track(2, before, horizon=3)
+        return frame
+
+    frame = frame_after(False, None)  # off the ray, along one of 6 courses
+    courses = [d for d in HEADINGS.tolist() if d[1] != 0]
+    assert sorted(frame.tracks[:, 2:4].tolist()) == sorted(courses)
+    assert (frame.tracks[:, :2] - frame.tracks[:, 2:4] == (6, 10)).all() and (frame.tracks[:, 4] == 2).all()
+    frame = frame_after(False, (6, 11))  # a neighbour seen blocked now: it went there
+    assert frame.tracks.tolist() == [[6, 11, 0, 1, 2]]
+    frame = frame_after(True, (6, 11))  # ... and that neighbour was seen free: followed as what came there
+    assert frame.tracks[:, :2].tolist() == [[6, 11]] * len(frame.tracks)
+    assert frame.tracks[:, 2:4].tolist().count([0, 1]) == 1  # from (6, 10): once, not again as what left it
+
+
 def test_keeping_clear_waits_or_flies_out_of_the_way_of_a_track(trained_learner):
     seeker = MapSeeker(trained_learner, mover_clearance=3)
     memory = OccupancyMemory(extent=10, max_range=10, track_horizon=3)
@@ -306,18 +333,23 @@ def test_looking_two_steps_ahead_leaves_before_a_track_corners_the_uav(trained_l
     memory = OccupancyMemory(extent=10, max_range=10, track_horizon=3)
     memory.frames = memory.frames[:1]  # heading 0: north, from (10, 10)
     frame = memory.frame
+    one, two = (MapSeeker(trained_learner, mover_clearance=3, mover_lookahead=k) for k in (1, 2))
+    for action in (FORWARD, LEFT, RIGHT, FASTER, SLOWER):  # no track: every action as planned
+        assert two._keep_clear(memory, action, 1, True, SLOWER) == action
     frame.tracks = np.array([[10, 8, 0, 1, 1]])  # two cells west, coming east: in the UAV's cell after two steps
     frame.seen_blocked[9, 11] = memory.step  # a wall north-east, where turning right would face
-    one, two = (MapSeeker(trained_learner, mover_clearance=3, mover_lookahead=k) for k in (1, 2))
     assert one._keep_clear(memory, RIGHT, 1, True, SLOWER) == RIGHT  # nothing comes this step
-    assert two._keep_clear(memory, RIGHT, 1, True, SLOWER) == FORWARD  # facing the wall it could not leave then
-    assert two._keep_clear(memory, RIGHT, 1, False, SLOWER) == RIGHT  # ... only where the learner lets it
+    assert two._keep_clear(memory, RIGHT, 1, True, SLOWER) == SLOWER  # facing the wall it could not leave then
     assert two._keep_clear(memory, LEFT, 1, True, SLOWER) == LEFT  # facing north-west it can fly on next step
-    frame.seen_blocked[8, 10] = memory.step  # the way ahead ends after one cell: flying now corners it too
-    assert two._keep_clear(memory, RIGHT, 1, True, SLOWER) == FORWARD  # ... where it waits out of the track's way
-    frame.tracks = np.array([[10, 8, 0, 1, 1], [7, 10, 1, 0, 1]])  # and another comes south into the cell ahead
-    assert two._keep_clear(memory, RIGHT, 1, True, SLOWER) == RIGHT  # both hit after two steps: as planned
-    assert two._keep_clear(memory, FORWARD, 1, True, SLOWER) == FORWARD
+    frame.vetoed[9, 10] = memory.step  # the learner predicts the move north to collide (as _act marks it)
+    assert two._keep_clear(memory, RIGHT, 1, False, SLOWER) == LEFT  # so it turns to where it can fly on
+    frame.vetoed[9, 10] = NEVER
+    frame.tracks = np.array([[10, 8, 0, 1, 1], [7, 10, 1, 0, 1]])  # and another comes south down the way ahead
+    for action in (FORWARD, RIGHT):  # north and north-east it is hit or cornered: the way out is north-west
+        assert two._keep_clear(memory, action, 1, True, SLOWER) == LEFT
+    frame.seen_blocked[9, 9] = memory.step  # walled in there too: every action is hit after two steps
+    for action in (FORWARD, RIGHT):
+        assert two._keep_clear(memory, action, 1, True, SLOWER) == action  # as planned
 
 
 def test_the_tracks_hold_the_true_course_of_every_mover_seen_to_come(trained_learner):
