@@ -73,7 +73,8 @@ class MapSeeker:
         not how movers move; the learner still judges every move.
     :param mover_clearance: among movers, for how many steps the seeker follows what it saw move and keeps
         out of its way (0: never). Its memory tracks each cell seen blocked after it was seen free along every
-        course it may have come by (:meth:`~sb3_adverse.occupancy.Frame.track`: it presumes what moves keeps
+        course it may have come by, and what leaves a cell seen blocked along every course it may have taken
+        (:meth:`~sb3_adverse.occupancy.Frame.track`: it presumes what moves keeps
         its course, one cell a step, not where or when a move collides). Where the planned action ends the step
         in a cell a track moves into next, the seeker waits in place instead of flying forward, or flies
         forward instead of staying (only where the learner predicts that move safe), when the other is in the
@@ -228,7 +229,7 @@ class MapSeeker:
     def _keep_clear(self, memory: OccupancyMemory, action: int, speed: int, safe_forward: bool, wait: int) -> int:
         """``action``, or the other of waiting and flying forward where a track of something seen moving
         (:meth:`~sb3_adverse.occupancy.Frame.track`) moves into the cell where ``action`` ends the step and
-        fewer tracks move into the other's."""
+        fewer tracks move into the other's; two steps ahead, :meth:`_keep_clear_two_steps`."""
         if self.mover_lookahead > 1:
             return self._keep_clear_two_steps(memory, action, speed, safe_forward, wait)
         frame = memory.frame

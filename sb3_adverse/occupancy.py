@@ -168,12 +168,11 @@ class Frame:
         each cell was last seen free before this observation) and not seen blocked now: one track per such
         course. A cell seen blocked again after something came there holds what turned back (or waits): one
         track per course out of it. A cell seen free this step that was seen blocked at the last observation
-        was left for a neighbour, unless a track already follows what came from it: one track per course into
-        a neighbour seen blocked now, or where none is, into a neighbour not seen free now, but for courses a
-        track already follows out of it (so what was first seen where nothing had been seen free, and may have
-        been a wall, is followed once it leaves). Each
-        step a track moves on by its course, and is dropped where a reading shows its cell free, and
-        ``horizon`` steps after it began."""
+        was left for a neighbour: one track per course into a neighbour seen blocked now, or where none is,
+        into each neighbour not seen free now; none where what came into a neighbour is followed already, nor
+        along a course a track already follows out of the cell. So what was first seen where nothing had been
+        seen free (it may have been a wall) is followed once it leaves. Each step a track moves on by its
+        course, and is dropped where a reading shows its cell free, and ``horizon`` steps after it began."""
         tracks = self.tracks.copy()
         if len(tracks):
             tracks[:, :2] += tracks[:, 2:4]
