@@ -168,10 +168,10 @@ class Frame:
         each cell was last seen free before this observation) and not seen blocked now: one track per such
         course. A cell seen blocked again after something came there holds what turned back (or waits): one
         track per course out of it. A cell seen free this step that was seen blocked at the last observation
-        was left for a neighbour: one track per course into a neighbour seen blocked now, or where none is,
-        into each neighbour not seen free now; none where what came into a neighbour is followed already, nor
-        along a course a track already follows out of the cell. So what was first seen where nothing had been
-        seen free (it may have been a wall) is followed once it leaves. Each step a track moves on by its
+        was left for a neighbour: one track per course into each neighbour not seen free now (where it went is
+        among them); none where what came into a neighbour is followed already, nor along a course a track
+        already follows out of the cell. So what was first seen where nothing had been seen free (it may have
+        been a wall) is followed once it leaves. Each step a track moves on by its
         course, and is dropped where a reading shows its cell free, and ``horizon`` steps after it began."""
         tracks = self.tracks.copy()
         if len(tracks):
@@ -193,8 +193,6 @@ class Frame:
         inside_left, rows, cols = self._neighbours(left, 1)  # where each may have gone, per course
         followed = (inside_left & (self.seen_blocked[rows, cols] == step) & (self.moved[rows, cols] == step)).any(1)
         gone = inside_left & (self.seen_free[rows, cols] != step) & ~followed[:, None]
-        seen_there = gone & (self.seen_blocked[rows, cols] == step)
-        gone = np.where(seen_there.any(axis=1)[:, None], seen_there, gone)
         if len(left) and len(tracks):  # a course a track follows out of the cell already is not begun again
             index = {cell: k for k, cell in enumerate(map(tuple, left.tolist()))}
             for row, col, d_row, d_col, _ in tracks.tolist():

@@ -302,13 +302,12 @@ def test_a_track_follows_what_was_first_seen_where_nothing_was_seen_free_once_it
         frame.track(2, before, horizon=3)
         return frame
 
-    frame = frame_after(False, None)  # off the ray, along one of 6 courses
-    courses = [d for d in HEADINGS.tolist() if d[1] != 0]
-    assert sorted(frame.tracks[:, 2:4].tolist()) == sorted(courses)
-    assert (frame.tracks[:, :2] - frame.tracks[:, 2:4] == (6, 10)).all() and (frame.tracks[:, 4] == 2).all()
-    frame = frame_after(False, (6, 11))  # a neighbour seen blocked now: it went there
-    assert frame.tracks.tolist() == [[6, 11, 0, 1, 2]]
-    frame = frame_after(True, (6, 11))  # ... and that neighbour was seen free: followed as what came there
+    courses = sorted(d for d in HEADINGS.tolist() if d[1] != 0)  # off the ray: along one of 6 courses
+    for seen_there in (None, (6, 11)):  # a neighbour seen blocked now may be a wall: every course stays
+        frame = frame_after(False, seen_there)
+        assert sorted(frame.tracks[:, 2:4].tolist()) == courses
+        assert (frame.tracks[:, :2] - frame.tracks[:, 2:4] == (6, 10)).all() and (frame.tracks[:, 4] == 2).all()
+    frame = frame_after(True, (6, 11))  # that neighbour was seen free before: followed as what came there
     assert frame.tracks[:, :2].tolist() == [[6, 11]] * len(frame.tracks)
     assert frame.tracks[:, 2:4].tolist().count([0, 1]) == 1  # from (6, 10): once, not again as what left it
 
@@ -354,13 +353,14 @@ def test_looking_two_steps_ahead_leaves_before_a_track_corners_the_uav(trained_l
 
 def test_the_tracks_hold_the_true_course_of_every_mover_seen_to_come(trained_learner):
     """Among movers, wherever the memory sees a cell fill that it saw free a step before, a track there has
-    the true mover's course (turned into the frame), and no track is on a cell seen free."""
+    the true mover's course (turned into the frame); wherever it sees a cell it saw blocked a step before empty
+    as a mover left it, a track is where that mover went, on its course; and no track is on a cell seen free."""
     env = envs.UavGridEnv(
         goal="random", randomize_map=True, speed_control=True, max_episode_steps=300, beams=3, movers=4
     )
     seeker = MapSeeker(trained_learner, mover_clearance=3)
-    checked = 0
-    for seed in range(6):
+    checked = left = 0
+    for seed in range(10):
         obs, info = env.reset(seed=seed)
         start, state, previous = np.array(info["position"]), None, env.unwrapped.movers
         for _ in range(60):
@@ -372,7 +372,11 @@ def test_the_tracks_hold_the_true_course_of_every_mover_seen_to_come(trained_lea
                 centre = np.array([frame.extent, frame.extent])
                 assert not (frame.seen_free[frame.tracks[:, 0], frame.tracks[:, 1]] == memory.step).any()
                 movers = zip(env.unwrapped.movers, previous)
-                moved = {(r, c): (r - r0, c - c0) for (r, c, _), (r0, c0, _) in movers if (r, c) != (r0, c0)}
+                steps = [
+                    ((r, c), (r0, c0), (r - r0, c - c0)) for (r, c, _), (r0, c0, _) in movers if (r, c) != (r0, c0)
+                ]
+                moved = {after: course for after, _, course in steps}
+                left_from = {before: course for _, before, course in steps}
                 for cell in np.argwhere((frame.seen_blocked == memory.step) & (frame.moved == memory.step)):
                     true_cell = tuple(start + quarter_turns(cell - centre, turns))
                     if true_cell in moved:  # it moved in (not one that turned back in place)
@@ -380,11 +384,19 @@ def test_the_tracks_hold_the_true_course_of_every_mover_seen_to_come(trained_lea
                         here = frame.tracks[(frame.tracks[:, :2] == cell).all(axis=1)]
                         assert (here[:, 2:4] == course).all(axis=1).any()
                         checked += 1
+                # A cell seen blocked at the last observation and free now: what left it is followed too.
+                for cell in np.argwhere((frame.seen_free == memory.step) & (frame.seen_blocked == memory.step - 1)):
+                    true_cell = tuple(start + quarter_turns(cell - centre, turns))
+                    if true_cell in left_from:
+                        course = quarter_turns(np.array(left_from[true_cell]), -turns)
+                        track = np.concatenate([cell + course, course])
+                        assert (frame.tracks[:, :4] == track).all(axis=1).any()
+                        left += 1
             previous = env.unwrapped.movers
             obs, _, terminated, truncated, info = env.step(int(action[0]))
             if terminated or truncated:
                 break
-    assert checked >= 5
+    assert checked >= 5 and left >= 5
 
 
 def test_confirm_looks_again_before_every_move_a_misread_cell_decides(trained_learner):
