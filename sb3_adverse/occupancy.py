@@ -178,7 +178,8 @@ class Frame:
             tracks[:, :2] += tracks[:, 2:4]
             tracks = tracks[self.inside(tracks[:, :2]) & (step - tracks[:, 4] < horizon)]
             tracks = tracks[self.seen_free[tracks[:, 0], tracks[:, 1]] != step]
-        came = np.argwhere((self.seen_blocked == step) & (self.moved == step))
+        filled = (self.seen_blocked == step) & (self.moved == step)  # seen blocked now after seen free
+        came = np.argwhere(filled)
         inside, rows, cols = self._neighbours(came, -1)  # where each came from, per course
         possible = inside & (previous_free[rows, cols] != step - 1) & (self.seen_blocked[rows, cols] != step)
         stayed = np.argwhere(
@@ -191,14 +192,11 @@ class Frame:
         leaving = inside_too & (self.seen_blocked[rows, cols] != step)
         left = np.argwhere((self.seen_free == step) & (self.seen_blocked == step - 1))
         inside_left, rows, cols = self._neighbours(left, 1)  # where each may have gone, per course
-        followed = (inside_left & (self.seen_blocked[rows, cols] == step) & (self.moved[rows, cols] == step)).any(1)
+        followed = (inside_left & filled[rows, cols]).any(axis=1)
         gone = inside_left & (self.seen_free[rows, cols] != step) & ~followed[:, None]
-        if len(left) and len(tracks):  # a course a track follows out of the cell already is not begun again
-            index = {cell: k for k, cell in enumerate(map(tuple, left.tolist()))}
-            for row, col, d_row, d_col, _ in tracks.tolist():
-                k = index.get((row - d_row, col - d_col))
-                if k is not None:
-                    gone[k, COURSES[d_row, d_col]] = False
+        # A course a track follows out of the cell already is not begun again.
+        track, k = np.nonzero(((tracks[:, None, :2] - tracks[:, None, 2:4]) == left[None]).all(axis=-1))
+        gone[k, COURSES[tracks[track, 2], tracks[track, 3]]] = False
         born = [tracks]
         for cells, courses, sign in ((came, possible, 0), (stayed, leaving, 0), (left, gone, 1)):
             cell, course = np.nonzero(courses)

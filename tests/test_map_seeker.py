@@ -297,7 +297,8 @@ def test_a_track_follows_what_was_first_seen_where_nothing_was_seen_free_once_it
         before = frame.seen_free.copy()
         frame.look(0, 6, max_range=20, step=2)  # (6, 10) free now: what was there went to a neighbour
         if seen_there is not None:  # as another beam would mark it
-            frame.moved[seen_there] = 2 if frame.seen_free[seen_there] != NEVER else frame.moved[seen_there]
+            if frame.seen_free[seen_there] != NEVER:  # something moved in
+                frame.moved[seen_there] = 2
             frame.seen_blocked[seen_there] = 2
         frame.track(2, before, horizon=3)
         return frame
