@@ -68,7 +68,9 @@ class Frame:
         self.vetoed = np.full((size, size), NEVER, dtype=np.int64)
         self.moved = np.full((size, size), NEVER, dtype=np.int64)  # last seen to change: something moving
         self.goals: np.ndarray | None = None  # (k, 2) candidate cells of the goal
-        self.tracks = np.zeros((0, 5), dtype=np.int64)  # row, col, course (d_row, d_col), step begun: what moves
+        # What moves: row, col, course (d_row, d_col), step begun, and the group of courses begun with it.
+        self.tracks = np.zeros((0, 6), dtype=np.int64)
+        self.groups_begun = 0
         self.barred = np.zeros((0, 4), dtype=np.int64)  # row, col, heading, step: moves onto a goal cell vetoed
         self.low = self.position.copy()  # the box of every cell marked so far
         self.high = self.position.copy()
@@ -171,17 +173,33 @@ class Frame:
         was left for a neighbour: one track per course into each neighbour not seen free now (where it went is
         among them); none where what came into a neighbour is followed already, nor along a course a track
         already follows out of the cell. So what was first seen where nothing had been seen free (it may have
-        been a wall) is followed once it leaves. Each step a track moves on by its
-        course, and is dropped where a reading shows its cell free, and ``horizon`` steps after it began."""
+        been a wall) is followed once it leaves.
+
+        The courses begun together for one cell are one thing's possible courses, a group. Where a track moves
+        into a cell seen filled this step (seen blocked after seen free), what it follows is there: the other
+        courses of its group are dropped, and what came into that cell is begun again only along the courses
+        of the tracks that found it there (so a course seen kept is followed twice and outweighs a guess).
+        Each step a track moves on by its course, and is dropped where a reading shows its cell free, and
+        ``horizon`` steps after it began."""
         tracks = self.tracks.copy()
         if len(tracks):
             tracks[:, :2] += tracks[:, 2:4]
             tracks = tracks[self.inside(tracks[:, :2]) & (step - tracks[:, 4] < horizon)]
             tracks = tracks[self.seen_free[tracks[:, 0], tracks[:, 1]] != step]
         filled = (self.seen_blocked == step) & (self.moved == step)  # seen blocked now after seen free
+        found = filled[tracks[:, 0], tracks[:, 1]]
+        tracks = tracks[found | ~np.isin(tracks[:, 5], tracks[found, 5])]  # a group's other guesses are wrong
+        found = filled[tracks[:, 0], tracks[:, 1]]
         came = np.argwhere(filled)
         inside, rows, cols = self._neighbours(came, -1)  # where each came from, per course
         possible = inside & (previous_free[rows, cols] != step - 1) & (self.seen_blocked[rows, cols] != step)
+        if found.any():
+            index = np.full(filled.shape, -1, dtype=np.int64)
+            index[came[:, 0], came[:, 1]] = np.arange(len(came))
+            at = index[tracks[found, 0], tracks[found, 1]]
+            known = np.zeros_like(possible)
+            known[at, COURSES[tracks[found, 2], tracks[found, 3]]] = True
+            possible[at] &= known[at]
         stayed = np.argwhere(
             (self.seen_blocked == step)
             & (self.seen_free != NEVER)
@@ -201,7 +219,9 @@ class Frame:
         for cells, courses, sign in ((came, possible, 0), (stayed, leaving, 0), (left, gone, 1)):
             cell, course = np.nonzero(courses)
             at = cells[cell] + sign * HEADINGS[course]  # the cell it is in now
-            born.append(np.column_stack([at, HEADINGS[course], np.full(len(cell), step)]).astype(np.int64))
+            group = self.groups_begun + cell
+            self.groups_begun += len(cells)
+            born.append(np.column_stack([at, HEADINGS[course], np.full(len(cell), step), group]).astype(np.int64))
         self.tracks = np.concatenate(born)
 
     def _neighbours(self, cells: np.ndarray, sign: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -286,6 +286,26 @@ def test_a_track_follows_what_came_along_each_course_it_may_have_come_by():
     assert (frame.tracks[:, 4] == 3).all() and len(frame.tracks) == 6  # those begun at step 2: 3 steps old
 
 
+def test_a_track_found_where_it_led_drops_the_other_courses_guessed_with_it():
+    frame = Frame(0, extent=10)  # the start at (10, 10), heading 0 is north, heading 1 north-east
+
+    def look(north: int, north_east: int, step: int) -> None:
+        before = frame.seen_free.copy()
+        frame.look(0, north, max_range=20, step=step)
+        frame.look(1, north_east, max_range=20, step=step)
+        frame.track(step, before, horizon=3)
+
+    look(6, 6, step=1)
+    look(2, 6, step=2)  # something came into (8, 10), from one of the 5 neighbours neither beam saw free
+    assert (frame.tracks[:, :2] == (8, 10)).all() and len(frame.tracks) == 5
+    assert len(set(frame.tracks[:, 5].tolist())) == 1  # one thing's guesses: one group
+    guessed = sorted(frame.tracks[:, 2:4].tolist())
+    assert guessed == sorted([[1, 1], [1, -1], [0, 1], [0, -1], [-1, 1]])
+    look(6, 1, step=3)  # it is in (9, 11), which the north-east beam saw free: it came south-east
+    assert frame.tracks[:, :4].tolist() == [[9, 11, 1, 1]] * 2  # followed on, and begun again on that course
+    assert frame.threats(np.array([[10, 12], [8, 8], [8, 11]])).tolist() == [2, 0, 0]  # no guess is left
+
+
 def test_a_track_follows_what_was_first_seen_where_nothing_was_seen_free_once_it_leaves():
     def frame_after(came_from_free: bool, seen_there: tuple[int, int] | None) -> Frame:
         frame = Frame(0, extent=10)  # the start at (10, 10), heading 0 is north
@@ -318,13 +338,13 @@ def test_keeping_clear_waits_or_flies_out_of_the_way_of_a_track(trained_learner)
     memory = OccupancyMemory(extent=10, max_range=10, track_horizon=3)
     memory.frames = memory.frames[:1]  # heading 0: north, from (10, 10)
     frame = memory.frame
-    frame.tracks = np.array([[8, 9, 0, 1, 1]])  # moves into (8, 10) next: two cells ahead
+    frame.tracks = np.array([[8, 9, 0, 1, 1, 0]])  # moves into (8, 10) next: two cells ahead
     assert seeker._keep_clear(memory, FORWARD, 2, True, SLOWER) == SLOWER  # wait, not into its way
     assert seeker._keep_clear(memory, FORWARD, 1, True, SLOWER) == FORWARD  # one cell ahead is clear
-    frame.tracks = np.array([[10, 9, 0, 1, 1]])  # moves into the UAV's cell next
+    frame.tracks = np.array([[10, 9, 0, 1, 1, 0]])  # moves into the UAV's cell next
     assert seeker._keep_clear(memory, RIGHT, 1, True, SLOWER) == FORWARD  # fly out of its way
     assert seeker._keep_clear(memory, RIGHT, 1, False, SLOWER) == RIGHT  # ... only where the learner lets it
-    frame.tracks = np.array([[10, 9, 0, 1, 1], [9, 11, 0, -1, 1]])  # both cells in the way: as planned
+    frame.tracks = np.array([[10, 9, 0, 1, 1, 0], [9, 11, 0, -1, 1, 1]])  # both cells in the way: as planned
     assert seeker._keep_clear(memory, RIGHT, 1, True, SLOWER) == RIGHT
     assert seeker._keep_clear(memory, FORWARD, 1, True, SLOWER) == FORWARD
 
@@ -336,7 +356,7 @@ def test_looking_two_steps_ahead_leaves_before_a_track_corners_the_uav(trained_l
     one, two = (MapSeeker(trained_learner, mover_clearance=3, mover_lookahead=k) for k in (1, 2))
     for action in (FORWARD, LEFT, RIGHT, FASTER, SLOWER):  # no track: every action as planned
         assert two._keep_clear(memory, action, 1, True, SLOWER) == action
-    frame.tracks = np.array([[10, 8, 0, 1, 1]])  # two cells west, coming east: in the UAV's cell after two steps
+    frame.tracks = np.array([[10, 8, 0, 1, 1, 0]])  # two cells west, coming east: in the UAV's cell after two steps
     frame.seen_blocked[9, 11] = memory.step  # a wall north-east, where turning right would face
     assert one._keep_clear(memory, RIGHT, 1, True, SLOWER) == RIGHT  # nothing comes this step
     assert two._keep_clear(memory, RIGHT, 1, True, SLOWER) == SLOWER  # facing the wall it could not leave then
@@ -344,7 +364,7 @@ def test_looking_two_steps_ahead_leaves_before_a_track_corners_the_uav(trained_l
     frame.vetoed[9, 10] = memory.step  # the learner predicts the move north to collide (as _act marks it)
     assert two._keep_clear(memory, RIGHT, 1, False, SLOWER) == LEFT  # so it turns to where it can fly on
     frame.vetoed[9, 10] = NEVER
-    frame.tracks = np.array([[10, 8, 0, 1, 1], [7, 10, 1, 0, 1]])  # and another comes south down the way ahead
+    frame.tracks = np.array([[10, 8, 0, 1, 1, 0], [7, 10, 1, 0, 1, 1]])  # and another comes south down the way ahead
     for action in (FORWARD, RIGHT):  # north and north-east it is hit or cornered: the way out is north-west
         assert two._keep_clear(memory, action, 1, True, SLOWER) == LEFT
     frame.seen_blocked[9, 9] = memory.step  # walled in there too: every action is hit after two steps
