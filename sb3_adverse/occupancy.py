@@ -178,7 +178,8 @@ class Frame:
         The courses begun together for one cell are one thing's possible courses, a group. Where a track moves
         into a cell seen filled this step (seen blocked after seen free), what it follows is there: the other
         courses of its group are dropped, and what came into that cell is begun again only along the courses
-        of the tracks that found it there (so a course seen kept is followed twice and outweighs a guess).
+        of the tracks that found it there (so a course seen kept is followed twice, and outweighs a guess about
+        another thing).
         Each step a track moves on by its course, and is dropped where a reading shows its cell free, and
         ``horizon`` steps after it began."""
         tracks = self.tracks.copy()
@@ -188,8 +189,8 @@ class Frame:
             tracks = tracks[self.seen_free[tracks[:, 0], tracks[:, 1]] != step]
         filled = (self.seen_blocked == step) & (self.moved == step)  # seen blocked now after seen free
         found = filled[tracks[:, 0], tracks[:, 1]]
-        tracks = tracks[found | ~np.isin(tracks[:, 5], tracks[found, 5])]  # a group's other guesses are wrong
-        found = filled[tracks[:, 0], tracks[:, 1]]
+        keep = found | ~np.isin(tracks[:, 5], tracks[found, 5])  # a group's other guesses are wrong
+        tracks, found = tracks[keep], found[keep]
         came = np.argwhere(filled)
         inside, rows, cols = self._neighbours(came, -1)  # where each came from, per course
         possible = inside & (previous_free[rows, cols] != step - 1) & (self.seen_blocked[rows, cols] != step)
