@@ -194,13 +194,13 @@ class Frame:
         came = np.argwhere(filled)
         inside, rows, cols = self._neighbours(came, -1)  # where each came from, per course
         possible = inside & (previous_free[rows, cols] != step - 1) & (self.seen_blocked[rows, cols] != step)
-        if found.any():
-            index = np.full(filled.shape, -1, dtype=np.int64)
-            index[came[:, 0], came[:, 1]] = np.arange(len(came))
-            at = index[tracks[found, 0], tracks[found, 1]]
-            known = np.zeros_like(possible)
-            known[at, COURSES[tracks[found, 2], tracks[found, 3]]] = True
-            possible[at] &= known[at]
+        # What a track found came along that track's course, not along the others it may have come by.
+        finders = tracks[found]
+        hit, at = np.nonzero((finders[:, None, :2] == came[None]).all(axis=-1))
+        course = COURSES[finders[hit, 2], finders[hit, 3]]
+        kept = possible[at, course]
+        possible[at] = False
+        possible[at, course] = kept
         stayed = np.argwhere(
             (self.seen_blocked == step)
             & (self.seen_free != NEVER)
