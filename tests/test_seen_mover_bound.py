@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 SCRIPT = Path(__file__).parent.parent / "benchmarks" / "seen_mover_bound.py"
 sys.path.insert(0, str(SCRIPT.parent))
@@ -87,6 +88,7 @@ def test_the_veto_knows_a_mover_once_a_beam_showed_it_and_every_one_when_told_al
     assert ever._known() == [0] and window._known() == []
 
 
+@pytest.mark.slow
 def test_the_smoke_run_writes_a_row_per_mode(tmp_path):
     out = tmp_path / "smb"
     result = subprocess.run(
