@@ -41,13 +41,14 @@ MOVING_LEARNER: dict[str, Any] = {"random_action_probs": (0.8, 0.1, 0.1)}
 
 #: MapSeeker's settings in a world with movers or sensor noise, chosen in goal_seeker.py on learner seeds 0-1 and
 #: episodes 100,000+ (the README's "Keeping clear" and "MapSeeker behind noise"): among movers a cell seen blocked
-#: is forgotten after 30 steps, passing near a change costs 10 more, what was seen move is followed for 4
-#: steps, and the seeker keeps out of its way two steps ahead, weighing every action ("Two steps ahead", "Every
-#: way out"); behind noise it looks again before a move a misread cell would forbid.
+#: is forgotten after 30 steps, passing near a change costs 10 more, what was seen move is followed for 8
+#: steps (4 before tracks turned back at walls: "Where a track meets a wall"), and the seeker keeps out of its
+#: way two steps ahead, weighing every action ("Two steps ahead", "Every way out"); behind noise it looks again
+#: before a move a misread cell would forbid.
 MAP_SEEKER_AMONG_MOVERS: dict[str, Any] = {
     "forget_after": 30,
     "mover_cost": 10.0,
-    "mover_clearance": 4,
+    "mover_clearance": 8,
     "mover_lookahead": 2,
 }
 MAP_SEEKER_BEHIND_NOISE: dict[str, Any] = {"confirm": True}

@@ -74,9 +74,10 @@ class MapSeeker:
     :param mover_clearance: among movers, for how many steps the seeker follows what it saw move and keeps
         out of its way (0: never). Its memory tracks each cell seen blocked after it was seen free along every
         course it may have come by, and what leaves a cell seen blocked along every course it may have taken;
-        where one of those courses leads to a cell seen filled next, the others are dropped
-        (:meth:`~sb3_adverse.occupancy.Frame.track`: it presumes what moves keeps
-        its course, one cell a step, not where or when a move collides). Where the planned action ends the step
+        where one of those courses leads to a cell seen filled next, the others are dropped, and a track whose
+        next cell is a wall turns back (:meth:`~sb3_adverse.occupancy.Frame.track`: it presumes what moves
+        keeps its course, one cell a step, and turns back where it cannot go on, not where or when a move
+        collides). Where the planned action ends the step
         in a cell a track moves into next, the seeker waits in place instead of flying forward, or flies
         forward instead of staying (only where the learner predicts that move safe), when the other is in the
         way of fewer tracks.

@@ -67,8 +67,10 @@ class Frame:
         self.seen_blocked = np.full((size, size), NEVER, dtype=np.int64)
         self.vetoed = np.full((size, size), NEVER, dtype=np.int64)
         self.moved = np.full((size, size), NEVER, dtype=np.int64)  # last seen to change: something moving
+        self.first_blocked = np.full((size, size), NEVER, dtype=np.int64)  # first seen blocked
         self.goals: np.ndarray | None = None  # (k, 2) candidate cells of the goal
-        # What moves: row, col, course (d_row, d_col), step begun, and the group of courses begun with it.
+        # What moves: row, col, course (d_row, d_col), step begun, and the group of courses begun with it (a
+        # negative group: a track turned back at a wall, a guess that finds nothing).
         self.tracks = np.zeros((0, 6), dtype=np.int64)
         self.groups_begun = 0
         self.barred = np.zeros((0, 4), dtype=np.int64)  # row, col, heading, step: moves onto a goal cell vetoed
@@ -104,6 +106,8 @@ class Frame:
             if self.seen_free[row, col] > self.seen_blocked[row, col]:  # something moved in
                 self.moved[row, col] = step
             self.seen_blocked[row, col] = step
+            if self.first_blocked[row, col] == NEVER:
+                self.first_blocked[row, col] = step
 
     def veto(self, heading: int, step: int, bar: bool = True) -> None:
         """The learner predicts the move of one cell along ``heading`` to collide: keep out of that cell, or,
@@ -181,14 +185,27 @@ class Frame:
         of the tracks that found it there (so a course seen kept is followed twice, and outweighs a guess about
         another thing).
         Each step a track moves on by its course, and is dropped where a reading shows its cell free, and
-        ``horizon`` steps after it began."""
-        tracks = self.tracks.copy()
-        if len(tracks):
-            tracks[:, :2] += tracks[:, 2:4]
-            tracks = tracks[self.inside(tracks[:, :2]) & (step - tracks[:, 4] < horizon)]
-            tracks = tracks[self.seen_free[tracks[:, 0], tracks[:, 1]] != step]
+        ``horizon`` steps after it began. A track whose next cell is a wall (seen blocked before this
+        observation and never seen free) turns back instead: it stays in its cell this step with the opposite
+        course, begun again (what cannot go on turns back, or at least stops; one guess, which finds nothing,
+        for it may meet another thing's arrival by chance)."""
+        tracks = self.tracks[step - self.tracks[:, 4] < horizon]
+        ahead = tracks[:, :2] + tracks[:, 2:4]
+        into = self.inside(ahead)
+        rows, cols = np.where(into, ahead[:, 0], 0), np.where(into, ahead[:, 1], 0)
+        # Not a cell first seen blocked now: that may be the very thing followed, moving on along a beam.
+        wall = into & (self.first_blocked[rows, cols] != NEVER) & (self.first_blocked[rows, cols] < step)
+        wall &= self.seen_free[rows, cols] == NEVER
+        turned = tracks[wall]
+        turned = turned[self.seen_free[turned[:, 0], turned[:, 1]] != step]
+        turned[:, 2:4] *= -1
+        turned[:, 4] = step
+        tracks = tracks[~wall]
+        tracks[:, :2] += tracks[:, 2:4]
+        tracks = tracks[self.inside(tracks[:, :2])]
+        tracks = tracks[self.seen_free[tracks[:, 0], tracks[:, 1]] != step]
         filled = (self.seen_blocked == step) & (self.moved == step)  # seen blocked now after seen free
-        found = filled[tracks[:, 0], tracks[:, 1]]
+        found = filled[tracks[:, 0], tracks[:, 1]] & (tracks[:, 5] >= 0)
         keep = found | ~np.isin(tracks[:, 5], tracks[found, 5])  # a group's other guesses are wrong
         tracks, found = tracks[keep], found[keep]
         came = np.argwhere(filled)
@@ -223,7 +240,9 @@ class Frame:
             group = self.groups_begun + cell
             self.groups_begun += len(cells)
             born.append(np.column_stack([at, HEADINGS[course], np.full(len(cell), step), group]).astype(np.int64))
-        self.tracks = np.concatenate(born)
+        turned[:, 5] = -1 - (self.groups_begun + np.arange(len(turned)))
+        self.groups_begun += len(turned)
+        self.tracks = np.concatenate([*born, turned])
 
     def _neighbours(self, cells: np.ndarray, sign: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For ``cells`` (k, 2) and each of the 8 courses, the neighbour ``cells + sign * course``: whether it is
