@@ -27,9 +27,10 @@ the summary gives its median. Tune on learner seeds 0-1 and episode seeds 100_00
 MapSeeker flies with ``presume_gap=--presume-gap`` and, among movers, ``forget_after=--forget-after`` and
 ``mover_cost=--mover-cost`` (30 and 10 were chosen on the tuning set, learner seeds 0-1 among 4 movers: forget
 after 3, 10, 30 steps, then a mover cost of 0, 3, 10, 30) and ``mover_clearance=--mover-clearance`` (4, chosen
-on the same set after those: 0, 2, 4, 8 steps of following what it saw move) and
+on the same set after those: 0, 2, 4, 8 steps of following what it saw move; 8 since tracks turn back at walls) and
 ``mover_lookahead=--mover-lookahead`` (2, chosen on the same learners with 7 beams, episodes 100,000-104,999:
-keeping clear of the tracks for one step or two).
+keeping clear of the tracks for one step or two) and ``mover_suspect=--mover-suspect`` (2, chosen on the
+same learners with 7 beams, 2,000 episodes each from 101,000, 103,000, 105,000 and 107,000: 0, 1, 2, 3 cells).
 
 ``--movers K`` and ``--sensor-noise p`` put the learner's training env and every flight in that world (the
 learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``); among
@@ -106,6 +107,12 @@ parser.add_argument(
     choices=(1, 2),
     default=MAP_SEEKER_AMONG_MOVERS["mover_lookahead"],
     help="MapSeeker among movers: steps ahead it keeps out of the way of what it saw move",
+)
+parser.add_argument(
+    "--mover-suspect",
+    type=int,
+    default=MAP_SEEKER_AMONG_MOVERS["mover_suspect"],
+    help="MapSeeker among movers: cells from the UAV within which what it first sees may be moving",
 )
 parser.add_argument("--movers", type=int, default=0, help="moving obstacles, while learning and while flying")
 parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise, while learning and flying")
@@ -296,6 +303,7 @@ def main() -> None:
         "mover_cost": args.mover_cost,
         "mover_clearance": args.mover_clearance,
         "mover_lookahead": args.mover_lookahead,
+        "mover_suspect": args.mover_suspect,
         "movers": args.movers,
         "sensor_noise": args.sensor_noise,
         "per_beam_learner": args.per_beam_learner,

@@ -87,7 +87,15 @@ class MapSeeker:
         step after: how many tracks move into the cell the UAV ends the second step in, at best (staying
         there, or flying on along the heading and at the speed the action leaves it with, through cells not
         known blocked nor held by a track), so that it does not wait facing a wall for what comes from behind
-        but turns to where it can fly on. Ties keep the planned action. Only with ``mover_clearance``.
+        but turns to where it can fly on. Ties keep the planned action. Only with ``mover_clearance``. Keeping
+        clear flies forward only where the learner predicts the move safe and its cells are not known blocked.
+    :param mover_suspect: among movers (with ``mover_clearance``), how many cells from the UAV what it first sees
+        (in a cell never seen free) may be something moving toward it rather than a wall: followed along every
+        course out of its cell for :data:`~sb3_adverse.occupancy.SUSPECT_LIFE` steps, until the next
+        observation shows it stayed (:meth:`~sb3_adverse.occupancy.Frame.track`; 0: never). A mover first seen
+        two cells off and coming is in the UAV's cell two steps later, and what the tracks of things seen to
+        move tell comes a step too late for it. 2 was chosen on the tuning set (learners 0-1, 7 beams, 8,000
+        episodes per learner from 101,000; 0, 1, 2, 3 cells).
     :param confirm: behind sensor noise, before a forward move that the learner would call a collision were the
         latest reading one cell shorter, wait a step (slower, a no-op at speed 1) and look again, once per move
         (:class:`BugSeeker`'s ``confirm``), and fly on at the speed it slowed to; a move onto the goal the learner
@@ -107,6 +115,7 @@ class MapSeeker:
         mover_cost: float = 0.0,
         mover_clearance: int = 0,
         mover_lookahead: int = 1,
+        mover_suspect: int = 0,
         confirm: bool = False,
         extent: int = 48,
     ) -> None:
@@ -123,6 +132,7 @@ class MapSeeker:
                 f"mover_lookahead must be 1 or 2 (steps kept clear of the tracks), got {mover_lookahead!r}"
             )
         self.mover_lookahead = int(mover_lookahead)
+        self.mover_suspect = int(check_integer(mover_suspect, "mover_suspect", 0, what="cells from the UAV"))
         _setup_confirm(self, confirm)
         self.extent = int(check_integer(extent, "extent", 1, what="cells the memory reaches from the start"))
         self.max_range = int(self.model.event_space.high[0])
@@ -157,7 +167,7 @@ class MapSeeker:
         actions = np.empty(n, dtype=np.int64)
         for i in range(n):
             memory = (
-                OccupancyMemory(self.extent, self.max_range, self.mover_clearance)
+                OccupancyMemory(self.extent, self.max_range, self.mover_clearance, self.mover_suspect)
                 if memories[i] is None
                 else memories[i].copy()
             )
@@ -240,7 +250,8 @@ class MapSeeker:
         stay, go = frame.threats(np.stack([here, ahead]))
         if action == FORWARD:
             return wait if go > stay else action
-        return FORWARD if safe_forward and stay > go else action
+        clear = _clear_ahead(frame, frame.blocked(memory.step, self.forget_after), here, heading, speed)
+        return FORWARD if safe_forward and clear and stay > go else action
 
     def _keep_clear_two_steps(
         self, memory: OccupancyMemory, action: int, speed: int, safe_forward: bool, wait: int
@@ -260,7 +271,7 @@ class MapSeeker:
             return int(frame.threats(cell[None])[0]), _escape(frame, blocked, cell, *after)
 
         options = [action, wait, LEFT, RIGHT] + ([FASTER, SLOWER] if self.speed_control else [])
-        options += [FORWARD] if safe_forward else []
+        options += [FORWARD] if safe_forward and _clear_ahead(frame, blocked, here, heading, speed) else []
         return min(dict.fromkeys(options), key=in_the_way)  # min keeps the first of equals
 
     def _after(self, action: int, heading: int, speed: int) -> tuple[int, int]:
@@ -281,6 +292,13 @@ def _escape(frame: Frame, blocked: np.ndarray, cell: np.ndarray, heading: int, s
     if not frame.inside(path).all() or blocked[path[:, 0], path[:, 1]].any() or frame.threats(path).any():
         return int(stay)
     return int(min(stay, go))
+
+
+def _clear_ahead(frame: Frame, blocked: np.ndarray, here: np.ndarray, heading: int, speed: int) -> bool:
+    """Whether the forward move at ``speed`` from ``here`` stays inside the memory and off every cell known blocked:
+    keeping clear of a track flies forward only there, where the learner's verdict is not the only guard."""
+    path = here + np.arange(1, speed + 1)[:, None] * HEADINGS[heading]
+    return bool(frame.inside(path).all() and not blocked[path[:, 0], path[:, 1]].any())
 
 
 def _ways(plan: Distances, position: np.ndarray) -> np.ndarray:

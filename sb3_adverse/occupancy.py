@@ -31,6 +31,8 @@ COURSES = np.full((3, 3), -1, dtype=np.int64)
 COURSES[HEADINGS[:, 0], HEADINGS[:, 1]] = np.arange(N_HEADINGS)
 #: Steps for which a cell seen to change (blocked after free, or free after blocked) marks something moving near.
 MOVER_MEMORY = 3
+#: Steps a guess about a thing first seen near the UAV lives (:meth:`Frame.track`'s ``suspect_range``).
+SUSPECT_LIFE = 2
 
 
 #: Vetoes of one move onto a goal cell after which it is barred (:meth:`Frame.veto`).
@@ -73,6 +75,7 @@ class Frame:
         # negative group: a track turned back at a wall, a guess that finds nothing).
         self.tracks = np.zeros((0, 6), dtype=np.int64)
         self.groups_begun = 0
+        self.suspects = np.zeros((0, 4), dtype=np.int64)  # row, col, step, group: things first seen near, maybe moving
         self.barred = np.zeros((0, 4), dtype=np.int64)  # row, col, heading, step: moves onto a goal cell vetoed
         self.low = self.position.copy()  # the box of every cell marked so far
         self.high = self.position.copy()
@@ -167,7 +170,7 @@ class Frame:
             vetoed &= step - self.vetoed <= forget_after
         return blocked | vetoed
 
-    def track(self, step: int, previous_free: np.ndarray, horizon: int) -> None:
+    def track(self, step: int, previous_free: np.ndarray, horizon: int, suspect_range: int = 0) -> None:
         """Follow what was seen to move, presuming it keeps its course (the constant velocity of tracking: one
         cell a step along one of the 8 headings). A cell seen blocked this step after it was seen free came to
         hold something from a neighbour not seen free at the last observation (``previous_free``, the steps
@@ -188,8 +191,17 @@ class Frame:
         ``horizon`` steps after it began. A track whose next cell is a wall (seen blocked before this
         observation and never seen free) turns back instead: it stays in its cell this step with the opposite
         course, begun again (what cannot go on turns back, or at least stops; one guess, which finds nothing,
-        for it may meet another thing's arrival by chance)."""
+        for it may meet another thing's arrival by chance).
+
+        With ``suspect_range``, what is first seen (in a cell never seen free) within that many cells of the UAV
+        may be something moving toward it rather than a wall: one track per course out of its cell, for
+        :data:`SUSPECT_LIFE` steps, all dropped where the next observation shows the cell blocked still (it
+        stayed: a wall, or at least not coming this step)."""
         tracks = self.tracks[step - self.tracks[:, 4] < horizon]
+        rows, cols, begun = self.suspects[:, 0], self.suspects[:, 1], self.suspects[:, 2]
+        over = (step - begun >= SUSPECT_LIFE) | ((begun == step - 1) & (self.seen_blocked[rows, cols] == step))
+        tracks = tracks[~np.isin(tracks[:, 5], self.suspects[over, 3])]
+        self.suspects = self.suspects[~over]
         ahead = tracks[:, :2] + tracks[:, 2:4]
         into = self.inside(ahead)
         rows, cols = np.where(into, ahead[:, 0], 0), np.where(into, ahead[:, 1], 0)
@@ -197,7 +209,9 @@ class Frame:
         wall = into & (self.first_blocked[rows, cols] != NEVER) & (self.first_blocked[rows, cols] < step)
         wall &= self.seen_free[rows, cols] == NEVER
         turned = tracks[wall]
-        turned = turned[self.seen_free[turned[:, 0], turned[:, 1]] != step]
+        turned = turned[
+            (self.seen_free[turned[:, 0], turned[:, 1]] != step) & ~np.isin(turned[:, 5], self.suspects[:, 3])
+        ]
         turned[:, 2:4] *= -1
         turned[:, 4] = step
         tracks = tracks[~wall]
@@ -234,12 +248,18 @@ class Frame:
         track, k = np.nonzero(((tracks[:, None, :2] - tracks[:, None, 2:4]) == left[None]).all(axis=-1))
         gone[k, COURSES[tracks[track, 2], tracks[track, 3]]] = False
         born = [tracks]
-        for cells, courses, sign in ((came, possible, 0), (stayed, leaving, 0), (left, gone, 1)):
+        near = np.argwhere((self.first_blocked == step) & (self.seen_free == NEVER))
+        near = near[np.abs(near - self.position).max(axis=1) <= suspect_range] if suspect_range else near[:0]
+        inside_near, rows, cols = self._neighbours(near, 1)
+        outward = inside_near & (self.seen_blocked[rows, cols] <= self.seen_free[rows, cols])  # not into a wall
+        for cells, courses, sign in ((came, possible, 0), (stayed, leaving, 0), (left, gone, 1), (near, outward, 0)):
             cell, course = np.nonzero(courses)
             at = cells[cell] + sign * HEADINGS[course]  # the cell it is in now
             group = self.groups_begun + cell
             self.groups_begun += len(cells)
             born.append(np.column_stack([at, HEADINGS[course], np.full(len(cell), step), group]).astype(np.int64))
+        groups = self.groups_begun - len(near) + np.arange(len(near))  # begun last in the loop above
+        self.suspects = np.concatenate([self.suspects, np.column_stack([near, np.full(len(near), step), groups])])
         turned[:, 5] = -1 - (self.groups_begun + np.arange(len(turned)))
         self.groups_begun += len(turned)
         self.tracks = np.concatenate([*born, turned])
@@ -355,10 +375,12 @@ class OccupancyMemory:
         across fits whatever the start).
     :param max_range: the sensor's range: a reading of it shows no blocked cell.
     :param track_horizon: steps for which each frame follows what it saw move (:meth:`Frame.track`; 0: never).
+    :param suspect_range: cells from the UAV within which what is first seen may be moving (:meth:`Frame.track`).
     """
 
-    def __init__(self, extent: int, max_range: int, track_horizon: int = 0) -> None:
+    def __init__(self, extent: int, max_range: int, track_horizon: int = 0, suspect_range: int = 0) -> None:
         self.extent = extent
+        self.suspect_range = suspect_range
         self.max_range = max_range
         self.track_horizon = track_horizon
         self.frames = [Frame(parity, extent) for parity in (0, 1)]
@@ -419,4 +441,4 @@ class OccupancyMemory:
             for offset, reading in zip(offsets, readings):
                 frame.look((heading + offset) % N_HEADINGS, int(reading), self.max_range, self.step)
             if self.track_horizon:
-                frame.track(self.step, previous_free, self.track_horizon)
+                frame.track(self.step, previous_free, self.track_horizon, self.suspect_range)

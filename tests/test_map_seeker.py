@@ -15,7 +15,7 @@ from envs.physics import HEADINGS
 from sb3_adverse import MapSeeker, fly_to_goals
 from sb3_adverse.flights import fly
 from sb3_adverse.map_seeker import _ways
-from sb3_adverse.occupancy import NEVER, Frame, OccupancyMemory, presumed_walls
+from sb3_adverse.occupancy import NEVER, SUSPECT_LIFE, Frame, OccupancyMemory, presumed_walls
 from sb3_adverse.shield import CollisionModel
 
 
@@ -353,6 +353,34 @@ def test_a_track_follows_what_was_first_seen_where_nothing_was_seen_free_once_it
     assert frame.tracks[:, 2:4].tolist().count([0, 1]) == 1  # from (6, 10): once, not again as what left it
 
 
+def test_what_is_first_seen_near_the_uav_may_be_coming_until_it_is_seen_to_stay():
+    def first_sighting(suspect_range: int) -> Frame:
+        frame = Frame(0, extent=10)  # the start at (10, 10), heading 0 is north
+        frame.look(0, 2, max_range=20, step=1)  # (9, 10) free, (8, 10) blocked and never seen free
+        frame.track(1, np.full_like(frame.seen_free, NEVER), horizon=8, suspect_range=suspect_range)
+        return frame
+
+    assert len(first_sighting(0).tracks) == 0 and len(first_sighting(1).tracks) == 0  # two cells off: a wall
+    frame = first_sighting(2)  # within reach: it may be coming, along any of the 8 courses, one thing
+    assert (frame.tracks[:, :2] == (8, 10)).all() and sorted(frame.tracks[:, 2:4].tolist()) == sorted(HEADINGS.tolist())
+    assert len(set(frame.tracks[:, 5].tolist())) == 1
+    assert frame.threats(np.array([[10, 10], [9, 10]]), steps=2).tolist() == [1, 0]  # at the UAV in two steps
+    stays = frame.copy()
+    before = stays.seen_free.copy()
+    stays.look(0, 2, max_range=20, step=2)  # still there: a wall, or something not coming this step
+    stays.track(2, before, horizon=8, suspect_range=2)
+    assert len(stays.tracks) == 0
+    comes = frame.copy()
+    before = comes.seen_free.copy()
+    comes.look(0, 1, max_range=20, step=2)  # in (9, 10) now, seen free a step ago: it is coming south
+    comes.track(2, before, horizon=8, suspect_range=2)
+    assert comes.tracks[:, :4].tolist() == [[9, 10, 1, 0]] * 2  # the guess that found it, and begun again
+    unseen = frame.copy()
+    for step in (2, 3):  # looking elsewhere: the guesses live SUSPECT_LIFE steps
+        unseen.track(step, unseen.seen_free.copy(), horizon=8, suspect_range=2)
+        assert len(unseen.tracks) == (8 if step - 1 < SUSPECT_LIFE else 0)
+
+
 def test_keeping_clear_waits_or_flies_out_of_the_way_of_a_track(trained_learner):
     seeker = MapSeeker(trained_learner, mover_clearance=3)
     memory = OccupancyMemory(extent=10, max_range=10, track_horizon=3)
@@ -367,6 +395,19 @@ def test_keeping_clear_waits_or_flies_out_of_the_way_of_a_track(trained_learner)
     frame.tracks = np.array([[10, 9, 0, 1, 1, 0], [9, 11, 0, -1, 1, 1]])  # both cells in the way: as planned
     assert seeker._keep_clear(memory, RIGHT, 1, True, SLOWER) == RIGHT
     assert seeker._keep_clear(memory, FORWARD, 1, True, SLOWER) == FORWARD
+
+
+def test_keeping_clear_flies_forward_only_off_what_it_saw_blocked(trained_learner):
+    for lookahead in (1, 2):
+        seeker = MapSeeker(trained_learner, mover_clearance=3, mover_lookahead=lookahead)
+        memory = OccupancyMemory(extent=10, max_range=10, track_horizon=3)
+        memory.frames = memory.frames[:1]  # heading 0: north, from (10, 10)
+        frame = memory.frame
+        frame.tracks = np.array([[10, 9, 0, 1, 1, 0]])  # moves into the UAV's cell next
+        assert seeker._keep_clear(memory, RIGHT, 1, True, SLOWER) == FORWARD  # out of its way
+        frame.seen_blocked[8, 10] = memory.step  # two cells north: in the way of a move at speed 2 only
+        assert seeker._keep_clear(memory, RIGHT, 1, True, SLOWER) == FORWARD
+        assert seeker._keep_clear(memory, RIGHT, 2, True, SLOWER) != FORWARD  # not into it, whatever the learner says
 
 
 def test_looking_two_steps_ahead_leaves_before_a_track_corners_the_uav(trained_learner):
