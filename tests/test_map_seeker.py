@@ -200,6 +200,9 @@ def test_bad_map_seeker_inputs_are_named(trained_learner):
         MapSeeker(trained_learner, mover_cost=-1)
     with pytest.raises(ValueError, match="mover_clearance must be an integer >= 0"):
         MapSeeker(trained_learner, mover_clearance=-1)
+    for suspect in (-1, 1.5, "2", True):
+        with pytest.raises(ValueError, match="mover_suspect must be an integer >= 0 \\(cells from the UAV\\)"):
+            MapSeeker(trained_learner, mover_suspect=suspect)
     for lookahead in (3, 2.0, True, np.True_):
         with pytest.raises(ValueError, match="mover_lookahead must be 1 or 2"):
             MapSeeker(trained_learner, mover_lookahead=lookahead)
