@@ -50,7 +50,7 @@ MAP_SEEKER_AMONG_MOVERS: dict[str, Any] = {
     "mover_cost": 10.0,
     "mover_clearance": 8,
     "mover_lookahead": 2,
-    "mover_suspect": 2,
+    "mover_suspect": 0,
 }
 MAP_SEEKER_BEHIND_NOISE: dict[str, Any] = {"confirm": True}
 

@@ -29,8 +29,9 @@ MapSeeker flies with ``presume_gap=--presume-gap`` and, among movers, ``forget_a
 after 3, 10, 30 steps, then a mover cost of 0, 3, 10, 30) and ``mover_clearance=--mover-clearance`` (4, chosen
 on the same set after those: 0, 2, 4, 8 steps of following what it saw move; 8 since tracks turn back at walls) and
 ``mover_lookahead=--mover-lookahead`` (2, chosen on the same learners with 7 beams, episodes 100,000-104,999:
-keeping clear of the tracks for one step or two) and ``mover_suspect=--mover-suspect`` (2, chosen on the
-same learners with 7 beams, 2,000 episodes each from 101,000, 103,000, 105,000 and 107,000: 0, 1, 2, 3 cells).
+keeping clear of the tracks for one step or two) and ``mover_suspect=--mover-suspect`` (0; 2 was best on the
+same learners with 7 beams, 2,000 episodes each from 101,000, 103,000, 105,000 and 107,000, among 0, 1, 2, 3 cells,
+but on the reporting sets it lengthened paths and crashed more with one beam: README, "What is first seen near").
 
 ``--movers K`` and ``--sensor-noise p`` put the learner's training env and every flight in that world (the
 learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``); among

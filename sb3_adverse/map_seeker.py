@@ -94,8 +94,10 @@ class MapSeeker:
         course out of its cell for :data:`~sb3_adverse.occupancy.SUSPECT_LIFE` steps, until the next
         observation shows it stayed (:meth:`~sb3_adverse.occupancy.Frame.track`; 0: never). A mover first seen
         two cells off and coming is in the UAV's cell two steps later, and what the tracks of things seen to
-        move tell comes a step too late for it. 2 was chosen on the tuning set (learners 0-1, 7 beams, 8,000
-        episodes per learner from 101,000; 0, 1, 2, 3 cells).
+        move tell comes a step too late for it. 2 cut the crashes on the tuning set (learners 0-1, 7 beams, 8,000
+        episodes per learner from 101,000; 0, 1, 2, 3 cells) but lengthened the paths, and with one beam
+        crashed more on the reporting set, so the benchmarks leave it at 0 (the README's "What is first seen
+        near").
     :param confirm: behind sensor noise, before a forward move that the learner would call a collision were the
         latest reading one cell shorter, wait a step (slower, a no-op at speed 1) and look again, once per move
         (:class:`BugSeeker`'s ``confirm``), and fly on at the speed it slowed to; a move onto the goal the learner

@@ -40,7 +40,7 @@ def test_goal_seeker_benchmark_quick_among_movers(tmp_path):
     # The learner of 3 beams flies only where the env has them.
     assert {r["beams"] for r in rows if r["agent"] == "bug_seeker_per_beam"} == {"3"}
     assert {r["beams"] for r in rows if r["agent"] == "map_seeker_per_beam"} == {"3"}
-    assert "forget_after=30, mover_cost=10.0, mover_clearance=8, mover_lookahead=2, mover_suspect=2." in summary
+    assert "forget_after=30, mover_cost=10.0, mover_clearance=8, mover_lookahead=2, mover_suspect=0." in summary
 
 
 @pytest.mark.slow
