@@ -252,7 +252,7 @@ class MapSeeker:
         stay, go = frame.threats(np.stack([here, ahead]))
         if action == FORWARD:
             return wait if go > stay else action
-        clear = _clear_ahead(frame, frame.blocked(memory.step, self.forget_after), here, heading, speed)
+        clear = _clear(frame, frame.blocked(memory.step, self.forget_after), _forward_cells(here, heading, speed))
         return FORWARD if safe_forward and clear and stay > go else action
 
     def _keep_clear_two_steps(
@@ -273,7 +273,7 @@ class MapSeeker:
             return int(frame.threats(cell[None])[0]), _escape(frame, blocked, cell, *after)
 
         options = [action, wait, LEFT, RIGHT] + ([FASTER, SLOWER] if self.speed_control else [])
-        options += [FORWARD] if safe_forward and _clear_ahead(frame, blocked, here, heading, speed) else []
+        options += [FORWARD] if safe_forward and _clear(frame, blocked, _forward_cells(here, heading, speed)) else []
         return min(dict.fromkeys(options), key=in_the_way)  # min keeps the first of equals
 
     def _after(self, action: int, heading: int, speed: int) -> tuple[int, int]:
@@ -289,17 +289,21 @@ def _escape(frame: Frame, blocked: np.ndarray, cell: np.ndarray, heading: int, s
     """The fewest tracks moving into the UAV's cell two steps from now, where it is at ``cell`` after the first:
     staying there, or flying on along ``heading`` at ``speed`` (only through cells inside the memory, not known
     blocked and not held by a track after its next step)."""
-    path = cell + np.arange(1, speed + 1)[:, None] * HEADINGS[heading]
+    path = _forward_cells(cell, heading, speed)
     stay, go = frame.threats(np.stack([cell, path[-1]]), steps=2)
-    if not frame.inside(path).all() or blocked[path[:, 0], path[:, 1]].any() or frame.threats(path).any():
+    if not _clear(frame, blocked, path) or frame.threats(path).any():
         return int(stay)
     return int(min(stay, go))
 
 
-def _clear_ahead(frame: Frame, blocked: np.ndarray, here: np.ndarray, heading: int, speed: int) -> bool:
-    """Whether the forward move at ``speed`` from ``here`` stays inside the memory and off every cell known blocked:
-    keeping clear of a track flies forward only there, where the learner's verdict is not the only guard."""
-    path = here + np.arange(1, speed + 1)[:, None] * HEADINGS[heading]
+def _forward_cells(here: np.ndarray, heading: int, speed: int) -> np.ndarray:
+    """The cells a forward move at ``speed`` from ``here`` passes, in order, ``(speed, 2)``."""
+    return here + np.arange(1, speed + 1)[:, None] * HEADINGS[heading]
+
+
+def _clear(frame: Frame, blocked: np.ndarray, path: np.ndarray) -> bool:
+    """Whether ``path`` stays inside the memory and off every cell known blocked: keeping clear of a track flies
+    forward only there, where the learner's verdict is not the only guard."""
     return bool(frame.inside(path).all() and not blocked[path[:, 0], path[:, 1]].any())
 
 

@@ -248,8 +248,10 @@ class Frame:
         track, k = np.nonzero(((tracks[:, None, :2] - tracks[:, None, 2:4]) == left[None]).all(axis=-1))
         gone[k, COURSES[tracks[track, 2], tracks[track, 3]]] = False
         born = [tracks]
-        near = np.argwhere((self.first_blocked == step) & (self.seen_free == NEVER))
-        near = near[np.abs(near - self.position).max(axis=1) <= suspect_range] if suspect_range else near[:0]
+        near = np.zeros((0, 2), dtype=np.int64)
+        if suspect_range:  # not a scan of the whole frame every step where no guess is asked for
+            near = np.argwhere((self.first_blocked == step) & (self.seen_free == NEVER))
+            near = near[np.abs(near - self.position).max(axis=1) <= suspect_range]
         inside_near, rows, cols = self._neighbours(near, 1)
         outward = inside_near & (self.seen_blocked[rows, cols] <= self.seen_free[rows, cols])  # not into a wall
         for cells, courses, sign in ((came, possible, 0), (stayed, leaving, 0), (left, gone, 1), (near, outward, 0)):
