@@ -29,9 +29,10 @@ MapSeeker flies with ``presume_gap=--presume-gap`` and, among movers, ``forget_a
 after 3, 10, 30 steps, then a mover cost of 0, 3, 10, 30) and ``mover_clearance=--mover-clearance`` (4, chosen
 on the same set after those: 0, 2, 4, 8 steps of following what it saw move; 8 since tracks turn back at walls) and
 ``mover_lookahead=--mover-lookahead`` (2, chosen on the same learners with 7 beams, episodes 100,000-104,999:
-keeping clear of the tracks for one step or two) and ``mover_suspect=--mover-suspect`` (0; 2 was best on the
-same learners with 7 beams, 2,000 episodes each from 101,000, 103,000, 105,000 and 107,000, among 0, 1, 2, 3 cells,
-but on the reporting sets it lengthened paths and crashed more with one beam: README, "What is first seen near").
+keeping clear of the tracks for one step or two) and ``mover_suspect=--mover-suspect`` (2 with 3 beams or more, 0
+with one: the same learners, 2,000 episodes each from 101,000, 103,000, 105,000 and 107,000 with 7 beams, among 0,
+1, 2, 3 cells, then guessing only about what is seen alone, and from 101,000 and 103,000 with 1 and 3 beams:
+README, "What is first seen near").
 
 ``--movers K`` and ``--sensor-noise p`` put the learner's training env and every flight in that world (the
 learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``); among
@@ -63,9 +64,11 @@ from common import (
     MAP_SEEKER_AMONG_MOVERS,
     MOVING_LEARNER,
     SIGHTINGS,
+    SUSPECT_MIN_BEAMS,
     claim_results_dir,
     hitter,
     learn_goal_learner,
+    map_seeker_settings,
     release_results_dir,
     run_grid,
     sighting,
@@ -112,8 +115,9 @@ parser.add_argument(
 parser.add_argument(
     "--mover-suspect",
     type=int,
-    default=MAP_SEEKER_AMONG_MOVERS["mover_suspect"],
-    help="MapSeeker among movers: cells from the UAV within which what it first sees may be moving",
+    default=None,
+    help="MapSeeker among movers: cells from the UAV within which what it first sees alone may be moving "
+    f"(default: {MAP_SEEKER_AMONG_MOVERS['mover_suspect']} with {SUSPECT_MIN_BEAMS} beams or more, 0 with fewer)",
 )
 parser.add_argument("--movers", type=int, default=0, help="moving obstacles, while learning and while flying")
 parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise, while learning and flying")
@@ -166,6 +170,17 @@ def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None
     return rows
 
 
+def map_seeker_memory(config: dict[str, Any], beams: int) -> dict[str, Any]:
+    """MapSeeker's keyword arguments flown with ``beams`` beams: ``--mover-suspect``, where given, for every
+    number of beams; otherwise ``common.map_seeker_settings``'s (0 with fewer than ``SUSPECT_MIN_BEAMS``)."""
+    memory = {"presume_gap": config["presume_gap"]}
+    if config["movers"]:
+        memory |= {k: config[k] for k in MAP_SEEKER_AMONG_MOVERS}
+        if config["mover_suspect"] is None:
+            memory["mover_suspect"] = map_seeker_settings(config["movers"], 0.0, beams)["mover_suspect"]
+    return memory
+
+
 def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     import torch as th
 
@@ -180,27 +195,26 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
     world = {"movers": config["movers"], "sensor_noise": config["sensor_noise"]}
     learner = learn_goal_learner(seed, config["learner_steps"], quick=config["quick"], **world)
     bug = {"reverse_after": config["reverse_after"], "leave_margin": config["leave_margin"]}
-    memory = {"presume_gap": config["presume_gap"]}
-    if config["movers"]:
-        memory |= {k: config[k] for k in MAP_SEEKER_AMONG_MOVERS}
-    agents = {
-        "goal_seeker": GoalSeeker(learner),
-        "bug_seeker": BugSeeker(learner, **bug),
-        "map_seeker": MapSeeker(learner, **memory),
-    }
-    if config["movers"]:  # also behind the learner's veto of rotations and speed changes predicted to be hit
-        agents["bug_seeker_shield"] = BugSeeker(learner, **bug, shield=True)
-    if config["sensor_noise"]:  # also looking again before a move a misread cell would forbid
-        agents["bug_seeker_confirm"] = BugSeeker(learner, **bug, confirm=True)
-        agents["map_seeker_confirm"] = MapSeeker(learner, **memory, confirm=True)
-    three_beam_agents = {}
+    beam_learner = None
     if config["per_beam_learner"]:  # a learner of the 3 beams it flies with
         beam_learner = learn_goal_learner(seed, config["learner_steps"], beams=3, quick=config["quick"], **world)
-        three_beam_agents["bug_seeker_per_beam"] = BugSeeker(beam_learner, **bug)
-        three_beam_agents["map_seeker_per_beam"] = MapSeeker(beam_learner, **memory)
     records, pictures = [], {}
     for beams in config["beams"]:
-        for name, agent in (agents | (three_beam_agents if beams == 3 else {})).items():
+        memory = map_seeker_memory(config, beams)
+        agents = {
+            "goal_seeker": GoalSeeker(learner),
+            "bug_seeker": BugSeeker(learner, **bug),
+            "map_seeker": MapSeeker(learner, **memory),
+        }
+        if config["movers"]:  # also behind the learner's veto of rotations and speed changes predicted to be hit
+            agents["bug_seeker_shield"] = BugSeeker(learner, **bug, shield=True)
+        if config["sensor_noise"]:  # also looking again before a move a misread cell would forbid
+            agents["bug_seeker_confirm"] = BugSeeker(learner, **bug, confirm=True)
+            agents["map_seeker_confirm"] = MapSeeker(learner, **memory, confirm=True)
+        if beam_learner is not None and beams == 3:
+            agents["bug_seeker_per_beam"] = BugSeeker(beam_learner, **bug)
+            agents["map_seeker_per_beam"] = MapSeeker(beam_learner, **memory)
+        for name, agent in agents.items():
             common = {"seed": seed, "beams": beams, "agent": name}
             env = envs.UavGridEnv(
                 goal="random",
@@ -252,7 +266,12 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
         )
         + f" BugSeeker: reverse_after={config['reverse_after']}, leave_margin={config['leave_margin']}. "
         + f"MapSeeker: presume_gap={config['presume_gap']}"
-        + ("".join(f", {k}={config[k]}" for k in MAP_SEEKER_AMONG_MOVERS) if config["movers"] else "")
+        + ("".join(f", {k}={v}" for k, v in map_seeker_memory(config, 7).items() if k != "presume_gap"))
+        + (
+            f" (mover_suspect=0 with fewer than {SUSPECT_MIN_BEAMS} beams)"
+            if config["movers"] and config["mover_suspect"] is None
+            else ""
+        )
         + ". "
         + "Success and crashes pooled over seeds; path ratio = flown / shortest path (true map, benchmark only), "
         "median over successful episodes; steps: mean over successful episodes. mover crashes (unseen / never "

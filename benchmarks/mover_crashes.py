@@ -76,10 +76,12 @@ ACTION_NAMES = ("forward", "left", "right", "faster", "slower")
 AGENT_NAMES = {"bug_seeker": "BugSeeker", "map_seeker": "MapSeeker"}
 
 
-def make_agent(name: str, learner: Any, movers: int) -> Any:
+def make_agent(name: str, learner: Any, movers: int, beams: int) -> Any:
     from sb3_adverse import BugSeeker, MapSeeker
 
-    return BugSeeker(learner) if name == "bug_seeker" else MapSeeker(learner, **map_seeker_settings(movers, 0.0))
+    if name == "bug_seeker":
+        return BugSeeker(learner)
+    return MapSeeker(learner, **map_seeker_settings(movers, 0.0, beams))
 
 
 def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], Counter, int, int]:
@@ -94,7 +96,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], C
     learner = learn_goal_learner(
         seed, config["learner_steps"], beams=config["learner_beams"], movers=config["movers"], quick=config["quick"]
     )
-    agent = make_agent(config["agent"], learner, config["movers"])
+    agent = make_agent(config["agent"], learner, config["movers"], config["beams"])
     model = agent.model
     env = envs.UavGridEnv(
         goal="random",

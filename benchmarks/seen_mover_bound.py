@@ -161,7 +161,7 @@ def run_seed(seed: int, settings: dict[str, Any]) -> list[dict[str, Any]]:
             beams=settings["beams"],
             movers=settings["movers"],
         )
-        agent = MapSeeker(learner, **map_seeker_settings(settings["movers"], 0.0))
+        agent = MapSeeker(learner, **map_seeker_settings(settings["movers"], 0.0, settings["beams"]))
         seeing = mode.removeprefix("veto_seen_").removeprefix("veto_")
         seeing = int(seeing) if seeing.isdigit() else seeing
         flown = agent if mode == "seeker" else SeenVeto(agent, env, settings["depth"], seeing)

@@ -23,7 +23,7 @@ Per seed:
    own readings), ``map_seeker_3beams`` flown with ``beams=3`` and ``map_seeker_7beams`` with ``beams=7`` (every
    heading but straight behind; the learner judges each beam as if it faced it, and the memory marks them all);
    among movers and behind noise with the settings ``goal_seeker.py`` chose on its tuning set
-   (``common.map_seeker_settings``).
+   (``common.map_seeker_settings``, which guesses about what is first seen near only with 3 beams or more).
 8. With ``--per-beam-learner``: ``bug_seeker_per_beam``, BugSeeker flown with ``beams=3`` and a second learner,
    trained as in step 1 but with 3 beams (a new learner of several beams: ``beam_model="per_beam"``), which
    judges each diagonal by its forward beam's term and the way ahead by all three beams (as goal_seeker.py's
@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 from common import (
     MOVING_LEARNER,
+    SUSPECT_MIN_BEAMS,
     claim_results_dir,
     learn_goal_learner,
     map_seeker_settings,
@@ -222,9 +223,10 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
         "bug_seeker": (BugSeeker(learner), 0, learner_crashes, learner_wall),
         "bug_seeker_3beams": (BugSeeker(learner), 0, learner_crashes, learner_wall),
     }
-    for method in ("map_seeker", "map_seeker_3beams", "map_seeker_7beams"):
-        agents[method] = (MapSeeker(learner, **map_seeker_settings(**world(config))), 0, learner_crashes, learner_wall)
     beams = {"bug_seeker_3beams": 3, "map_seeker_3beams": 3, "map_seeker_7beams": 7, "bug_seeker_per_beam": 3}
+    for method in ("map_seeker", "map_seeker_3beams", "map_seeker_7beams"):
+        settings = map_seeker_settings(**world(config), beams=beams.get(method, 1))
+        agents[method] = (MapSeeker(learner, **settings), 0, learner_crashes, learner_wall)
     if wide := config["wide_ppo"]:
         wide_ppo, wide_crashes, wide_wall = train_ppo(shielded=False, beams=wide)
         wide_shielded, wide_shielded_crashes, wide_shielded_wall = train_ppo(shielded=True, beams=wide)
@@ -336,7 +338,8 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
             else ""
         )
         + ". MapSeeker: "
-        + (str(settings) if (settings := map_seeker_settings(config["movers"], config["sensor_noise"])) else "defaults")
+        + (str(settings) if (settings := map_seeker_settings(**world(config), beams=7)) else "defaults")
+        + (f", but mover_suspect 0 with fewer than {SUSPECT_MIN_BEAMS} beams" if config["movers"] else "")
         + f". Evaluation: {config['eval_episodes']} "
         f"held-out episodes per agent (greedy, from reset(seed={config['eval_seed']} + i)); <seeker>_<map>: "
         f"{config['simple_starts']} random starts on "

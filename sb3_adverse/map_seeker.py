@@ -90,14 +90,16 @@ class MapSeeker:
         but turns to where it can fly on. Ties keep the planned action. Only with ``mover_clearance``. Keeping
         clear flies forward only where the learner predicts the move safe and its cells are not known blocked.
     :param mover_suspect: among movers (with ``mover_clearance``), how many cells from the UAV what it first sees
-        (in a cell never seen free) may be something moving toward it rather than a wall: followed along every
-        course out of its cell for :data:`~sb3_adverse.occupancy.SUSPECT_LIFE` steps, until the next
-        observation shows it stayed (:meth:`~sb3_adverse.occupancy.Frame.track`; 0: never). A mover first seen
-        two cells off and coming is in the UAV's cell two steps later, and what the tracks of things seen to
-        move tell comes a step too late for it. 2 cut the crashes on the tuning set (learners 0-1, 7 beams, 8,000
-        episodes per learner from 101,000; 0, 1, 2, 3 cells) but lengthened the paths, and with one beam
-        crashed more on the reporting set, so the benchmarks leave it at 0 (the README's "What is first seen
-        near").
+        alone (in a cell never seen free, beside none last seen blocked, as a wall's next cell is) may be
+        something moving toward it rather than a wall: followed along every course out of its cell for
+        :data:`~sb3_adverse.occupancy.SUSPECT_LIFE` steps, until the next observation shows it stayed
+        (:meth:`~sb3_adverse.occupancy.Frame.track`; 0: never). A mover first seen two cells off and coming is
+        in the UAV's cell two steps later, and what the tracks of things seen to move tell comes a step too late
+        for it. On the tuning set (learners 0-1, 2,000 episodes per learner from 101,000, 103,000, 105,000 and
+        107,000; 0, 1, 2, 3 cells with 7 beams, then alone or not with 1, 3 and 7 beams) 2 cut the crashes with
+        7 beams by 14 % and with 3 beams by 6 %, and added 2 % with one beam, which seldom looks at a guessed
+        cell again; so the benchmarks fly 2 with 3 beams or more and 0 with one
+        (``common.map_seeker_settings``; the README's "What is first seen near").
     :param confirm: behind sensor noise, before a forward move that the learner would call a collision were the
         latest reading one cell shorter, wait a step (slower, a no-op at speed 1) and look again, once per move
         (:class:`BugSeeker`'s ``confirm``), and fly on at the speed it slowed to; a move onto the goal the learner

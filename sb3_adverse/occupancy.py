@@ -193,8 +193,9 @@ class Frame:
         course, begun again (what cannot go on turns back, or at least stops; one guess, which finds nothing,
         for it may meet another thing's arrival by chance).
 
-        With ``suspect_range``, what is first seen (in a cell never seen free) within that many cells of the UAV
-        may be something moving toward it rather than a wall: one track per course out of its cell, for
+        With ``suspect_range``, what is first seen (in a cell never seen free) within that many cells of the UAV,
+        alone (no neighbour last seen blocked: a wall's next cell lies beside one seen), may be something moving
+        toward it rather than a wall: one track per course out of its cell, for
         :data:`SUSPECT_LIFE` steps, all dropped where the next observation shows the cell blocked still (it
         stayed: a wall, or at least not coming this step)."""
         tracks = self.tracks[step - self.tracks[:, 4] < horizon]
@@ -253,7 +254,9 @@ class Frame:
             near = np.argwhere((self.first_blocked == step) & (self.seen_free == NEVER))
             near = near[np.abs(near - self.position).max(axis=1) <= suspect_range]
         inside_near, rows, cols = self._neighbours(near, 1)
-        outward = inside_near & (self.seen_blocked[rows, cols] <= self.seen_free[rows, cols])  # not into a wall
+        # Alone: a wall's next cell lies beside one seen blocked, a mover's seldom does.
+        alone = ~(inside_near & (self.seen_blocked[rows, cols] > self.seen_free[rows, cols])).any(axis=1)
+        near, outward = near[alone], inside_near[alone]
         for cells, courses, sign in ((came, possible, 0), (stayed, leaving, 0), (left, gone, 1), (near, outward, 0)):
             cell, course = np.nonzero(courses)
             at = cells[cell] + sign * HEADINGS[course]  # the cell it is in now

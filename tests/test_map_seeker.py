@@ -357,13 +357,17 @@ def test_a_track_follows_what_was_first_seen_where_nothing_was_seen_free_once_it
 
 
 def test_what_is_first_seen_near_the_uav_may_be_coming_until_it_is_seen_to_stay():
-    def first_sighting(suspect_range: int) -> Frame:
+    def first_sighting(suspect_range: int, beside: tuple[int, int] | None = None) -> Frame:
         frame = Frame(0, extent=10)  # the start at (10, 10), heading 0 is north
+        if beside is not None:
+            frame.seen_blocked[beside] = frame.first_blocked[beside] = 0
         frame.look(0, 2, max_range=20, step=1)  # (9, 10) free, (8, 10) blocked and never seen free
         frame.track(1, np.full_like(frame.seen_free, NEVER), horizon=8, suspect_range=suspect_range)
         return frame
 
     assert len(first_sighting(0).tracks) == 0 and len(first_sighting(1).tracks) == 0  # two cells off: a wall
+    for beside in ((8, 11), (7, 9)):  # next to a cell seen blocked before: the next cell of a wall
+        assert len(first_sighting(2, beside).tracks) == 0
     frame = first_sighting(2)  # within reach: it may be coming, along any of the 8 courses, one thing
     assert (frame.tracks[:, :2] == (8, 10)).all() and sorted(frame.tracks[:, 2:4].tolist()) == sorted(HEADINGS.tolist())
     assert len(set(frame.tracks[:, 5].tolist())) == 1

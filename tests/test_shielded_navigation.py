@@ -61,7 +61,8 @@ def test_quick_run_among_movers(tmp_path):
     assert "Among movers, bug_seeker_per_beam: success" in summary and "beam_model='per_beam'" in summary
     assert (
         "Among movers, map_seeker_3beams: success" in summary
-        and "'mover_clearance': 8, 'mover_lookahead': 2, 'mover_suspect': 0" in summary
+        and "'mover_clearance': 8, 'mover_lookahead': 2, 'mover_suspect': 2}, but mover_suspect 0 with fewer than 3"
+        in summary
     )
     assert "Among movers, map_seeker_7beams: success" in summary
     # PPO seeing 7 beams trains and flies beside the one-beam PPO, its shielded run counting the learner's crashes.
