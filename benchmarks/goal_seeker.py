@@ -266,7 +266,7 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
         )
         + f" BugSeeker: reverse_after={config['reverse_after']}, leave_margin={config['leave_margin']}. "
         + f"MapSeeker: presume_gap={config['presume_gap']}"
-        + ("".join(f", {k}={v}" for k, v in map_seeker_memory(config, 7).items() if k != "presume_gap"))
+        + ("".join(f", {k}={v}" for k, v in map_seeker_memory(config, SUSPECT_MIN_BEAMS).items() if k != "presume_gap"))
         + (
             f" (mover_suspect=0 with fewer than {SUSPECT_MIN_BEAMS} beams)"
             if config["movers"] and config["mover_suspect"] is None

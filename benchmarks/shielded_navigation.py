@@ -338,7 +338,7 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
             else ""
         )
         + ". MapSeeker: "
-        + (str(settings) if (settings := map_seeker_settings(**world(config), beams=7)) else "defaults")
+        + (str(settings) if (settings := map_seeker_settings(**world(config), beams=SUSPECT_MIN_BEAMS)) else "defaults")
         + (f", but mover_suspect 0 with fewer than {SUSPECT_MIN_BEAMS} beams" if config["movers"] else "")
         + f". Evaluation: {config['eval_episodes']} "
         f"held-out episodes per agent (greedy, from reset(seed={config['eval_seed']} + i)); <seeker>_<map>: "

@@ -249,14 +249,14 @@ class Frame:
         track, k = np.nonzero(((tracks[:, None, :2] - tracks[:, None, 2:4]) == left[None]).all(axis=-1))
         gone[k, COURSES[tracks[track, 2], tracks[track, 3]]] = False
         born = [tracks]
-        near = np.zeros((0, 2), dtype=np.int64)
+        near, outward = np.zeros((0, 2), dtype=np.int64), np.zeros((0, N_HEADINGS), dtype=bool)
         if suspect_range:  # not a scan of the whole frame every step where no guess is asked for
             near = np.argwhere((self.first_blocked == step) & (self.seen_free == NEVER))
             near = near[np.abs(near - self.position).max(axis=1) <= suspect_range]
-        inside_near, rows, cols = self._neighbours(near, 1)
-        # Alone: a wall's next cell lies beside one seen blocked, a mover's seldom does.
-        alone = ~(inside_near & (self.seen_blocked[rows, cols] > self.seen_free[rows, cols])).any(axis=1)
-        near, outward = near[alone], inside_near[alone]
+            inside_near, rows, cols = self._neighbours(near, 1)
+            # Alone: a wall's next cell lies beside one seen blocked, a mover's seldom does.
+            alone = ~(inside_near & (self.seen_blocked[rows, cols] > self.seen_free[rows, cols])).any(axis=1)
+            near, outward = near[alone], inside_near[alone]
         for cells, courses, sign in ((came, possible, 0), (stayed, leaving, 0), (left, gone, 1), (near, outward, 0)):
             cell, course = np.nonzero(courses)
             at = cells[cell] + sign * HEADINGS[course]  # the cell it is in now

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))  # the benchmark scripts' modules, as they import them
 
 
 @pytest.mark.slow
@@ -59,7 +60,6 @@ def test_goal_seeker_benchmark_quick_behind_noise(tmp_path):
 
 
 def test_a_mover_is_in_view_when_a_beam_met_it_first():
-    sys.path.insert(0, str(ROOT / "benchmarks"))
     from common import mover_in_view
 
     from sb3_adverse.flights import Flight
@@ -83,7 +83,6 @@ def test_a_mover_is_in_view_when_a_beam_met_it_first():
 
 
 def test_the_crash_is_charged_to_the_mover_that_hit():
-    sys.path.insert(0, str(ROOT / "benchmarks"))
     from common import hitter, mover_in_view
 
     from sb3_adverse.flights import Flight
@@ -141,7 +140,6 @@ def test_mover_crashes_quick(tmp_path, agent):
 
 
 def test_every_mover_crash_of_real_flights_finds_its_hitter():
-    sys.path.insert(0, str(ROOT / "benchmarks"))
     from common import hitter
 
     import envs
@@ -168,7 +166,6 @@ def test_every_mover_crash_of_real_flights_finds_its_hitter():
 
 
 def test_map_seeker_guesses_about_what_is_first_seen_near_with_three_beams_or_more():
-    sys.path.insert(0, str(ROOT / "benchmarks"))
     from common import map_seeker_settings
     from goal_seeker import map_seeker_memory
 
