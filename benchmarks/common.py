@@ -44,28 +44,33 @@ MOVING_LEARNER: dict[str, Any] = {"random_action_probs": (0.8, 0.1, 0.1)}
 #: is forgotten after 30 steps, passing near a change costs 10 more, what was seen move is followed for 8
 #: steps (4 before tracks turned back at walls: "Where a track meets a wall"), and the seeker keeps out of its
 #: way two steps ahead, weighing every action ("Two steps ahead", "Every way out"), and with
-#: :data:`SUSPECT_MIN_BEAMS` beams or more it guesses that what it first sees alone within 2 cells may be coming
-#: ("What is first seen near"); behind noise it looks again before a move a misread cell would forbid.
+#: :data:`GUESS_MIN_BEAMS` beams or more it guesses that what it first sees alone within 2 cells may be coming
+#: ("What is first seen near") and that what it follows into a cell never seen may turn back there ("Out of
+#: sight"); behind noise it looks again before a move a misread cell would forbid.
 MAP_SEEKER_AMONG_MOVERS: dict[str, Any] = {
     "forget_after": 30,
     "mover_cost": 10.0,
     "mover_clearance": 8,
     "mover_lookahead": 2,
     "mover_suspect": 2,
+    "mover_turn_unseen": True,
 }
 MAP_SEEKER_BEHIND_NOISE: dict[str, Any] = {"confirm": True}
-#: The fewest beams with which MapSeeker guesses about what it first sees near (``mover_suspect``): on the tuning
-#: set (learners 0-1, 2,000 episodes each from 101,000 and 103,000) the guess cut the crashes with 3 and 7 beams
-#: and added to them with one, which seldom looks at a guessed cell again to let it go.
-SUSPECT_MIN_BEAMS = 3
+#: The fewest beams with which MapSeeker makes its two guesses about movers (``mover_suspect``,
+#: ``mover_turn_unseen``): on the tuning set (learners 0-1, 2,000 episodes each from 101,000 and 103,000) each
+#: cut the crashes with 3 and 7 beams, and with one beam, which seldom looks at a guessed cell again to let it
+#: go, the first added to them and the second changed none and lengthened the flights.
+GUESS_MIN_BEAMS = 3
+#: What MapSeeker flies with instead among movers with fewer than :data:`GUESS_MIN_BEAMS` beams.
+FEW_BEAMS: dict[str, Any] = {"mover_suspect": 0, "mover_turn_unseen": False}
 
 
 def map_seeker_settings(movers: int, sensor_noise: float, beams: int = 1) -> dict[str, Any]:
     """MapSeeker's keyword arguments in a world of ``movers`` movers and sensor noise ``sensor_noise``, flown with
     ``beams`` beams."""
     settings = (MAP_SEEKER_AMONG_MOVERS if movers else {}) | (MAP_SEEKER_BEHIND_NOISE if sensor_noise else {})
-    if movers and beams < SUSPECT_MIN_BEAMS:
-        settings = settings | {"mover_suspect": 0}
+    if movers and beams < GUESS_MIN_BEAMS:
+        settings = settings | FEW_BEAMS
     return settings
 
 

@@ -32,7 +32,8 @@ on the same set after those: 0, 2, 4, 8 steps of following what it saw move; 8 s
 keeping clear of the tracks for one step or two) and ``mover_suspect=--mover-suspect`` (2 with 3 beams or more, 0
 with one: the same learners, 2,000 episodes each from 101,000, 103,000, 105,000 and 107,000 with 7 beams, among 0,
 1, 2, 3 cells, then guessing only about what is seen alone, and from 101,000 and 103,000 with 1 and 3 beams:
-README, "What is first seen near").
+README, "What is first seen near") and ``mover_turn_unseen`` (with 3 beams or more: the same sets, README,
+"Out of sight").
 
 ``--movers K`` and ``--sensor-noise p`` put the learner's training env and every flight in that world (the
 learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``); among
@@ -61,10 +62,10 @@ from typing import Any
 
 import numpy as np
 from common import (
+    GUESS_MIN_BEAMS,
     MAP_SEEKER_AMONG_MOVERS,
     MOVING_LEARNER,
     SIGHTINGS,
-    SUSPECT_MIN_BEAMS,
     claim_results_dir,
     hitter,
     learn_goal_learner,
@@ -117,7 +118,7 @@ parser.add_argument(
     type=int,
     default=None,
     help="MapSeeker among movers: cells from the UAV within which what it first sees alone may be moving "
-    f"(default: {MAP_SEEKER_AMONG_MOVERS['mover_suspect']} with {SUSPECT_MIN_BEAMS} beams or more, 0 with fewer)",
+    f"(default: {MAP_SEEKER_AMONG_MOVERS['mover_suspect']} with {GUESS_MIN_BEAMS} beams or more, 0 with fewer)",
 )
 parser.add_argument("--movers", type=int, default=0, help="moving obstacles, while learning and while flying")
 parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise, while learning and flying")
@@ -171,13 +172,13 @@ def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None
 
 
 def map_seeker_memory(config: dict[str, Any], beams: int) -> dict[str, Any]:
-    """MapSeeker's keyword arguments flown with ``beams`` beams: ``--mover-suspect``, where given, for every
-    number of beams; otherwise ``common.map_seeker_settings``'s (0 with fewer than ``SUSPECT_MIN_BEAMS``)."""
+    """MapSeeker's keyword arguments flown with ``beams`` beams: ``common.map_seeker_settings``'s (its guesses
+    about movers only with ``GUESS_MIN_BEAMS`` beams or more), but for what the command line sets: the mover
+    settings, and ``--mover-suspect`` where given, for every number of beams."""
     memory = {"presume_gap": config["presume_gap"]}
     if config["movers"]:
-        memory |= {k: config[k] for k in MAP_SEEKER_AMONG_MOVERS}
-        if config["mover_suspect"] is None:
-            memory["mover_suspect"] = map_seeker_settings(config["movers"], 0.0, beams)["mover_suspect"]
+        memory |= map_seeker_settings(config["movers"], 0.0, beams)
+        memory |= {k: config[k] for k in MAP_SEEKER_AMONG_MOVERS if config.get(k) is not None}
     return memory
 
 
@@ -266,10 +267,11 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
         )
         + f" BugSeeker: reverse_after={config['reverse_after']}, leave_margin={config['leave_margin']}. "
         + f"MapSeeker: presume_gap={config['presume_gap']}"
-        + ("".join(f", {k}={v}" for k, v in map_seeker_memory(config, SUSPECT_MIN_BEAMS).items() if k != "presume_gap"))
+        + ("".join(f", {k}={v}" for k, v in map_seeker_memory(config, GUESS_MIN_BEAMS).items() if k != "presume_gap"))
         + (
-            f" (mover_suspect=0 with fewer than {SUSPECT_MIN_BEAMS} beams)"
-            if config["movers"] and config["mover_suspect"] is None
+            f" ({'mover_suspect=0 and ' if config['mover_suspect'] is None else ''}mover_turn_unseen=False with"
+            f" fewer than {GUESS_MIN_BEAMS} beams)"
+            if config["movers"]
             else ""
         )
         + ". "

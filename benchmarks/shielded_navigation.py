@@ -60,8 +60,8 @@ from typing import Any
 
 import numpy as np
 from common import (
+    GUESS_MIN_BEAMS,
     MOVING_LEARNER,
-    SUSPECT_MIN_BEAMS,
     claim_results_dir,
     learn_goal_learner,
     map_seeker_settings,
@@ -338,8 +338,12 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
             else ""
         )
         + ". MapSeeker: "
-        + (str(settings) if (settings := map_seeker_settings(**world(config), beams=SUSPECT_MIN_BEAMS)) else "defaults")
-        + (f", but mover_suspect 0 with fewer than {SUSPECT_MIN_BEAMS} beams" if config["movers"] else "")
+        + (str(settings) if (settings := map_seeker_settings(**world(config), beams=GUESS_MIN_BEAMS)) else "defaults")
+        + (
+            f", but mover_suspect 0 and mover_turn_unseen False with fewer than {GUESS_MIN_BEAMS} beams"
+            if config["movers"]
+            else ""
+        )
         + f". Evaluation: {config['eval_episodes']} "
         f"held-out episodes per agent (greedy, from reset(seed={config['eval_seed']} + i)); <seeker>_<map>: "
         f"{config['simple_starts']} random starts on "

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.checks import check_integer, check_number, is_integer
+from envs.checks import check_bool, check_integer, check_number, is_integer
 from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER
 from envs.physics import HEADINGS, N_HEADINGS, beam_offsets
 from sb3_adverse.adverse_event import AdverseEventLearner
@@ -100,6 +100,13 @@ class MapSeeker:
         7 beams by 14 % and with 3 beams by 6 %, and added 2 % with one beam, which seldom looks at a guessed
         cell again; so the benchmarks fly 2 with 3 beams or more and 0 with one
         (``common.map_seeker_settings``; the README's "What is first seen near").
+    :param mover_turn_unseen: among movers (with ``mover_clearance``), whether a track moving into a cell never
+        seen goes on and is also guessed to turn back there (:meth:`~sb3_adverse.occupancy.Frame.track`), as it
+        does at a cell known to be a wall: a fifth of the mover crashes on the tuning set came from movers
+        followed out of sight that turned back unseen, most at the map's edge. On the tuning set (learners 0-1,
+        2,000 episodes per learner; 8 sets with 7 beams, 4 with 3 and with one) it cut the crashes with 7
+        beams by 6 % and with 3 beams by 14 %, and with one beam changed none but lengthened the flights; so
+        the benchmarks fly it with 3 beams or more (the README's "Out of sight").
     :param confirm: behind sensor noise, before a forward move that the learner would call a collision were the
         latest reading one cell shorter, wait a step (slower, a no-op at speed 1) and look again, once per move
         (:class:`BugSeeker`'s ``confirm``), and fly on at the speed it slowed to; a move onto the goal the learner
@@ -120,6 +127,7 @@ class MapSeeker:
         mover_clearance: int = 0,
         mover_lookahead: int = 1,
         mover_suspect: int = 0,
+        mover_turn_unseen: bool = False,
         confirm: bool = False,
         extent: int = 48,
     ) -> None:
@@ -137,6 +145,7 @@ class MapSeeker:
             )
         self.mover_lookahead = int(mover_lookahead)
         self.mover_suspect = int(check_integer(mover_suspect, "mover_suspect", 0, what="cells from the UAV"))
+        self.mover_turn_unseen = check_bool(mover_turn_unseen, "mover_turn_unseen")
         _setup_confirm(self, confirm)
         self.extent = int(check_integer(extent, "extent", 1, what="cells the memory reaches from the start"))
         self.max_range = int(self.model.event_space.high[0])
@@ -171,7 +180,9 @@ class MapSeeker:
         actions = np.empty(n, dtype=np.int64)
         for i in range(n):
             memory = (
-                OccupancyMemory(self.extent, self.max_range, self.mover_clearance, self.mover_suspect)
+                OccupancyMemory(
+                    self.extent, self.max_range, self.mover_clearance, self.mover_suspect, self.mover_turn_unseen
+                )
                 if memories[i] is None
                 else memories[i].copy()
             )

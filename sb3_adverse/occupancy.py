@@ -170,7 +170,9 @@ class Frame:
             vetoed &= step - self.vetoed <= forget_after
         return blocked | vetoed
 
-    def track(self, step: int, previous_free: np.ndarray, horizon: int, suspect_range: int = 0) -> None:
+    def track(
+        self, step: int, previous_free: np.ndarray, horizon: int, suspect_range: int = 0, turn_unseen: bool = False
+    ) -> None:
         """Follow what was seen to move, presuming it keeps its course (the constant velocity of tracking: one
         cell a step along one of the 8 headings). A cell seen blocked this step after it was seen free came to
         hold something from a neighbour not seen free at the last observation (``previous_free``, the steps
@@ -191,7 +193,10 @@ class Frame:
         ``horizon`` steps after it began. A track whose next cell is a wall (seen blocked before this
         observation and never seen free) turns back instead: it stays in its cell this step with the opposite
         course, begun again (what cannot go on turns back, or at least stops; one guess, which finds nothing,
-        for it may meet another thing's arrival by chance).
+        for it may meet another thing's arrival by chance). With ``turn_unseen``, a track whose next cell was
+        never seen at all goes on, and is turned back so as well, for a wall may be there: most movers lost from
+        sight turn back at the map's edge, which the beams seldom show where they meet it (a guess turned back
+        does not turn back again at the next such cell, lest each step of it beget another).
 
         With ``suspect_range``, what is first seen (in a cell never seen free) within that many cells of the UAV,
         alone (no neighbour last seen blocked: a wall's next cell lies beside one seen), may be something moving
@@ -209,7 +214,11 @@ class Frame:
         # Not a cell first seen blocked now: that may be the very thing followed, moving on along a beam.
         wall = into & (self.first_blocked[rows, cols] != NEVER) & (self.first_blocked[rows, cols] < step)
         wall &= self.seen_free[rows, cols] == NEVER
-        turned = tracks[wall]
+        turning = wall
+        if turn_unseen:  # a cell never seen may hold a wall too: what moves into one is guessed to turn back
+            unseen = ~into | ((self.seen_free[rows, cols] == NEVER) & (self.seen_blocked[rows, cols] == NEVER))
+            turning = wall | (unseen & (tracks[:, 5] >= 0))
+        turned = tracks[turning]
         turned = turned[
             (self.seen_free[turned[:, 0], turned[:, 1]] != step) & ~np.isin(turned[:, 5], self.suspects[:, 3])
         ]
@@ -381,11 +390,16 @@ class OccupancyMemory:
     :param max_range: the sensor's range: a reading of it shows no blocked cell.
     :param track_horizon: steps for which each frame follows what it saw move (:meth:`Frame.track`; 0: never).
     :param suspect_range: cells from the UAV within which what is first seen may be moving (:meth:`Frame.track`).
+    :param turn_unseen: whether a track moving into a cell never seen is guessed to turn back there as well
+        (:meth:`Frame.track`).
     """
 
-    def __init__(self, extent: int, max_range: int, track_horizon: int = 0, suspect_range: int = 0) -> None:
+    def __init__(
+        self, extent: int, max_range: int, track_horizon: int = 0, suspect_range: int = 0, turn_unseen: bool = False
+    ) -> None:
         self.extent = extent
         self.suspect_range = suspect_range
+        self.turn_unseen = turn_unseen
         self.max_range = max_range
         self.track_horizon = track_horizon
         self.frames = [Frame(parity, extent) for parity in (0, 1)]
@@ -446,4 +460,4 @@ class OccupancyMemory:
             for offset, reading in zip(offsets, readings):
                 frame.look((heading + offset) % N_HEADINGS, int(reading), self.max_range, self.step)
             if self.track_horizon:
-                frame.track(self.step, previous_free, self.track_horizon, self.suspect_range)
+                frame.track(self.step, previous_free, self.track_horizon, self.suspect_range, self.turn_unseen)

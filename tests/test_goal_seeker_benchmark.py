@@ -42,8 +42,8 @@ def test_goal_seeker_benchmark_quick_among_movers(tmp_path):
     assert {r["beams"] for r in rows if r["agent"] == "bug_seeker_per_beam"} == {"3"}
     assert {r["beams"] for r in rows if r["agent"] == "map_seeker_per_beam"} == {"3"}
     assert (
-        "forget_after=30, mover_cost=10.0, mover_clearance=8, mover_lookahead=2, mover_suspect=2 (mover_suspect=0 "
-        "with fewer than 3 beams)." in summary
+        "forget_after=30, mover_cost=10.0, mover_clearance=8, mover_lookahead=2, mover_suspect=2, "
+        "mover_turn_unseen=True (mover_suspect=0 and mover_turn_unseen=False with fewer than 3 beams)." in summary
     )
 
 
@@ -165,15 +165,18 @@ def test_every_mover_crash_of_real_flights_finds_its_hitter():
     assert {"entered", "flown into"} <= set(kinds)  # both ways a mover hits were met
 
 
-def test_map_seeker_guesses_about_what_is_first_seen_near_with_three_beams_or_more():
+def test_map_seeker_guesses_about_movers_with_three_beams_or_more():
     from common import map_seeker_settings
     from goal_seeker import map_seeker_memory
 
     assert [map_seeker_settings(4, 0.0, beams)["mover_suspect"] for beams in (1, 3, 7)] == [0, 2, 2]
+    assert [map_seeker_settings(4, 0.0, beams)["mover_turn_unseen"] for beams in (1, 3, 7)] == [False, True, True]
     assert "mover_suspect" not in map_seeker_settings(0, 0.05, 7)
+    assert "mover_turn_unseen" not in map_seeker_settings(0, 0.05, 7)
     config = {"presume_gap": 0, "movers": 4, "forget_after": 30, "mover_cost": 10.0, "mover_clearance": 8}
     config |= {"mover_lookahead": 2, "mover_suspect": None}
     assert [map_seeker_memory(config, beams)["mover_suspect"] for beams in (1, 3, 7)] == [0, 2, 2]
+    assert [map_seeker_memory(config, beams)["mover_turn_unseen"] for beams in (1, 3, 7)] == [False, True, True]
     config["mover_suspect"] = 1  # given: for every number of beams
     assert [map_seeker_memory(config, beams)["mover_suspect"] for beams in (1, 3, 7)] == [1, 1, 1]
     assert map_seeker_memory(config | {"movers": 0}, 7) == {"presume_gap": 0}

@@ -200,6 +200,8 @@ def test_bad_map_seeker_inputs_are_named(trained_learner):
         MapSeeker(trained_learner, mover_cost=-1)
     with pytest.raises(ValueError, match="mover_clearance must be an integer >= 0"):
         MapSeeker(trained_learner, mover_clearance=-1)
+    with pytest.raises(ValueError, match="mover_turn_unseen must be"):
+        MapSeeker(trained_learner, mover_turn_unseen=1)
     for suspect in (-1, 1.5, "2", True):
         with pytest.raises(ValueError, match="mover_suspect must be an integer >= 0 \\(cells from the UAV\\)"):
             MapSeeker(trained_learner, mover_suspect=suspect)
@@ -327,6 +329,26 @@ def test_a_track_that_meets_a_wall_turns_back_and_one_receding_along_a_beam_goes
     frame.look(0, 5, max_range=20, step=2)  # (6, 10) free now and (5, 10) blocked: it went on
     frame.track(2, before, horizon=3)
     assert [5, 10, -1, 0] in frame.tracks[:, :4].tolist() and (frame.tracks[:, 5] >= 0).all()
+
+
+def test_with_turn_unseen_a_track_into_a_cell_never_seen_goes_on_and_is_guessed_to_turn_back_there_too():
+    def moved_on(course_seen: bool, group: int, turn_unseen: bool = True) -> Frame:
+        frame = Frame(0, extent=10)  # the start at (10, 10), heading 0 is north, heading 1 north-east
+        frame.look(0, 20, max_range=20, step=1)  # north free as far as the sensor reaches
+        if course_seen:
+            frame.look(1, 20, max_range=20, step=1)  # and north-east: (5, 15) among the cells seen free
+        frame.tracks = np.array([[6, 14, -1, 1, 1, group]])  # something at (6, 14) heading north-east
+        frame.track(2, frame.seen_free.copy(), horizon=8, turn_unseen=turn_unseen)
+        return frame
+
+    assert moved_on(course_seen=False, group=0, turn_unseen=False).tracks[:, :5].tolist() == [[5, 15, -1, 1, 1]]
+    frame = moved_on(course_seen=False, group=0)  # (5, 15) never seen: a wall may be there, as at the map's edge
+    assert sorted(frame.tracks[:, :5].tolist()) == [[5, 15, -1, 1, 1], [6, 14, 1, -1, 2]]
+    assert frame.tracks[frame.tracks[:, 4] == 1, 5].tolist() == [0]  # the track goes on as it was
+    assert (frame.tracks[frame.tracks[:, 4] == 2, 5] < 0).all()  # the turned one: a guess that finds nothing
+    assert frame.threats(np.array([[4, 16], [7, 13], [6, 14]])).tolist() == [1, 1, 0]
+    for course_seen, group in ((True, 0), (False, -1)):  # a cell seen free holds no wall; a guess turns once
+        assert moved_on(course_seen, group).tracks[:, :5].tolist() == [[5, 15, -1, 1, 1]]
 
 
 def test_a_track_follows_what_was_first_seen_where_nothing_was_seen_free_once_it_leaves():

@@ -61,7 +61,8 @@ def test_quick_run_among_movers(tmp_path):
     assert "Among movers, bug_seeker_per_beam: success" in summary and "beam_model='per_beam'" in summary
     assert (
         "Among movers, map_seeker_3beams: success" in summary
-        and "'mover_clearance': 8, 'mover_lookahead': 2, 'mover_suspect': 2}, but mover_suspect 0 with fewer than 3"
+        and "'mover_lookahead': 2, 'mover_suspect': 2, 'mover_turn_unseen': True}, but mover_suspect 0 and "
+        "mover_turn_unseen False with fewer than 3 beams"
         in summary
     )
     assert "Among movers, map_seeker_7beams: success" in summary
