@@ -62,6 +62,7 @@ from typing import Any
 
 import numpy as np
 from common import (
+    FEW_BEAMS,
     GUESS_MIN_BEAMS,
     MAP_SEEKER_AMONG_MOVERS,
     MOVING_LEARNER,
@@ -269,8 +270,8 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
         + f"MapSeeker: presume_gap={config['presume_gap']}"
         + ("".join(f", {k}={v}" for k, v in map_seeker_memory(config, GUESS_MIN_BEAMS).items() if k != "presume_gap"))
         + (
-            f" ({'mover_suspect=0 and ' if config['mover_suspect'] is None else ''}mover_turn_unseen=False with"
-            f" fewer than {GUESS_MIN_BEAMS} beams)"
+            f" ({' and '.join(f'{k}={v}' for k, v in FEW_BEAMS.items() if config.get(k) is None)} with fewer than"
+            f" {GUESS_MIN_BEAMS} beams)"
             if config["movers"]
             else ""
         )

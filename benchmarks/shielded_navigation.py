@@ -60,6 +60,7 @@ from typing import Any
 
 import numpy as np
 from common import (
+    FEW_BEAMS,
     GUESS_MIN_BEAMS,
     MOVING_LEARNER,
     claim_results_dir,
@@ -340,7 +341,7 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
         + ". MapSeeker: "
         + (str(settings) if (settings := map_seeker_settings(**world(config), beams=GUESS_MIN_BEAMS)) else "defaults")
         + (
-            f", but mover_suspect 0 and mover_turn_unseen False with fewer than {GUESS_MIN_BEAMS} beams"
+            f", but {' and '.join(f'{k} {v}' for k, v in FEW_BEAMS.items())} with fewer than {GUESS_MIN_BEAMS} beams"
             if config["movers"]
             else ""
         )
