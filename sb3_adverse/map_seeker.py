@@ -107,6 +107,13 @@ class MapSeeker:
         2,000 episodes per learner; 8 sets with 7 beams, 4 with 3 and with one) it cut the crashes with 7
         beams by 6 % and with 3 beams by 14 %, and with one beam changed none but lengthened the flights; so
         the benchmarks fly it with 3 beams or more (the README's "Out of sight").
+    :param free_margin: behind sensor noise, how many cells before the blocked cell each reading ends at are
+        not marked free (0: none; :meth:`~sb3_adverse.occupancy.Frame.look`). A reading one cell too long shows
+        the wall's own cell free; seen blocked again, it looks like something that came there, and among
+        movers it is forgotten after ``forget_after`` steps, so walls open again. On the tuning set (learners
+        0-1 retrained among 4 movers behind noise 0.05, 100 starts each in ``room_one_door``, 7 beams) 1 took
+        the room from 0.44 and 0.33 of the goals to 0.92 and 0.87 (the README's "Among movers and behind noise
+        at once"); not yet checked on the reporting set, so the benchmarks do not fly it.
     :param confirm: behind sensor noise, before a forward move that the learner would call a collision were the
         latest reading one cell shorter, wait a step (slower, a no-op at speed 1) and look again, once per move
         (:class:`BugSeeker`'s ``confirm``), and fly on at the speed it slowed to; a move onto the goal the learner
@@ -128,6 +135,7 @@ class MapSeeker:
         mover_lookahead: int = 1,
         mover_suspect: int = 0,
         mover_turn_unseen: bool = False,
+        free_margin: int = 0,
         confirm: bool = False,
         extent: int = 48,
     ) -> None:
@@ -146,6 +154,9 @@ class MapSeeker:
         self.mover_lookahead = int(mover_lookahead)
         self.mover_suspect = int(check_integer(mover_suspect, "mover_suspect", 0, what="cells from the UAV"))
         self.mover_turn_unseen = check_bool(mover_turn_unseen, "mover_turn_unseen")
+        self.free_margin = int(
+            check_integer(free_margin, "free_margin", 0, what="cells before a reading's end not marked free")
+        )
         _setup_confirm(self, confirm)
         self.extent = int(check_integer(extent, "extent", 1, what="cells the memory reaches from the start"))
         self.max_range = int(self.model.event_space.high[0])
@@ -181,7 +192,12 @@ class MapSeeker:
         for i in range(n):
             memory = (
                 OccupancyMemory(
-                    self.extent, self.max_range, self.mover_clearance, self.mover_suspect, self.mover_turn_unseen
+                    self.extent,
+                    self.max_range,
+                    self.mover_clearance,
+                    self.mover_suspect,
+                    self.mover_turn_unseen,
+                    self.free_margin,
                 )
                 if memories[i] is None
                 else memories[i].copy()

@@ -94,11 +94,15 @@ class Frame:
             self.low = np.minimum(self.low, cells.min(axis=0))
             self.high = np.maximum(self.high, cells.max(axis=0))
 
-    def look(self, heading: int, reading: int, max_range: int, step: int) -> None:
-        """Mark one beam's reading: free up to it, blocked at it unless it is the sensor's range."""
+    def look(self, heading: int, reading: int, max_range: int, step: int, free_margin: int = 0) -> None:
+        """Mark one beam's reading: free up to it, blocked at it unless it is the sensor's range; with
+        ``free_margin``, the last that many cells before a blocked cell are left as they were, not marked free
+        (behind noise a reading one cell too long shows the wall's own cell free, and seen blocked again later
+        it would look like something that came there, to be forgotten)."""
         ray = self.position + np.arange(1, reading + 1)[:, None] * HEADINGS[heading]
         ray = ray[self.inside(ray)]
-        free = ray[: reading - 1] if len(ray) >= reading else ray
+        margin = free_margin if reading < max_range else 0
+        free = ray[: max(reading - 1 - margin, 0)] if len(ray) >= reading else ray
         rows, cols = free[:, 0], free[:, 1]
         emptied = self.seen_blocked[rows, cols] > self.seen_free[rows, cols]  # something moved off
         self.moved[rows[emptied], cols[emptied]] = step
@@ -392,12 +396,20 @@ class OccupancyMemory:
     :param suspect_range: cells from the UAV within which what is first seen may be moving (:meth:`Frame.track`).
     :param turn_unseen: whether a track moving into a cell never seen is guessed to turn back there as well
         (:meth:`Frame.track`).
+    :param free_margin: cells before each reading's blocked cell not marked free (:meth:`Frame.look`).
     """
 
     def __init__(
-        self, extent: int, max_range: int, track_horizon: int = 0, suspect_range: int = 0, turn_unseen: bool = False
+        self,
+        extent: int,
+        max_range: int,
+        track_horizon: int = 0,
+        suspect_range: int = 0,
+        turn_unseen: bool = False,
+        free_margin: int = 0,
     ) -> None:
         self.extent = extent
+        self.free_margin = free_margin
         self.suspect_range = suspect_range
         self.turn_unseen = turn_unseen
         self.max_range = max_range
@@ -458,6 +470,6 @@ class OccupancyMemory:
             previous_free = frame.seen_free.copy() if self.track_horizon else None
             frame.seen_free[frame.position[0], frame.position[1]] = self.step
             for offset, reading in zip(offsets, readings):
-                frame.look((heading + offset) % N_HEADINGS, int(reading), self.max_range, self.step)
+                frame.look((heading + offset) % N_HEADINGS, int(reading), self.max_range, self.step, self.free_margin)
             if self.track_horizon:
                 frame.track(self.step, previous_free, self.track_horizon, self.suspect_range, self.turn_unseen)

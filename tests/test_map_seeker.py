@@ -202,6 +202,9 @@ def test_bad_map_seeker_inputs_are_named(trained_learner):
         MapSeeker(trained_learner, mover_clearance=-1)
     with pytest.raises(ValueError, match="mover_turn_unseen must be"):
         MapSeeker(trained_learner, mover_turn_unseen=1)
+    for margin in (-1, 0.5, True):
+        with pytest.raises(ValueError, match="free_margin must be an integer >= 0 \\(cells before a reading's end"):
+            MapSeeker(trained_learner, free_margin=margin)
     for suspect in (-1, 1.5, "2", True):
         with pytest.raises(ValueError, match="mover_suspect must be an integer >= 0 \\(cells from the UAV\\)"):
             MapSeeker(trained_learner, mover_suspect=suspect)
@@ -262,6 +265,36 @@ def test_forgetting_lets_go_of_what_came_and_keeps_the_walls():
         assert blocked[wall]
         assert blocked[came] != forgotten and blocked[vetoed] != forgotten
         assert frame.blocked(step, forget_after=None)[came]  # without forget_after nothing is forgotten
+
+
+def test_a_free_margin_keeps_a_wall_misread_one_cell_too_long_from_being_forgotten():
+    frame = Frame(0, extent=10)  # the start at (10, 10), heading 0 is north
+    frame.look(0, 5, max_range=20, step=1, free_margin=1)
+    assert frame.seen_free[7:10, 10].tolist() == [1, 1, 1] and frame.seen_free[6, 10] == NEVER  # the last: unmarked
+    assert frame.seen_blocked[5, 10] == 1
+    frame.look(2, 20, max_range=20, step=1, free_margin=1)  # east: nothing within range, nothing to doubt
+    assert (frame.seen_free[10, 11:21] == 1).all()
+    wall = (5, 10)
+    for margin, forgotten in ((0, True), (1, False)):
+        frame = Frame(0, extent=10)
+        frame.look(0, 6, max_range=20, step=1, free_margin=margin)  # the wall 5 cells north read one cell too long
+        frame.look(0, 5, max_range=20, step=2, free_margin=margin)  # and then right
+        assert frame.blocked(2 + 5, forget_after=5)[wall]
+        assert frame.blocked(2 + 6, forget_after=5)[wall] != forgotten  # as what came there, or as a wall
+
+
+def test_map_seeker_marks_its_readings_with_its_free_margin(trained_learner):
+    env = envs.UavGridEnv(grid=envs.GOAL_MAPS["room_one_door"], speed_control=True)
+    obs, _ = env.reset(seed=0)
+    for margin in (0, 1):
+        _, (memories,) = MapSeeker(trained_learner, free_margin=margin).predict(obs)
+        memory = memories[0]
+        assert memory.free_margin == margin
+        reading = int(obs[trained_learner.policy.window - 1])  # the forward beam's latest, to a wall of the room
+        assert 1 < reading < env.unwrapped.config.max_range
+        frame = memory.frame
+        ahead = frame.position + (reading - 1) * HEADINGS[memory.heading(frame)]
+        assert (frame.seen_free[ahead[0], ahead[1]] == NEVER) == (margin == 1)
 
 
 def test_a_track_follows_what_came_along_each_course_it_may_have_come_by():
