@@ -56,6 +56,12 @@ MAP_SEEKER_AMONG_MOVERS: dict[str, Any] = {
     "mover_turn_unseen": True,
 }
 MAP_SEEKER_BEHIND_NOISE: dict[str, Any] = {"confirm": True}
+#: Among movers behind noise MapSeeker also leaves the last cell before each reading's end unmarked: a wall read
+#: one cell too long would be seen free, and seen blocked again, forgotten as what came there, so that walls
+#: open again (tuning set, learners 0-1 retrained in that world, 7 beams: the room's goals 0.44 and 0.33 -> 0.92
+#: and 0.87, random maps 0.92 -> 0.96 and 0.95; the README's "Among movers and behind noise at once"). Without
+#: movers nothing seen blocked is forgotten, and behind noise alone it is not flown.
+AMONG_MOVERS_BEHIND_NOISE: dict[str, Any] = {"free_margin": 1}
 #: The fewest beams with which MapSeeker makes its two guesses about movers (``mover_suspect``,
 #: ``mover_turn_unseen``): on the tuning set (learners 0-1, 2,000 episodes each from 101,000 and 103,000) each
 #: cut the crashes with 3 and 7 beams, and with one beam, which seldom looks at a guessed cell again to let it
@@ -71,6 +77,8 @@ def map_seeker_settings(movers: int, sensor_noise: float, beams: int = 1) -> dic
     settings = (MAP_SEEKER_AMONG_MOVERS if movers else {}) | (MAP_SEEKER_BEHIND_NOISE if sensor_noise else {})
     if movers and beams < GUESS_MIN_BEAMS:
         settings = settings | FEW_BEAMS
+    if movers and sensor_noise:
+        settings = settings | AMONG_MOVERS_BEHIND_NOISE
     return settings
 
 

@@ -33,7 +33,8 @@ keeping clear of the tracks for one step or two) and ``mover_suspect=--mover-sus
 with one: the same learners, 2,000 episodes each from 101,000, 103,000, 105,000 and 107,000 with 7 beams, among 0,
 1, 2, 3 cells, then guessing only about what is seen alone, and from 101,000 and 103,000 with 1 and 3 beams:
 README, "What is first seen near") and ``mover_turn_unseen`` (with 3 beams or more: the same sets, README,
-"Out of sight").
+"Out of sight"), and among movers behind noise ``free_margin=1`` (``common.AMONG_MOVERS_BEHIND_NOISE``: the
+same learners retrained in that world, README, "Among movers and behind noise at once").
 
 ``--movers K`` and ``--sensor-noise p`` put the learner's training env and every flight in that world (the
 learner then explores with dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``); among
@@ -62,6 +63,7 @@ from typing import Any
 
 import numpy as np
 from common import (
+    AMONG_MOVERS_BEHIND_NOISE,
     FEW_BEAMS,
     GUESS_MIN_BEAMS,
     MAP_SEEKER_AMONG_MOVERS,
@@ -175,10 +177,13 @@ def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None
 def map_seeker_memory(config: dict[str, Any], beams: int) -> dict[str, Any]:
     """MapSeeker's keyword arguments flown with ``beams`` beams: ``common.map_seeker_settings``'s (its guesses
     about movers only with ``GUESS_MIN_BEAMS`` beams or more), but for what the command line sets: the mover
-    settings, and ``--mover-suspect`` where given, for every number of beams."""
+    settings, and ``--mover-suspect`` where given, for every number of beams; among movers behind noise also
+    ``AMONG_MOVERS_BEHIND_NOISE`` (``confirm`` flies as an agent of its own)."""
     memory = {"presume_gap": config["presume_gap"]}
     if config["movers"]:
         memory |= map_seeker_settings(config["movers"], 0.0, beams)
+        if config.get("sensor_noise"):  # not confirm, which flies as an agent of its own
+            memory |= AMONG_MOVERS_BEHIND_NOISE
         memory |= {k: config[k] for k in MAP_SEEKER_AMONG_MOVERS if config.get(k) is not None}
     return memory
 
