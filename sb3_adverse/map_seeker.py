@@ -113,7 +113,8 @@ class MapSeeker:
         movers it is forgotten after ``forget_after`` steps, so walls open again. On the tuning set (learners
         0-1 retrained among 4 movers behind noise 0.05, 100 starts each in ``room_one_door``, 7 beams) 1 took
         the room from 0.44 and 0.33 of the goals to 0.92 and 0.87 (the README's "Among movers and behind noise
-        at once"); not yet checked on the reporting set, so the benchmarks do not fly it.
+        at once"), so the benchmarks fly 1 among movers behind noise (``common.AMONG_MOVERS_BEHIND_NOISE``); without
+        movers nothing seen blocked is forgotten, and behind noise alone it changed nothing there.
     :param confirm: behind sensor noise, before a forward move that the learner would call a collision were the
         latest reading one cell shorter, wait a step (slower, a no-op at speed 1) and look again, once per move
         (:class:`BugSeeker`'s ``confirm``), and fly on at the speed it slowed to; a move onto the goal the learner
