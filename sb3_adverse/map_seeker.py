@@ -195,10 +195,10 @@ class MapSeeker:
                 OccupancyMemory(
                     self.extent,
                     self.max_range,
-                    self.mover_clearance,
-                    self.mover_suspect,
-                    self.mover_turn_unseen,
-                    self.free_margin,
+                    track_horizon=self.mover_clearance,
+                    suspect_range=self.mover_suspect,
+                    turn_unseen=self.mover_turn_unseen,
+                    free_margin=self.free_margin,
                 )
                 if memories[i] is None
                 else memories[i].copy()
