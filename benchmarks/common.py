@@ -46,7 +46,7 @@ MOVING_LEARNER: dict[str, Any] = {"random_action_probs": (0.8, 0.1, 0.1)}
 #: way two steps ahead, weighing every action ("Two steps ahead", "Every way out"), and with
 #: :data:`GUESS_MIN_BEAMS` beams or more it guesses that what it first sees alone within 2 cells may be coming
 #: ("What is first seen near") and that what it follows into a cell never seen may turn back there ("Out of
-#: sight"); behind noise it looks again before a move a misread cell would forbid.
+#: sight"); behind noise alone it looks again before a move a misread cell would forbid.
 MAP_SEEKER_AMONG_MOVERS: dict[str, Any] = {
     "forget_after": 30,
     "mover_cost": 10.0,
@@ -60,7 +60,9 @@ MAP_SEEKER_BEHIND_NOISE: dict[str, Any] = {"confirm": True}
 #: one cell too long would be seen free, and seen blocked again, forgotten as what came there, so that walls
 #: open again (tuning set, learners 0-1 retrained in that world, 7 beams: the room's goals 0.44 and 0.33 -> 0.92
 #: and 0.87, random maps 0.92 -> 0.96 and 0.95; the README's "Among movers and behind noise at once"). Without
-#: movers nothing seen blocked is forgotten, and behind noise alone it is not flown.
+#: movers nothing seen blocked is forgotten, and behind noise alone it is not flown. It does not look again
+#: there (no ``MAP_SEEKER_BEHIND_NOISE``): on the same learners and sets, with the margin, ``confirm`` took the
+#: random maps from 0.960 and 0.953 to 0.950 and 0.933 and the room from 0.92 and 0.87 to 0.83 and 0.88.
 AMONG_MOVERS_BEHIND_NOISE: dict[str, Any] = {"free_margin": 1}
 #: The fewest beams with which MapSeeker makes its two guesses about movers (``mover_suspect``,
 #: ``mover_turn_unseen``): on the tuning set (learners 0-1, 2,000 episodes each from 101,000 and 103,000) each
@@ -74,11 +76,11 @@ FEW_BEAMS: dict[str, Any] = {"mover_suspect": 0, "mover_turn_unseen": False}
 def map_seeker_settings(movers: int, sensor_noise: float, beams: int = 1) -> dict[str, Any]:
     """MapSeeker's keyword arguments in a world of ``movers`` movers and sensor noise ``sensor_noise``, flown with
     ``beams`` beams."""
-    settings = (MAP_SEEKER_AMONG_MOVERS if movers else {}) | (MAP_SEEKER_BEHIND_NOISE if sensor_noise else {})
+    settings = MAP_SEEKER_AMONG_MOVERS if movers else {}
     if movers and beams < GUESS_MIN_BEAMS:
         settings = settings | FEW_BEAMS
-    if movers and sensor_noise:
-        settings = settings | AMONG_MOVERS_BEHIND_NOISE
+    if sensor_noise:
+        settings = settings | (AMONG_MOVERS_BEHIND_NOISE if movers else MAP_SEEKER_BEHIND_NOISE)
     return settings
 
 

@@ -66,7 +66,6 @@ from common import (
     FEW_BEAMS,
     GUESS_MIN_BEAMS,
     MAP_SEEKER_AMONG_MOVERS,
-    MAP_SEEKER_BEHIND_NOISE,
     MOVING_LEARNER,
     SIGHTINGS,
     claim_results_dir,
@@ -177,12 +176,11 @@ def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None
 def map_seeker_memory(config: dict[str, Any], beams: int) -> dict[str, Any]:
     """MapSeeker's keyword arguments flown with ``beams`` beams: ``common.map_seeker_settings``'s (its guesses
     about movers only with ``GUESS_MIN_BEAMS`` beams or more), but for what the command line sets: the mover
-    settings, and ``--mover-suspect`` where given, for every number of beams; behind noise without
-    ``MAP_SEEKER_BEHIND_NOISE`` (``confirm``), which flies as an agent of its own."""
+    settings, and ``--mover-suspect`` where given, for every number of beams. Behind noise alone none of the
+    world's settings: ``confirm`` (``MAP_SEEKER_BEHIND_NOISE``) flies as an agent of its own."""
     memory = {"presume_gap": config["presume_gap"]}
     if config["movers"]:
-        world = map_seeker_settings(config["movers"], config.get("sensor_noise", 0.0), beams)
-        memory |= {k: v for k, v in world.items() if k not in MAP_SEEKER_BEHIND_NOISE}
+        memory |= map_seeker_settings(config["movers"], config.get("sensor_noise", 0.0), beams)
         memory |= {k: config[k] for k in MAP_SEEKER_AMONG_MOVERS if config.get(k) is not None}
     return memory
 

@@ -180,8 +180,10 @@ def test_map_seeker_guesses_about_movers_with_three_beams_or_more():
     config["mover_suspect"] = 1  # given: for every number of beams
     assert [map_seeker_memory(config, beams)["mover_suspect"] for beams in (1, 3, 7)] == [1, 1, 1]
     assert map_seeker_memory(config | {"movers": 0}, 7) == {"presume_gap": 0}
-    # A reading's last free cell left unmarked among movers behind noise only, and confirm left to its own agent.
-    assert map_seeker_settings(4, 0.05, 7)["free_margin"] == 1 and map_seeker_settings(4, 0.05, 7)["confirm"]
+    # A reading's last free cell left unmarked among movers behind noise only, where it does not look again (it
+    # looks again behind noise alone), and confirm left to its own agent in goal_seeker.py.
+    assert map_seeker_settings(4, 0.05, 7)["free_margin"] == 1 and "confirm" not in map_seeker_settings(4, 0.05, 7)
+    assert map_seeker_settings(0, 0.05, 7) == {"confirm": True}
     assert "free_margin" not in map_seeker_settings(4, 0.0, 7) and "free_margin" not in map_seeker_settings(0, 0.05)
     noisy = map_seeker_memory(config | {"sensor_noise": 0.05}, 7)
     assert noisy["free_margin"] == 1 and "confirm" not in noisy
