@@ -173,6 +173,20 @@ def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None
     return rows
 
 
+def map_starts(env: Any, seed: int, n: int) -> list[dict[str, Any]]:
+    """``n`` episode options for ``env`` (a ``GOAL_MAPS`` map): random starts at least 10 cells from its goal,
+    with random headings, from ``np.random.default_rng(seed)``."""
+    from envs.goals import random_reachable_cell
+    from envs.physics import N_HEADINGS
+
+    goal, cells = env.reset()[1]["goal"], env.unwrapped.grid
+    rng = np.random.default_rng(seed)
+    return [
+        {"start": random_reachable_cell(rng, cells, goal, 10), "heading": int(rng.integers(N_HEADINGS))}
+        for _ in range(n)
+    ]
+
+
 def map_seeker_memory(config: dict[str, Any], beams: int) -> dict[str, Any]:
     """MapSeeker's keyword arguments flown with ``beams`` beams: ``common.map_seeker_settings``'s (its guesses
     about movers only with ``GUESS_MIN_BEAMS`` beams or more), but for what the command line sets: the mover
@@ -189,9 +203,6 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
     import torch as th
 
     import envs
-    from envs.goals import random_reachable_cell
-    from envs.maps import parse_grid
-    from envs.physics import N_HEADINGS
     from sb3_adverse import BugSeeker, GoalSeeker, MapSeeker
     from sb3_adverse.flights import fly
 
@@ -234,12 +245,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
                 env = envs.UavGridEnv(
                     grid=grid, speed_control=True, max_episode_steps=config["max_steps"], beams=beams, **world
                 )
-                goal, cells = env.reset()[1]["goal"], parse_grid(grid)[0]
-                rng = np.random.default_rng(config["episode_seed"] + seed)
-                starts = [
-                    {"start": random_reachable_cell(rng, cells, goal, 10), "heading": int(rng.integers(N_HEADINGS))}
-                    for _ in range(config["map_starts"])
-                ]
+                starts = map_starts(env, config["episode_seed"] + seed, config["map_starts"])
                 rows = fly_set(agent, env, len(starts), 0, starts)
                 records += [common | {"set": map_name} | r for r in rows]
                 if map_name == "u_shape":

@@ -1,0 +1,212 @@
+"""How far BugSeeker's concave-map paths could shorten if it chose the better side at its first collision moment.
+
+    python benchmarks/first_side_bound.py                       # goal_seeker.py's reporting learners and starts
+    python benchmarks/first_side_bound.py --seeds 0 1 --episode-seed 100000 --out /tmp/fsb   # the tuning set
+    python benchmarks/first_side_bound.py --quick --out /tmp/fsb  # smoke run, seconds
+
+Issue 11 asks for paths within 1.5x of the shortest on the median episode. On ``goal_seeker.py``'s starts in the
+room with one door BugSeeker's median sits near 1.6x. At the first collision moment BugSeeker turns toward the
+free diagonal nearest the goal's bearing; head-on against a wall neither diagonal is free, and it turns
+``rotation`` (right). From then on it follows that boundary on one side. This script asks how much of the
+room's median that one choice holds. Each start of ``goal_seeker.py`` (same learner, same starts) is flown
+three times:
+
+- ``seeker``: BugSeeker as goal_seeker.py flies it (it reproduces that run's paths);
+- ``first_left`` / ``first_right``: the same, but its first collision moment of the episode turns left / right,
+  whatever the beams show. With one beam this flies without the look both ways (``look_both_ways=False``): that
+  look only rotates in place, so the path after it is the forced side's, 3-5 steps sooner;
+- ``best_of_two`` (computed, not flown): per start, the shorter of the two forced paths (a failure counts as
+  infinitely long).
+
+``best_of_two`` is an evaluation tool: it knows which side was shorter by flying both over the true map. No
+seeker could have it. It bounds every rule that changes only the first choice of side; later collision moments
+keep BugSeeker's own rule. The shortest path is ``envs.goals.shortest_path_length`` on the true map, as in
+goal_seeker.py.
+
+Per learner seed: ``goal_seeker.py``'s learner (``common.learn_goal_learner``: 50,000 env steps on the default
+map), then per ``--beams`` and ``--maps`` map the ``--map-starts`` starts of ``goal_seeker.map_starts`` (from
+``default_rng(--episode-seed + seed)``), at most ``--max-steps`` steps. Tune on learner seeds 0-1 and episodes
+100,000+; the defaults are goal_seeker.py's reporting set (2-4, 200,000+).
+
+Writes to ``--out``: ``episodes.csv`` (one row per start, beams and mode), ``summary.md`` and TensorBoard
+scalars (``tensorboard --logdir <out>/tensorboard``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from common import claim_results_dir, learn_goal_learner, release_results_dir, run_grid, write_csv, write_summary
+
+import envs
+
+parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
+parser.add_argument("--episode-seed", type=int, default=200_000, help="first episode seed (tuning used 100000)")
+parser.add_argument("--map-starts", type=int, default=50, help="random starts per map (goal_seeker.py's)")
+parser.add_argument("--maps", nargs="+", choices=sorted(envs.GOAL_MAPS), default=list(envs.CONCAVE_GOAL_MAPS))
+parser.add_argument("--beams", type=int, nargs="+", default=[1, 3], help="beams of the flying env")
+parser.add_argument("--max-steps", type=int, default=300, help="steps per episode")
+parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
+parser.add_argument("--reverse-after", type=int, default=120, help="BugSeeker: forward moves before turning back")
+parser.add_argument("--leave-margin", type=float, default=1.0, help="BugSeeker: progress needed to leave")
+parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes (one per seed)")
+parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 2,000 learner steps, 3 starts")
+parser.add_argument("--out", type=Path, default=Path("results/first_side_bound"))
+parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
+
+EARLIER = ("episodes.csv", "summary.md", "tensorboard")
+FLOWN = ("seeker", "first_left", "first_right")
+TARGET = 1.5  # issue 11: paths within 1.5x of the shortest on the median episode
+
+
+def forced_first_side(learner: Any, rotation: int | None, **kwargs: Any) -> Any:
+    """Evaluation only: a ``BugSeeker`` whose first collision moment of each episode turns ``rotation``
+    (``envs.LEFT`` or ``envs.RIGHT``) instead of where its beams point; ``None``: BugSeeker itself."""
+    from sb3_adverse import BugSeeker
+
+    if rotation is None:
+        return BugSeeker(learner, **kwargs)
+
+    class FirstSideForced(BugSeeker):
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            n = len(np.asarray(observation).reshape(-1, np.asarray(observation).shape[-1]))
+            if state is None or not hasattr(self, "_chosen") or len(self._chosen) != n:
+                self._chosen = np.zeros(n, dtype=bool)
+            if episode_start is not None:
+                self._chosen[np.asarray(episode_start, dtype=bool).reshape(-1)] = False
+            return super().predict(observation, state, episode_start, deterministic)
+
+        def _act(self, o, beam, verdicts, readings, shaky, state, i):
+            self._env = i
+            return super()._act(o, beam, verdicts, readings, shaky, state, i)
+
+        def _way_out(self, bearing, beam, safe, readings, speed):
+            if not self._chosen[self._env]:
+                self._chosen[self._env] = True
+                return rotation
+            return super()._way_out(bearing, beam, safe, readings, speed)
+
+    return FirstSideForced(learner, look_both_ways=False, **kwargs)
+
+
+def run_seed(seed: int, settings: dict[str, Any]) -> list[dict[str, Any]]:
+    """One learner seed's flights: every map, beams and mode."""
+    import torch as th
+    from goal_seeker import fly_set, map_starts
+
+    th.set_num_threads(1)
+    learner = learn_goal_learner(seed, settings["learner_steps"], quick=settings["quick"])
+    bug = {"reverse_after": settings["reverse_after"], "leave_margin": settings["leave_margin"]}
+    rotations = {"seeker": None, "first_left": envs.LEFT, "first_right": envs.RIGHT}
+    rows = []
+    for beams in settings["beams"]:
+        for map_name in settings["maps"]:
+            env = envs.UavGridEnv(
+                grid=envs.GOAL_MAPS[map_name], speed_control=True, max_episode_steps=settings["max_steps"], beams=beams
+            )
+            starts = map_starts(env, settings["episode_seed"] + seed, settings["map_starts"])
+            for mode in FLOWN:
+                agent = forced_first_side(learner, rotations[mode], **bug)
+                for start, flight in zip(starts, fly_set(agent, env, len(starts), 0, starts)):
+                    rows.append(
+                        {
+                            "seed": seed,
+                            "beams": beams,
+                            "map": map_name,
+                            "start": f"{start['start'][0]} {start['start'][1]}",
+                            "heading": start["heading"],
+                            "mode": mode,
+                        }
+                        | {k: flight[k] for k in ("episode", "success", "crashes", "steps", "path_length", "shortest")}
+                        | {"path_ratio": flight["path_ratio"]}
+                    )
+    return rows
+
+
+def ratios(rows: list[dict[str, Any]], mode: str) -> np.ndarray:
+    """Path ratio per start in ``rows`` (one seed, beams and map, in start order) for ``mode``; a failure is
+    infinitely long. ``best_of_two`` is the shorter of the two forced sides."""
+    if mode == "best_of_two":
+        return np.minimum(ratios(rows, "first_left"), ratios(rows, "first_right"))
+    mine = sorted((r for r in rows if r["mode"] == mode), key=lambda r: r["episode"])
+    return np.array([r["path_ratio"] if r["success"] else math.inf for r in mine], dtype=float)
+
+
+def summarise(rows: list[dict[str, Any]], args: argparse.Namespace, wall: float) -> list[str]:
+    lines = [
+        "# BugSeeker's concave-map paths with the better side at its first collision moment",
+        "",
+        f"goal_seeker.py's learner (seeds {args.seeds}, {args.learner_steps:,} env steps on the default map) and "
+        f"starts ({args.map_starts} per map and seed from default_rng({args.episode_seed} + seed), at most "
+        f"{args.max_steps} steps). BugSeeker: reverse_after={args.reverse_after}, leave_margin={args.leave_margin}. "
+        "first_left / first_right: its first collision moment turns that way (one beam: without the look both "
+        "ways). best_of_two: per start the shorter of the two (evaluation only: it flew both over the true map). "
+        "Path ratio: flown / shortest (true map); a failure counts as infinitely long in the median, pooled over "
+        "seeds.",
+        "",
+        "| beams | map | starts | median path ratio: seeker | first_left | first_right | best_of_two | "
+        f"starts within {TARGET}x: seeker | best_of_two | success: seeker | best_of_two |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for beams in args.beams:
+        for map_name in args.maps:
+            mine = [r for r in rows if r["beams"] == beams and r["map"] == map_name]
+            per_seed = [[r for r in mine if r["seed"] == s] for s in args.seeds]
+            pooled = {
+                mode: np.concatenate([ratios(part, mode) for part in per_seed])
+                for mode in (*FLOWN, "best_of_two")
+            }
+            medians = " | ".join(f"{np.median(pooled[m]):.2f}" for m in (*FLOWN, "best_of_two"))
+            within = " | ".join(f"{int((pooled[m] <= TARGET).sum())}" for m in ("seeker", "best_of_two"))
+            success = " | ".join(f"{np.isfinite(pooled[m]).mean():.3f}" for m in ("seeker", "best_of_two"))
+            lines.append(f"| {beams} | {map_name} | {len(pooled['seeker'])} | {medians} | {within} | {success} |")
+    return [*lines, "", f"Wall time {wall:.0f} s."]
+
+
+def main() -> None:
+    args = parser.parse_args()
+    if args.map_starts < 1:
+        raise SystemExit(f"--map-starts must be >= 1, got {args.map_starts}")
+    if args.quick:
+        args.seeds, args.map_starts, args.learner_steps = args.seeds[:1], 3, 2_000
+    claim_results_dir(args.out, args.overwrite, EARLIER)
+    start = time.perf_counter()
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+
+        settings = {
+            "map_starts": args.map_starts,
+            "episode_seed": args.episode_seed,
+            "maps": args.maps,
+            "beams": args.beams,
+            "max_steps": args.max_steps,
+            "learner_steps": args.learner_steps,
+            "reverse_after": args.reverse_after,
+            "leave_margin": args.leave_margin,
+            "quick": args.quick,
+        }
+        jobs = max(1, min(args.jobs, len(args.seeds)))
+        rows = [r for part in run_grid(run_seed, [(s,) for s in args.seeds], settings, jobs, None) for r in part]
+        write_csv(args.out / "episodes.csv", rows)
+        with SummaryWriter(str(args.out / "tensorboard")) as writer:
+            for seed in args.seeds:
+                for beams in args.beams:
+                    for map_name in args.maps:
+                        part = [r for r in rows if (r["seed"], r["beams"], r["map"]) == (seed, beams, map_name)]
+                        for mode in (*FLOWN, "best_of_two"):
+                            tag = f"eval/{beams}_beams/{map_name}/{mode}/median_path_ratio"
+                            writer.add_scalar(tag, float(np.median(ratios(part, mode))), seed)
+        write_summary(args.out, summarise(rows, args, time.perf_counter() - start))
+    finally:
+        release_results_dir(args.out)
+
+
+if __name__ == "__main__":
+    main()
