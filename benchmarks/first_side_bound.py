@@ -160,8 +160,7 @@ def summarise(rows: list[dict[str, Any]], args: argparse.Namespace, wall: float)
             mine = [r for r in rows if r["beams"] == beams and r["map"] == map_name]
             per_seed = [[r for r in mine if r["seed"] == s] for s in args.seeds]
             pooled = {
-                mode: np.concatenate([ratios(part, mode) for part in per_seed])
-                for mode in (*FLOWN, "best_of_two")
+                mode: np.concatenate([ratios(part, mode) for part in per_seed]) for mode in (*FLOWN, "best_of_two")
             }
             medians = " | ".join(f"{np.median(pooled[m]):.2f}" for m in (*FLOWN, "best_of_two"))
             within = " | ".join(f"{int((pooled[m] <= TARGET).sum())}" for m in ("seeker", "best_of_two"))
