@@ -6,10 +6,10 @@
 
 Issue 11 asks for paths within 1.5x of the shortest on the median episode. On ``goal_seeker.py``'s starts in the
 room with one door BugSeeker's median sits near 1.6x. At the first collision moment BugSeeker turns toward the
-free diagonal nearest the goal's bearing; head-on against a wall neither diagonal is free, and it turns
-``rotation`` (right). From then on it follows that boundary on one side. This script asks how much of the
-room's median that one choice holds. Each start of ``goal_seeker.py`` (same learner, same starts) is flown
-three times:
+free diagonal nearest the goal's bearing (with one beam it looks at both by rotating); head-on against a wall
+neither diagonal is free, and it turns ``rotation`` (right). From then on it follows that boundary on one side.
+This script asks how much of the room's median that one choice holds. Each start of ``goal_seeker.py`` (same
+learner, same starts) is flown three times:
 
 - ``seeker``: BugSeeker as goal_seeker.py flies it (it reproduces that run's paths);
 - ``first_left`` / ``first_right``: the same, but its first collision moment of the episode turns left / right,
