@@ -75,21 +75,14 @@ def forced_first_side(learner: Any, rotation: int | None, **kwargs: Any) -> Any:
         return BugSeeker(learner, **kwargs)
 
     class FirstSideForced(BugSeeker):
-        def predict(self, observation, state=None, episode_start=None, deterministic=True):
-            n = len(np.asarray(observation).reshape(-1, np.asarray(observation).shape[-1]))
-            if state is None or not hasattr(self, "_chosen") or len(self._chosen) != n:
-                self._chosen = np.zeros(n, dtype=bool)
-            if episode_start is not None:
-                self._chosen[np.asarray(episode_start, dtype=bool).reshape(-1)] = False
-            return super().predict(observation, state, episode_start, deterministic)
-
         def _act(self, o, beam, verdicts, readings, shaky, state, i):
-            self._env = i
+            # BugSeeker's state holds the hit distance (its third entry), infinite until the first collision
+            # moment of the episode: the one way out to force.
+            self._first = not np.isfinite(state[2][i])
             return super()._act(o, beam, verdicts, readings, shaky, state, i)
 
         def _way_out(self, bearing, beam, safe, readings, speed):
-            if not self._chosen[self._env]:
-                self._chosen[self._env] = True
+            if self._first:
                 return rotation
             return super()._way_out(bearing, beam, safe, readings, speed)
 
