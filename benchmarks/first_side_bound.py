@@ -117,8 +117,10 @@ def run_seed(seed: int, settings: dict[str, Any]) -> list[dict[str, Any]]:
                             "heading": start["heading"],
                             "mode": mode,
                         }
-                        | {k: flight[k] for k in ("episode", "success", "crashes", "steps", "path_length", "shortest")}
-                        | {"path_ratio": flight["path_ratio"]}
+                        | {
+                            k: flight[k]
+                            for k in ("episode", "success", "crashes", "steps", "path_length", "shortest", "path_ratio")
+                        }
                     )
     return rows
 
@@ -132,7 +134,18 @@ def ratios(rows: list[dict[str, Any]], mode: str) -> np.ndarray:
     return np.array([r["path_ratio"] if r["success"] else math.inf for r in mine], dtype=float)
 
 
-def summarise(rows: list[dict[str, Any]], args: argparse.Namespace, wall: float) -> list[str]:
+MODES = (*FLOWN, "best_of_two")
+
+
+def ratios_by_part(rows: list[dict[str, Any]]) -> dict[tuple, dict[str, np.ndarray]]:
+    """Per (seed, beams, map): :func:`ratios` of every mode."""
+    parts: dict[tuple, list[dict[str, Any]]] = {}
+    for r in rows:
+        parts.setdefault((r["seed"], r["beams"], r["map"]), []).append(r)
+    return {key: {mode: ratios(part, mode) for mode in MODES} for key, part in parts.items()}
+
+
+def summarise(by_part: dict[tuple, dict[str, np.ndarray]], args: argparse.Namespace, wall: float) -> list[str]:
     lines = [
         "# BugSeeker's concave-map paths with the better side at its first collision moment",
         "",
@@ -150,12 +163,8 @@ def summarise(rows: list[dict[str, Any]], args: argparse.Namespace, wall: float)
     ]
     for beams in args.beams:
         for map_name in args.maps:
-            mine = [r for r in rows if r["beams"] == beams and r["map"] == map_name]
-            per_seed = [[r for r in mine if r["seed"] == s] for s in args.seeds]
-            pooled = {
-                mode: np.concatenate([ratios(part, mode) for part in per_seed]) for mode in (*FLOWN, "best_of_two")
-            }
-            medians = " | ".join(f"{np.median(pooled[m]):.2f}" for m in (*FLOWN, "best_of_two"))
+            pooled = {mode: np.concatenate([by_part[s, beams, map_name][mode] for s in args.seeds]) for mode in MODES}
+            medians = " | ".join(f"{np.median(pooled[m]):.2f}" for m in MODES)
             within = " | ".join(f"{int((pooled[m] <= TARGET).sum())}" for m in ("seeker", "best_of_two"))
             success = " | ".join(f"{np.isfinite(pooled[m]).mean():.3f}" for m in ("seeker", "best_of_two"))
             lines.append(f"| {beams} | {map_name} | {len(pooled['seeker'])} | {medians} | {within} | {success} |")
@@ -187,15 +196,13 @@ def main() -> None:
         jobs = max(1, min(args.jobs, len(args.seeds)))
         rows = [r for part in run_grid(run_seed, [(s,) for s in args.seeds], settings, jobs, None) for r in part]
         write_csv(args.out / "episodes.csv", rows)
+        by_part = ratios_by_part(rows)
         with SummaryWriter(str(args.out / "tensorboard")) as writer:
-            for seed in args.seeds:
-                for beams in args.beams:
-                    for map_name in args.maps:
-                        part = [r for r in rows if (r["seed"], r["beams"], r["map"]) == (seed, beams, map_name)]
-                        for mode in (*FLOWN, "best_of_two"):
-                            tag = f"eval/{beams}_beams/{map_name}/{mode}/median_path_ratio"
-                            writer.add_scalar(tag, float(np.median(ratios(part, mode))), seed)
-        write_summary(args.out, summarise(rows, args, time.perf_counter() - start))
+            for (seed, beams, map_name), per_mode in by_part.items():
+                for mode, values in per_mode.items():
+                    tag = f"eval/{beams}_beams/{map_name}/{mode}/median_path_ratio"
+                    writer.add_scalar(tag, float(np.median(values)), seed)
+        write_summary(args.out, summarise(by_part, args, time.perf_counter() - start))
     finally:
         release_results_dir(args.out)
 
