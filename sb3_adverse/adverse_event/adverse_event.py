@@ -106,9 +106,9 @@ class AdverseEventLearner(BaseAlgorithm):
         (the term the seekers judge each beam's window by). 0 trains only the terms' noisy-OR, where a crash
         the side beams' terms explain teaches the forward term nothing. No effect with one beam. On
         ``benchmarks/dynamic.py``'s tuning maps (seeds 0, 6, 7; 3 beams, 4 movers) 1 crashed 41, 21 and 66 times
-        in 50,000 steps instead of 94, 119 and 76, but on the reporting seeds it did not hold (seed 2: 34
-        crashes; seeds 1 and 3: at least 85 and 86 when stopped, against 36 for seed 3 with 0), so the default
-        stays 0.
+        in 50,000 steps instead of 94, 119 and 76 (43, 21 and 65 against 86, 114 and 73 at 501082f), but on the
+        reporting seeds 1-5 it did not hold: 107.8 crashes on average against 78.0 with 0 (README, Results), so
+        the default stays 0.
     :param test_predicted_collisions: probability of flying forward into an *unknown* event that the
         classifier already calls a collision (1.0 in the thesis: every unknown event is flown); otherwise the
         UAV rotates, so that collisions are spent where the classifier is wrong.
