@@ -133,6 +133,17 @@ def test_several_beams_default_to_per_beam_and_a_saved_joint_model_stays_joint(t
     assert loaded.policy.beam_model == "joint" and loaded.policy.terms == 1
 
 
+def test_policy_kwargs_are_the_callers_and_build_learners_of_other_beams():
+    # dynamic.py builds every run's learner from one dict of --learner-hyperparams, worlds of 1 and 3 beams alike.
+    policy_kwargs = {"threshold": 0.3}
+    three = AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(beams=3), policy_kwargs=policy_kwargs)
+    one = AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(), policy_kwargs=policy_kwargs)
+    assert policy_kwargs == {"threshold": 0.3}
+    assert (three.policy.beams, three.policy.beam_model, three.policy.event_size) == (3, "per_beam", 10)
+    assert (one.policy.beams, one.policy.beam_model, one.policy.event_size) == (1, "joint", 4)
+    assert three.policy.threshold == one.policy.threshold == 0.3
+
+
 def test_per_beam_risk_is_the_noisy_or_of_each_beams_own_term():
     env = UavGridEnv(beams=3, movers=2, speed_control=True)
     policy = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, policy_kwargs={"beam_model": "per_beam"}).policy
@@ -379,6 +390,11 @@ def test_evaluate_on_states_bad_input_names_the_argument(trained_learner, call, 
             "joint' needs input_encoding='pair'",
         ),
         ({"policy_kwargs": {"beam_model": "both"}}, r"beam_model must be one of \['joint', 'per_beam'\]"),
+        ({"policy_kwargs": {"beams": 3}}, r"policy_kwargs\['beams'\] must be the env's beams, 1, got 3"),
+        (
+            {"policy_kwargs": {"beams": 1}, "env_beams": 3},
+            r"policy_kwargs\['beams'\] must be the env's beams, 3, got 1",
+        ),
     ],
 )
 def test_beams_and_risky_actions_bad_input(kwargs, message):

@@ -258,7 +258,10 @@ class AdverseEventLearner(BaseAlgorithm):
             raise ValueError("policy_kwargs: give random_action_probs to the learner, which passes it to the policy")
         if "risky_actions" in self.policy_kwargs:
             raise ValueError("policy_kwargs: risky_actions are learned (the actions seen to collide), not given")
-        beams = self._env_beams()
+        # A copy: the caller's dict may build the next learner, for an env of other beams.
+        self.policy_kwargs = dict(self.policy_kwargs)
+        env_beams = self._env_beams()
+        beams = env_beams or 1
         if beams > 1 and "beams" not in self.policy_kwargs:
             self.policy_kwargs["beams"] = beams  # saved with the model, so load needs no env to rebuild it
         if beams > 1 and self.memory is None:
@@ -274,6 +277,11 @@ class AdverseEventLearner(BaseAlgorithm):
             risky_actions=self.memory.risky_actions() if self.memory is not None else (),
             **self.policy_kwargs,
         )
+        if env_beams is not None and self.policy.beams != env_beams:
+            raise ValueError(
+                f"policy_kwargs['beams'] must be the env's beams, {env_beams}, got {self.policy.beams!r} "
+                f"(a policy of other beams would read the env's windows as if they were of other lengths)"
+            )
         self.policy = self.policy.to(self.device)
         if self.memory is None:
             self.memory = EventMemory(self.policy.event_size)
@@ -300,14 +308,15 @@ class AdverseEventLearner(BaseAlgorithm):
         classifier models each one's collision probability from its first collision on."""
         return list(self.policy.risky_actions)
 
-    def _env_beams(self) -> int:
-        """The beams of a ``UavGridEnv`` (batched or wrapped; 1 for any other env, or without one)."""
+    def _env_beams(self) -> int | None:
+        """The beams of a ``UavGridEnv`` (batched or wrapped; None for any other env, or without one)."""
         if self.env is None:
-            return 1
+            return None
         try:
-            return int(getattr(self.env.get_attr("config")[0], "beams", 1))
+            beams = getattr(self.env.get_attr("config")[0], "beams", None)
         except (AttributeError, IndexError, TypeError):
-            return 1
+            return None
+        return None if beams is None else int(beams)
 
     def _excluded_save_params(self) -> list[str]:
         return [
