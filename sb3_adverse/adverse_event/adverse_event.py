@@ -280,7 +280,7 @@ class AdverseEventLearner(BaseAlgorithm):
         if env_beams is not None and self.policy.beams != env_beams:
             raise ValueError(
                 f"policy_kwargs['beams'] must be the env's beams, {env_beams}, got {self.policy.beams!r} "
-                f"(a policy of other beams would read the env's windows as if they were of other lengths)"
+                "(a policy of other beams would read the env's windows as if they were of other lengths)"
             )
         self.policy = self.policy.to(self.device)
         if self.memory is None:
