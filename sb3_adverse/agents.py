@@ -192,6 +192,10 @@ GO, FOLLOW = 0, 1
 SCAN = 2
 
 
+#: BugSeeker's ways of breaking a tie between two sides at a collision moment (``side_tie``).
+SIDE_TIES = ("longer", "shorter")
+
+
 class BugSeeker:
     """Fly to the goal like :class:`GoalSeeker`, choosing the way out at each predicted collision and escaping
     local minima by following the obstacle's boundary (a Bug algorithm), with nothing but the observation and
@@ -266,6 +270,17 @@ class BugSeeker:
         random-map outcome and shortened the room's median path from 1.65x to 1.52x the shortest (the U's grew
         from 1.52x to 1.60x); behind noise (with ``confirm``) it reached 94.0 % of random-map goals instead of
         91.5 %, among movers 85.0 % instead of 88.5 % but 74 % of the U's instead of 56 %.
+    :param side_tie: at a collision moment, between side beams equally near the goal's bearing (head-on, the
+        two diagonals; with 5 or 7 beams, where both diagonals are blocked, the two beams a quarter turn away,
+        which look along the wall): ``"longer"`` turns toward the longer free reading, the open side;
+        ``"shorter"`` toward the shorter one, the nearer obstacle across the way. With one beam it decides the
+        look both ways the same way. Inside an enclosure the nearer wall is the shorter way round, and below
+        the room of ``envs.GOAL_MAPS`` the open side leads in through the door: on ``goal_seeker.py``'s tuning
+        starts (learners 0-1, 150 per map, 7 beams) ``"shorter"`` took the median path over the shortest from
+        1.54 / 1.56 / 1.09 to 1.33 / 1.46 / 1.06 on the U, the room and the ring, leaving the random maps'
+        median at 1.00 and taking their mean from 1.09 to 1.13 (``benchmarks/side_tie.py``, which also flies
+        concave maps never tuned on; README, "Which way at the first wall"). The default stays ``"longer"``,
+        which every committed run before ``side_tie.py`` flew.
     :param confirm: before a forward move that the learner would call a collision were the latest reading one
         cell shorter, wait a step (slower, a no-op at speed 1) and look again: a sensor off by one cell at times
         (``UavGridEnv(sensor_noise=p)``) reads a wall 1 cell away as 2 cells, and the boundary following looks
@@ -285,7 +300,10 @@ class BugSeeker:
         shield: bool = False,
         confirm: bool = False,
         look_both_ways: bool = True,
+        side_tie: str = "longer",
     ) -> None:
+        if side_tie not in SIDE_TIES:
+            raise ValueError(f"side_tie must be one of {list(SIDE_TIES)}, got {side_tie!r}")
         if leave_margin < 0:
             raise ValueError(f"leave_margin must be >= 0, got {leave_margin}")
         if keep_side < 0:
@@ -301,6 +319,7 @@ class BugSeeker:
         self.follow_speed = int(follow_speed)
         _setup_confirm(self, confirm)
         self.look_both_ways = check_bool(look_both_ways, "look_both_ways")
+        self.side_tie = side_tie
 
     @staticmethod
     def initial_state(n: int) -> tuple[np.ndarray, ...]:
@@ -432,7 +451,11 @@ class BugSeeker:
                 return LEFT
             if scan[i] == 3:  # facing the left diagonal
                 tie = free == right_free[i] and self.rotation == LEFT
-                if free > right_free[i] or tie:
+                if self.side_tie == "longer":
+                    left = free > right_free[i] or tie
+                else:  # the shorter free reading; a diagonal not free (0) is never taken over a free one
+                    left = tie or (free > 0 and (right_free[i] == 0 or free < right_free[i]))
+                if left:
                     mode[i], side[i], looked[i], scan[i] = FOLLOW, RIGHT, 1, 0  # on from here
                 else:
                     scan[i] = 4
@@ -480,5 +503,6 @@ class BugSeeker:
         if not free:
             return self.rotation
         default = -1 if self.rotation == LEFT else 1
-        best = min(free, key=lambda offset: (abs(offset - bearing), -readings[offset], offset != default))
+        sign = -1 if self.side_tie == "longer" else 1
+        best = min(free, key=lambda offset: (abs(offset - bearing), sign * readings[offset], offset != default))
         return LEFT if best < 0 else RIGHT

@@ -37,6 +37,63 @@ def test_the_way_out_is_the_free_side(trained_learner, observation, action):
     assert state[0].tolist() == ([GO] if action == FORWARD else [FOLLOW])
 
 
+def obs5(ahead, quarter_left, left, right, quarter_right, speed, bearing, distance):
+    """A goal-mode observation of beams=5: ahead's window, speed, then the other beams' left to right, goal."""
+    windows = [*quarter_left, *left, *right, *quarter_right]
+    return np.array([[*ahead, speed, *windows, bearing, distance]], dtype=np.float32)
+
+
+@pytest.mark.parametrize(
+    ("observation", "longer", "shorter"),
+    [
+        (obs3((1, 1, 1), (4, 4, 4), (9, 9, 9), 1, 0, 10), RIGHT, LEFT),  # both diagonals free
+        (obs3((1, 1, 1), (9, 9, 9), (4, 4, 4), 1, 0, 10), LEFT, RIGHT),
+        (obs3((1, 1, 1), (9, 9, 9), (1, 1, 1), 1, 0, 10), LEFT, LEFT),  # one free side: no tie to break
+        # head-on with both diagonals blocked, the beams a quarter turn away look along the wall
+        (obs5((1, 1, 1), (9, 9, 9), (1, 1, 1), (1, 1, 1), (4, 4, 4), 1, 0, 10), LEFT, RIGHT),
+        (obs5((1, 1, 1), (4, 4, 4), (1, 1, 1), (1, 1, 1), (9, 9, 9), 1, 0, 10), RIGHT, LEFT),
+        # a free diagonal is nearer the goal's bearing than any quarter-turn beam, whatever the readings
+        (obs5((1, 1, 1), (9, 9, 9), (4, 4, 4), (1, 1, 1), (2, 2, 2), 1, 0, 10), LEFT, LEFT),
+    ],
+)
+def test_side_tie_breaks_a_tie_between_sides_by_the_longer_or_the_shorter_reading(
+    trained_learner, observation, longer, shorter
+):
+    for side_tie, action in (("longer", longer), ("shorter", shorter)):
+        seeker = BugSeeker(trained_learner, speed_control=False, side_tie=side_tie)
+        actions, state = seeker.predict(observation)
+        assert actions.tolist() == [action], side_tie
+        assert state[0].tolist() == [FOLLOW] and state[1].tolist() == [LEFT if action == RIGHT else RIGHT]
+
+
+@pytest.mark.parametrize(
+    ("side_tie", "right_reading", "left_reading", "side"),
+    [
+        ("longer", 9, 4, "right"),
+        ("shorter", 9, 4, "left"),
+        ("longer", 4, 9, "left"),
+        ("shorter", 4, 9, "right"),
+        ("shorter", 1, 4, "left"),  # the right diagonal is not free (a move of speed 1 hits at 1): never taken
+    ],
+)
+def test_with_one_beam_the_look_both_ways_breaks_the_tie_the_same_way(
+    trained_learner, side_tie, right_reading, left_reading, side
+):
+    seeker = BugSeeker(trained_learner, speed_control=False, side_tie=side_tie)
+    one = lambda reading: np.array([[reading, reading, reading, 1, 0, 10]], dtype=np.float32)  # noqa: E731
+    action, state = seeker.predict(one(1))  # the collision moment: look right first
+    actions = [int(action[0])]
+    for reading in (right_reading, 1, left_reading, 1, right_reading):
+        action, state = seeker.predict(one(reading), state)
+        if state[0][0] == FOLLOW:  # decided: it follows on from the diagonal it faces
+            break
+        actions.append(int(action[0]))
+    # right, left (ahead again), left (the left diagonal); then on from there, or right twice back to the right
+    expected = [RIGHT, LEFT, LEFT] if side == "left" else [RIGHT, LEFT, LEFT, RIGHT, RIGHT]
+    assert actions == expected
+    assert state[0].tolist() == [FOLLOW] and state[1].tolist() == [RIGHT if side == "left" else LEFT]
+
+
 def test_the_way_out_is_judged_at_the_current_speed(trained_learner):
     # Left reads 3, right 2: at speed 2 only the left diagonal is free (a move of 2 cells hits at 2).
     seeker = BugSeeker(trained_learner)
@@ -128,6 +185,8 @@ def test_bad_bug_seeker_inputs_are_named(trained_learner):
         BugSeeker(trained_learner, reverse_after=0)
     with pytest.raises(ValueError, match="follow_speed must be in 1..3"):
         BugSeeker(trained_learner, follow_speed=4)
+    with pytest.raises(ValueError, match=r"side_tie must be one of \['longer', 'shorter'\], got 'nearer'"):
+        BugSeeker(trained_learner, side_tie="nearer")
 
 
 def test_shortest_path_counts_diagonals_and_walls():
