@@ -22,6 +22,7 @@ import torch as th
 import envs
 from envs.config import has_speed_actions
 from sb3_adverse.adverse_event import THESIS_HYPERPARAMS, AdverseEventLearner
+from sb3_adverse.agents import SIDE_TIES
 from sb3_adverse.callbacks import EventClassifierEvalCallback, LearningProgressBar
 from sb3_adverse.files import publish
 from sb3_adverse.flights import evaluate_flights
@@ -256,9 +257,15 @@ def render(args: argparse.Namespace) -> int:
     if out.suffix.lower() not in FIGURE_FORMATS:
         raise CliError(f"--out must end in one of {FIGURE_FORMATS}, got {args.out}")
     check_writable(out, args.overwrite)
+    if args.side_tie is not None and args.algo != "bug_seeker":
+        raise CliError(f"--side-tie: only --algo bug_seeker breaks a tie between sides, got --algo {args.algo}")
     model = load_model(args.model, args.algo)
     try:
-        seekers = {"goal_seeker": GoalSeeker, "bug_seeker": BugSeeker, "map_seeker": MapSeeker}
+        seekers = {
+            "goal_seeker": GoalSeeker,
+            "bug_seeker": lambda m: BugSeeker(m, side_tie=args.side_tie or "longer"),
+            "map_seeker": MapSeeker,
+        }
         agent = seekers.get(args.algo, lambda m: m)(model)
     except ValueError as error:
         raise CliError(f"MODEL: {error}") from None
@@ -307,7 +314,9 @@ def render(args: argparse.Namespace) -> int:
         flight = fly(agent, env, seed=args.seed, deterministic=not args.stochastic)
     except ValueError as error:
         raise CliError(f"{render_option(str(error))}: {error}") from None
-    title = f"{args.algo}{' + shield' if args.shield else ''}"
+    side_tie = f" (side_tie={args.side_tie})" if args.side_tie else ""
+    title = f"{args.algo}{side_tie}{', ' + str(args.beams) + ' beams' if args.beams > 1 else ''}"
+    title += " + shield" if args.shield else ""
     handle, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=out.suffix)
     os.close(handle)
     try:
@@ -472,6 +481,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--sensor-noise", type=float, default=0.0, help="probability that a reading is off by one cell")
     p.add_argument("--shield", metavar="LEARNER", help="fly MODEL behind the shield of this learner zip")
+    p.add_argument(
+        "--side-tie",
+        choices=SIDE_TIES,
+        help="bug_seeker: turn toward the longer (default) or the shorter reading where two sides tie at a "
+        "collision moment (BugSeeker's side_tie)",
+    )
     p.add_argument("--steps", type=integer(1), default=300, help="most steps to fly")
     p.add_argument("--seed", type=seed, default=0, help="seed of the episode (random goal, the agent's sampling)")
     p.add_argument("--stochastic", action="store_true", help="sample actions instead of the greedy ones")

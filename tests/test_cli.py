@@ -70,6 +70,10 @@ def test_render_goal_seeker_and_shielded_ppo(saved_models, tmp_path, capsys):
         (["--goal", "2", "12"], "--goal: the learner alone flies the collision task"),
         (["--goal", "30", "1", "--algo", "goal_seeker"], "goal must be inside the 25 x 25 grid"),
         (["--shield", "missing.zip"], "--shield: missing.zip does not exist"),
+        (
+            ["--side-tie", "shorter"],
+            "--side-tie: only --algo bug_seeker breaks a tie between sides, got --algo adverse",
+        ),
     ],
 )
 def test_render_bad_arguments(saved_models, tmp_path, monkeypatch, args, message):
@@ -143,3 +147,17 @@ def test_render_draws_a_flight_among_random_movers(tmp_path, trained_learner, ca
     with pytest.raises(SystemExit) as error:
         main(["render", str(tmp_path / "learner.zip"), "--movers", "10000", "--out", str(tmp_path / "x.png")])
     assert error.value.code == 2 and "--movers: movers must be at most" in capsys.readouterr().err
+
+
+def test_render_a_bug_seeker_with_either_side_tie(saved_models, tmp_path, capsys):
+    from PIL import Image
+
+    learner = str(saved_models / "learner.zip")
+    for side_tie in ("longer", "shorter"):
+        out = tmp_path / f"{side_tie}.png"
+        args = ["--map-seed", "3", "--beams", "7", "--side-tie", side_tie, "--out", str(out)]
+        assert main(["render", learner, "--algo", "bug_seeker", *args]) == 0
+        assert "reached the goal" in capsys.readouterr().out and Image.open(out).size[0] > 100
+    with pytest.raises(SystemExit) as error:
+        main(["render", learner, "--algo", "bug_seeker", "--side-tie", "nearer", "--out", str(tmp_path / "x.png")])
+    assert error.value.code == 2 and "invalid choice: 'nearer'" in capsys.readouterr().err
