@@ -5,7 +5,7 @@ import zipfile
 import numpy as np
 import pytest
 import torch as th
-from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
@@ -244,6 +244,32 @@ def test_memory_refuses_a_duplicate():
 def test_warns_when_the_speed_schedule_has_no_speed_actions():
     with pytest.warns(UserWarning, match="speed_schedule needs the speed actions"):
         AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv())
+
+
+class EpisodeSpeeds(BaseCallback):
+    """The speed of each episode's last step while learning (the speed it was flown at)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.speeds: list[int] = []
+
+    def _on_step(self) -> bool:
+        speed = self.model.policy.window  # the speed follows the forward window in an observation
+        for i in np.flatnonzero(self.locals["dones"]):
+            self.speeds.append(int(self.locals["obs"][i, speed]))
+        return True
+
+
+@pytest.mark.parametrize(("schedule", "speeds"), [(True, [1, 2, 3, 1, 2, 3]), ((1, 1, 3), [1, 1, 3, 1, 1, 3])])
+def test_the_speed_schedule_flies_each_episode_at_its_speed(schedule, speeds, tmp_path):
+    # Short episodes end by truncation: the 8 rotations, up to 2 speed changes, then 20 steps at that speed.
+    env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, max_episode_steps=30)
+    model = AdverseEventLearner("LstmCollisionPolicy", env, speed_schedule=schedule, train_epochs=1, seed=0)
+    callback = EpisodeSpeeds()
+    model.learn(600, callback=callback)
+    assert callback.speeds[:6] == speeds
+    model.save(tmp_path / "model.zip")
+    assert AdverseEventLearner.load(tmp_path / "model.zip").speed_schedule == schedule
 
 
 def test_test_decay_spends_fewer_crashes_on_confirmed_predictions(tmp_path):

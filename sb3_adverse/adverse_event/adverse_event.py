@@ -12,7 +12,7 @@ import tempfile
 import time
 import warnings
 import zipfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from contextvars import ContextVar
 from typing import Any, ClassVar, TypeVar
 
@@ -52,6 +52,15 @@ THESIS_HYPERPARAMS: dict[str, Any] = {
     "max_collision_events": 100,
     "policy_kwargs": {"hidden_size": 10, "input_encoding": "thesis", "input_scale": 1.0, "threshold": 0.5},
 }
+
+
+def _check_speed_schedule(value: Any) -> bool | tuple[int, ...]:
+    """``speed_schedule`` as a bool or a tuple of speeds, else a ValueError naming it."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (list, tuple)) and value and all(is_integer(v) and v >= 1 for v in value):
+        return tuple(int(v) for v in value)
+    raise ValueError(f"speed_schedule must be True, False or a non-empty sequence of speeds >= 1, got {value!r}")
 
 
 class AdverseEventLearner(BaseAlgorithm):
@@ -120,7 +129,9 @@ class AdverseEventLearner(BaseAlgorithm):
     :param random_action_probs: probabilities of forward, left and right in a random movement, while learning
         and in ``predict(deterministic=False)`` (the policy is given them and saves them).
     :param initial_rotation_steps: rotations at the start of each episode (8: one full turn).
-    :param speed_schedule: raise the speed by one for each new episode, using the speed actions.
+    :param speed_schedule: the speed of each new episode, reached with the speed actions: ``True`` raises it by
+        one per episode (1, 2, ..., max_speed, 1, ...), a sequence of speeds is flown in turn instead (``(1, 1,
+        2, 3)``: half the episodes at speed 1), ``False`` leaves the speed to the env and the movements.
     :param max_collision_events: stop learning after this many collision events (``s_max_iter``), the model's
         total over all ``learn`` calls (``StopTrainingOnCollisionEvents`` counts from its own start instead);
         ``None`` for no limit but ``total_timesteps``.
@@ -152,7 +163,7 @@ class AdverseEventLearner(BaseAlgorithm):
         test_decay: float = 0.1,
         random_action_probs: Iterable[float] = (1 / 3, 1 / 3, 1 / 3),
         initial_rotation_steps: int = N_HEADINGS,
-        speed_schedule: bool = True,
+        speed_schedule: bool | Sequence[int] = True,
         max_collision_events: int | None = None,
         collision_info_key: str = "collision",
         stats_window_size: int = 100,
@@ -179,7 +190,7 @@ class AdverseEventLearner(BaseAlgorithm):
         check_number(test_predicted_collisions, "test_predicted_collisions")
         check_number(test_decay, "test_decay")
         check_integer(initial_rotation_steps, "initial_rotation_steps", 0)
-        check_bool(speed_schedule, "speed_schedule")
+        speed_schedule = _check_speed_schedule(speed_schedule)
         check_integer(max_collision_events, "max_collision_events", 1, none=True)
         if not isinstance(collision_info_key, str):
             raise ValueError(
@@ -291,6 +302,13 @@ class AdverseEventLearner(BaseAlgorithm):
                 f"{self.policy.event_size}"
             )
         self._speed_actions = has_speed_actions(self.action_space)
+        # A loaded zip gives the speeds back as a JSON list.
+        self.speed_schedule = _check_speed_schedule(self.speed_schedule)
+        if isinstance(self.speed_schedule, tuple) and max(self.speed_schedule) > self._max_speed():
+            raise ValueError(
+                f"speed_schedule must hold speeds 1..{self._max_speed()} (the env's max_speed), "
+                f"got {self.speed_schedule!r}"
+            )
         if self.speed_schedule and not self._speed_actions:
             warnings.warn(
                 "speed_schedule needs the speed actions 3 faster and 4 slower (UavGridEnv(speed_control=True)); "
@@ -443,8 +461,13 @@ class AdverseEventLearner(BaseAlgorithm):
         self._event_state_reset[envs] = True
 
     def _target_speeds(self) -> np.ndarray:
-        """Each env's speed for this run: 1, 2, ..., max_speed, 1, ... by episode."""
-        return (self._episodes - 1) % int(self.observation_space.high[self.policy.speed_index]) + 1
+        """Each env's speed for this run: 1, 2, ..., max_speed, 1, ... by episode, or the given speeds in turn."""
+        if isinstance(self.speed_schedule, tuple):
+            return np.asarray(self.speed_schedule)[(self._episodes - 1) % len(self.speed_schedule)]
+        return (self._episodes - 1) % self._max_speed() + 1
+
+    def _max_speed(self) -> int:
+        return int(self.observation_space.high[self.policy.speed_index])
 
     def _random_movement(self) -> int:
         u = self._rng.random()
