@@ -131,7 +131,9 @@ class AdverseEventLearner(BaseAlgorithm):
     :param initial_rotation_steps: rotations at the start of each episode (8: one full turn).
     :param speed_schedule: the speed of each new episode, reached with the speed actions: ``True`` raises it by
         one per episode (1, 2, ..., max_speed, 1, ...), a sequence of speeds is flown in turn instead (``(1, 1,
-        2, 3)``: half the episodes at speed 1), ``False`` leaves the speed to the env and the movements.
+        2, 3)``: half the episodes at speed 1), ``False`` leaves the speed to the env and the movements. On
+        ``benchmarks/dynamic.py``'s 3-beam world ``(1, 1, 2, 3)`` crashed 13 % less than ``True`` on six tuning
+        seeds and 14 % more on the reporting seeds 1-5 (README, Results).
     :param max_collision_events: stop learning after this many collision events (``s_max_iter``), the model's
         total over all ``learn`` calls (``StopTrainingOnCollisionEvents`` counts from its own start instead);
         ``None`` for no limit but ``total_timesteps``.
