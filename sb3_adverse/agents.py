@@ -270,17 +270,18 @@ class BugSeeker:
         random-map outcome and shortened the room's median path from 1.65x to 1.52x the shortest (the U's grew
         from 1.52x to 1.60x); behind noise (with ``confirm``) it reached 94.0 % of random-map goals instead of
         91.5 %, among movers 85.0 % instead of 88.5 % but 74 % of the U's instead of 56 %.
-    :param side_tie: at a collision moment, between side beams equally near the goal's bearing (head-on, the
-        two diagonals; with 5 or 7 beams, where both diagonals are blocked, the two beams a quarter turn away,
-        which look along the wall): ``"longer"`` turns toward the longer free reading, the open side;
-        ``"shorter"`` toward the shorter one, the nearer obstacle across the way. With one beam it decides the
-        look both ways the same way. Inside an enclosure the nearer wall is the shorter way round, and below
-        the room of ``envs.GOAL_MAPS`` the open side leads in through the door: on ``goal_seeker.py``'s tuning
-        starts (learners 0-1, 150 per map, 7 beams) ``"shorter"`` took the median path over the shortest from
-        1.54 / 1.56 / 1.09 to 1.33 / 1.46 / 1.06 on the U, the room and the ring, leaving the random maps'
-        median at 1.00 and taking their mean from 1.09 to 1.13 (``benchmarks/side_tie.py``, which also flies
-        concave maps never tuned on; README, "Which way at the first wall"). The default stays ``"longer"``,
-        which every committed run before ``side_tie.py`` flew.
+    :param side_tie: at a collision moment, between side beams equally near the goal's bearing (head-on, the two
+        diagonals; with 5 or 7 beams, where both diagonals are blocked, the two beams a quarter turn away, which
+        look along the wall): ``"longer"`` turns toward the longer free reading, the open side; ``"shorter"`` toward
+        the shorter one, the nearer obstacle across the way. With one beam it decides the look both ways the same
+        way (on the tuning starts it then reached 98.5 % of the random-map goals, against 99.0 %, and left the
+        room's median path as it was). Inside an enclosure the nearer wall is the shorter way round, and below the
+        room of ``envs.GOAL_MAPS`` the open side leads in through the door: on ``goal_seeker.py``'s tuning starts
+        (learners 0-1, 150 per map, 7 beams) ``"shorter"`` took the median path over the shortest from 1.54 / 1.56 /
+        1.09 to 1.33 / 1.46 / 1.06 on the U, the room and the ring, leaving the random maps' median at 1.00 and
+        taking their mean from 1.09 to 1.13 (``benchmarks/side_tie.py``, which also flies concave maps never tuned
+        on; README, "The quarter-turn beams"). The default stays ``"longer"``, which every committed run before
+        ``side_tie.py`` flew.
     :param confirm: before a forward move that the learner would call a collision were the latest reading one
         cell shorter, wait a step (slower, a no-op at speed 1) and look again: a sensor off by one cell at times
         (``UavGridEnv(sensor_noise=p)``) reads a wall 1 cell away as 2 cells, and the boundary following looks
