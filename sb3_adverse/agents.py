@@ -442,7 +442,8 @@ class BugSeeker:
             return away
         if mode[i] == SCAN:
             # One beam, at a collision moment with the goal ahead: both diagonals are as near its bearing, so
-            # the longer free reading wins (a tie, or neither free: ``rotation``), as with three beams.
+            # ``side_tie`` decides between their free readings (a tie, or neither free: ``rotation``), as with
+            # three beams.
             free = float(readings[0]) if safe(0, speed) else 0.0
             if scan[i] == 1:  # facing the right diagonal
                 right_free[i], scan[i] = free, 2
@@ -450,13 +451,9 @@ class BugSeeker:
             if scan[i] == 2:  # ahead again
                 scan[i] = 3
                 return LEFT
-            if scan[i] == 3:  # facing the left diagonal
-                tie = free == right_free[i] and self.rotation == LEFT
-                if self.side_tie == "longer":
-                    left = free > right_free[i] or tie
-                else:  # the shorter free reading; a diagonal not free (0) is never taken over a free one
-                    left = tie or (free > 0 and (right_free[i] == 0 or free < right_free[i]))
-                if left:
+            if scan[i] == 3:  # facing the left diagonal: choose as between two diagonals in view
+                seen = {-1: free, 1: float(right_free[i])}  # 0: not free
+                if self._way_out(0, seen, lambda offset, _: seen[offset] > 0, seen, speed) == LEFT:
                     mode[i], side[i], looked[i], scan[i] = FOLLOW, RIGHT, 1, 0  # on from here
                 else:
                     scan[i] = 4
