@@ -192,6 +192,16 @@ def release_results_dir(out: Path) -> None:
     (out / CLAIM).unlink(missing_ok=True)
 
 
+#: Issue 11's path target: within 1.5x of the shortest path on the median episode.
+PATH_TARGET = 1.5
+
+
+def path_ratios(rows: Iterable[dict[str, Any]]) -> np.ndarray:
+    """Each episode's path ratio (flown / shortest) in ``rows``, in their order; a failure is infinitely long,
+    so that a median counts it as the longest path."""
+    return np.array([r["path_ratio"] if r["success"] else np.inf for r in rows], dtype=float)
+
+
 def write_csv(path: Path, rows: Iterable[dict[str, Any]], fieldnames: Sequence[str] | None = None) -> None:
     """Write ``rows`` to ``path`` with a header; the columns are ``fieldnames``, or the first row's keys."""
     rows = list(rows)

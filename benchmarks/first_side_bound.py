@@ -35,14 +35,22 @@ scalars (``tensorboard --logdir <out>/tensorboard``).
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, learn_goal_learner, release_results_dir, run_grid, write_csv, write_summary
+from common import (
+    PATH_TARGET,
+    claim_results_dir,
+    learn_goal_learner,
+    path_ratios,
+    release_results_dir,
+    run_grid,
+    write_csv,
+    write_summary,
+)
 
 import envs
 
@@ -63,7 +71,6 @@ parser.add_argument("--overwrite", action="store_true", help="replace the result
 
 EARLIER = ("episodes.csv", "summary.md", "tensorboard")
 FLOWN = ("seeker", "first_left", "first_right")
-TARGET = 1.5  # issue 11: paths within 1.5x of the shortest on the median episode
 
 
 def forced_first_side(learner: Any, rotation: int | None, **kwargs: Any) -> Any:
@@ -130,8 +137,7 @@ def ratios(rows: list[dict[str, Any]], mode: str) -> np.ndarray:
     infinitely long. ``best_of_two`` is the shorter of the two forced sides."""
     if mode == "best_of_two":
         return np.minimum(ratios(rows, "first_left"), ratios(rows, "first_right"))
-    mine = sorted((r for r in rows if r["mode"] == mode), key=lambda r: r["episode"])
-    return np.array([r["path_ratio"] if r["success"] else math.inf for r in mine], dtype=float)
+    return path_ratios(sorted((r for r in rows if r["mode"] == mode), key=lambda r: r["episode"]))
 
 
 MODES = (*FLOWN, "best_of_two")
@@ -158,14 +164,14 @@ def summarise(by_part: dict[tuple, dict[str, np.ndarray]], args: argparse.Namesp
         "seeds.",
         "",
         "| beams | map | starts | median path ratio: seeker | first_left | first_right | best_of_two | "
-        f"starts within {TARGET}x: seeker | best_of_two | success: seeker | best_of_two |",
+        f"starts within {PATH_TARGET}x: seeker | best_of_two | success: seeker | best_of_two |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for beams in args.beams:
         for map_name in args.maps:
             pooled = {mode: np.concatenate([by_part[s, beams, map_name][mode] for s in args.seeds]) for mode in MODES}
             medians = " | ".join(f"{np.median(pooled[m]):.2f}" for m in MODES)
-            within = " | ".join(f"{int((pooled[m] <= TARGET).sum())}" for m in ("seeker", "best_of_two"))
+            within = " | ".join(f"{int((pooled[m] <= PATH_TARGET).sum())}" for m in ("seeker", "best_of_two"))
             success = " | ".join(f"{np.isfinite(pooled[m]).mean():.3f}" for m in ("seeker", "best_of_two"))
             lines.append(f"| {beams} | {map_name} | {len(pooled['seeker'])} | {medians} | {within} | {success} |")
     return [*lines, "", f"Wall time {wall:.0f} s."]

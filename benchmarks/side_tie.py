@@ -30,14 +30,22 @@ Writes to ``--out``: ``episodes.csv`` (one row per episode), ``summary.md`` and 
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, learn_goal_learner, release_results_dir, run_grid, write_csv, write_summary
+from common import (
+    PATH_TARGET,
+    claim_results_dir,
+    learn_goal_learner,
+    path_ratios,
+    release_results_dir,
+    run_grid,
+    write_csv,
+    write_summary,
+)
 
 import envs
 
@@ -57,7 +65,6 @@ parser.add_argument("--out", type=Path, default=Path("results/side_tie"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
 EARLIER = ("episodes.csv", "summary.md", "tensorboard")
-TARGET = 1.5  # issue 11: paths within 1.5x of the shortest on the median episode
 
 
 def _edited(name: str, cells: dict[tuple[int, int], str]) -> str:
@@ -128,11 +135,6 @@ def run_seed(seed: int, settings: dict[str, Any]) -> list[dict[str, Any]]:
     return rows
 
 
-def ratios(rows: list[dict[str, Any]]) -> np.ndarray:
-    """Each episode's path ratio; a failure is infinitely long."""
-    return np.array([r["path_ratio"] if r["success"] else math.inf for r in rows], dtype=float)
-
-
 def summarise(rows: list[dict[str, Any]], args: argparse.Namespace, wall: float) -> list[str]:
     from sb3_adverse.agents import SIDE_TIES
 
@@ -147,7 +149,7 @@ def summarise(rows: list[dict[str, Any]], args: argparse.Namespace, wall: float)
         "Held-out maps were drawn after side_tie='shorter' was chosen and were never tuned on.",
         "",
         f"| beams | set | kind | episodes | side_tie | success | crashes | median path ratio | mean (arrivals) | "
-        f"within {TARGET}x |",
+        f"within {PATH_TARGET}x |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     sets = list(dict.fromkeys((r["set"], r["kind"]) for r in rows))
@@ -163,13 +165,13 @@ def summarise(rows: list[dict[str, Any]], args: argparse.Namespace, wall: float)
                 ]
                 if not mine:
                     continue
-                ratio = ratios(mine)
+                ratio = path_ratios(mine)
                 arrived = ratio[np.isfinite(ratio)]
                 mean = f"{arrived.mean():.3f}" if len(arrived) else "-"
                 lines.append(
                     f"| {beams} | {name} | {kind} | {len(mine)} | {side_tie} | "
                     f"{np.mean([r['success'] for r in mine]):.3f} | {sum(r['crashes'] for r in mine)} | "
-                    f"{np.median(ratio):.4f} | {mean} | {int((ratio <= TARGET).sum())} |"
+                    f"{np.median(ratio):.4f} | {mean} | {int((ratio <= PATH_TARGET).sum())} |"
                 )
     return [*lines, "", f"Wall time {wall:.0f} s."]
 
@@ -210,7 +212,7 @@ def main() -> None:
                 parts.setdefault((r["beams"], r["set"], r["side_tie"], r["seed"]), []).append(r)
             for (beams, name, side_tie, seed), part in parts.items():
                 writer.add_scalar(
-                    f"eval/{beams}_beams/{name}/{side_tie}/median_path_ratio", np.median(ratios(part)), seed
+                    f"eval/{beams}_beams/{name}/{side_tie}/median_path_ratio", np.median(path_ratios(part)), seed
                 )
                 writer.add_scalar(
                     f"eval/{beams}_beams/{name}/{side_tie}/success_rate", np.mean([r["success"] for r in part]), seed

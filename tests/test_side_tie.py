@@ -11,7 +11,8 @@ import pytest
 SCRIPT = Path(__file__).parent.parent / "benchmarks" / "side_tie.py"
 sys.path.insert(0, str(SCRIPT.parent))
 
-from side_tie import HELD_OUT_MAPS, ratios  # noqa: E402
+from common import path_ratios  # noqa: E402
+from side_tie import HELD_OUT_MAPS  # noqa: E402
 
 import envs  # noqa: E402
 from envs.goals import shortest_path_length  # noqa: E402
@@ -39,7 +40,7 @@ def test_the_rooms_door_and_the_us_opening_moved_where_the_docstring_says():
 
 def test_a_failure_is_infinitely_long():
     rows = [{"success": 1, "path_ratio": 1.25}, {"success": 0, "path_ratio": float("nan")}]
-    assert ratios(rows).tolist() == [1.25, np.inf]
+    assert path_ratios(rows).tolist() == [1.25, np.inf]
 
 
 @pytest.mark.slow
