@@ -263,7 +263,8 @@ def render(args: argparse.Namespace) -> int:
     try:
         seekers = {
             "goal_seeker": GoalSeeker,
-            "bug_seeker": lambda m: BugSeeker(m, side_tie=args.side_tie or "longer"),
+            # Only a given --side-tie is passed, so that BugSeeker's own default holds otherwise.
+            "bug_seeker": lambda m: BugSeeker(m, **({"side_tie": args.side_tie} if args.side_tie else {})),
             "map_seeker": MapSeeker,
         }
         agent = seekers.get(args.algo, lambda m: m)(model)
