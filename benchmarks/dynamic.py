@@ -189,6 +189,26 @@ class LookaheadOracle:
         return np.where(safe[:, 0], 0, first_safe), state
 
 
+def fly_training_map(agent_for: Any, seed: int, steps: int, env_kwargs: dict[str, Any]) -> tuple[int, int, Any]:
+    """Fly an agent that does not learn for ``steps`` steps on the training map of ``seed``, as the learners train
+    there (episodes of at most 1000 steps, a collision ends one), so that its crashes compare with their training
+    crashes. ``agent_for(env)`` gives the agent (SB3's ``predict``) for the batched env of one map (an oracle
+    reads the env). Returns the crashes, the forward steps and the agent."""
+    import envs
+
+    vec = envs.UavGridVecEnv(1, map_seed=seed, max_episode_steps=1000, **env_kwargs)
+    vec.seed(seed)
+    agent = agent_for(vec)
+    obs = vec.reset()
+    crashes = forward = 0
+    for _ in range(steps):
+        actions = agent.predict(obs)[0]
+        forward += int(np.sum(np.asarray(actions) == 0))
+        obs, _, dones, infos = vec.step(actions)
+        crashes += sum(bool(infos[i]["collision"]) for i in np.flatnonzero(dones))
+    return crashes, forward, agent
+
+
 def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[str, Any]:
     """Train one method in one world on one seed; returns the run's record."""
     import torch as th
@@ -207,16 +227,15 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
     start = time.perf_counter()
     if method in ("oracle", "random"):
         # They do not learn: they fly the training map for the budget, so their training crashes compare.
-        vec = envs.UavGridVecEnv(1, map_seed=seed, max_episode_steps=1000, **kwargs)
-        vec.seed(seed)
-        agent = LookaheadOracle() if method == "oracle" else RandomFlight(seed, vec.action_space.n)
-        if method == "oracle":
-            agent.bind(vec)
-        obs = vec.reset()
-        for _ in range(settings["steps"]):
-            obs, _, dones, infos = vec.step(agent.predict(obs)[0])
-            crashes += sum(bool(infos[i]["collision"]) for i in np.flatnonzero(dones))
-        model = agent
+
+        def agent_for(vec):
+            if method == "random":
+                return RandomFlight(seed, vec.action_space.n)
+            oracle = LookaheadOracle()
+            oracle.bind(vec)
+            return oracle
+
+        crashes, _, model = fly_training_map(agent_for, seed, settings["steps"], kwargs)
     else:
 
         class CountCrashes(BaseCallback):
