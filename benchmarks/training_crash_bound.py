@@ -1,0 +1,197 @@
+"""How few training crashes a one-step decision on the learner's event could meet, learning nothing: a bound.
+
+    python benchmarks/training_crash_bound.py [--configs b1 b3] [--seeds 1 2 3 4 5] [--jobs 2]
+    python benchmarks/training_crash_bound.py --quick --out /tmp/bound     # smoke run (the first world), seconds
+
+dynamic.py asks the learner to crash at most 1/5 as often as the best RL baseline while it learns: ``--steps``
+env steps on the training map of its seed. event_policy_bound.py measured what one-step decisions from the event
+reach on the held-out flights, with risks no learner could have; this script asks the same of the training
+flights. For each world and seed it samples ``--states`` oracle-labelled states (``sb3_adverse.sample_states``,
+two thirds flown ``FORWARD_BIASED`` like the learner explores, one third uniformly) on *the training map itself*,
+fits event_policy_bound.py's policy to them (one beam: the table of collision frequencies per event and action;
+three beams: the reference, a classifier of the event fitted on the labels), and flies it on the training map for
+the learner's budget as dynamic.py flies its oracle and random flight there (``dynamic.fly_training_map``:
+episodes of at most 1000 steps, a collision ends one), at each of ``--thresholds``. Its crashes are those of a
+decision that knows from the first step what the learner's event can tell, and spends nothing on learning it.
+Everything here reads the truth (the oracle's labels on the map flown): an evaluation tool, nothing reaches a
+learner, and its figure is a bound a learner would be lucky to reach, not a method.
+
+The learner's, the RL baselines' and the oracle's training crashes are read from dynamic.py's ``--runs``
+(runs.csv, of a run with the same ``--movers`` and ``--steps``).
+
+Writes to ``--out``: ``summary.md``, ``bounds.csv`` (one row per world, seed and threshold) and TensorBoard
+scalars (``tensorboard --logdir <out>/tensorboard``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from common import claim_results_dir, mean_std, release_results_dir, run_grid, write_csv, write_summary
+
+parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+parser.add_argument("--configs", nargs="+", default=["b1", "b3"], help="dynamic.py's worlds")
+parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="dynamic.py's reporting seeds")
+parser.add_argument("--states", type=int, default=100_000, help="oracle-labelled states per world and seed")
+parser.add_argument("--thresholds", type=float, nargs="+", default=[0.5, 0.2, 0.1, 0.05, 0.02])
+parser.add_argument("--epochs", type=int, default=6, help="passes of the 3-beam worlds' reference over the states")
+parser.add_argument("--movers", type=int, default=4, help="dynamic.py's --movers")
+parser.add_argument("--steps", type=int, default=50_000, help="dynamic.py's --steps: the training budget")
+parser.add_argument("--runs", type=Path, default=Path("results/dynamic/runs.csv"), help="dynamic.py's runs.csv")
+parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
+parser.add_argument("--quick", action="store_true", help="smoke run: the first world, 1 seed, a few thousand states")
+parser.add_argument("--out", type=Path, default=Path("results/training_crash_bound"))
+parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
+
+#: Seed offsets of the two samples, so that they are not the training flight's own.
+BIASED_SEED, UNIFORM_SEED = 1_000, 2_000
+#: dynamic.py's baselines whose training crashes the target compares with.
+RL_METHODS = ("PPO", "RecurrentPPO", "DQN")
+
+
+def run(config: str, seed: int, settings: dict[str, Any]) -> list[dict[str, Any]]:
+    """The policy of one world and seed, fitted on its training map and flown there at every threshold."""
+    from dynamic import CONFIGS, fly_training_map
+    from event_policy_bound import EventTablePolicy, ReferencePolicy
+    from torch.utils.tensorboard import SummaryWriter
+
+    from sb3_adverse import sample_states
+    from sb3_adverse.states import FORWARD_BIASED
+
+    start = time.perf_counter()
+    world = {"speed_control": True, "movers": settings["movers"], **CONFIGS[config]}
+    n = settings["states"]
+    # One map, the training map: map_seed=seed draws the map dynamic.py's learners train on.
+    on_map = {"n_maps": 1, "map_seed": seed}
+    biased = sample_states(2 * n // 3, BIASED_SEED + seed, action_probs=FORWARD_BIASED, **on_map, **world)
+    uniform = sample_states(n - 2 * n // 3, UNIFORM_SEED + seed, **on_map, **world)
+    events, outcomes = (np.concatenate(pair) for pair in zip(biased, uniform))
+    net = None
+    if world["beams"] > 1:
+        import torch as th
+        from mover_foresight_bound import fit
+
+        th.set_num_threads(1)
+        net = fit(events, outcomes, settings["epochs"], seed=seed)
+    records = []
+    for threshold in settings["thresholds"]:
+        if net is None:
+            policy = EventTablePolicy(events, outcomes, window=3, threshold=threshold)
+        else:
+            policy = ReferencePolicy(net, threshold)
+        crashes, forward, _ = fly_training_map(lambda vec, p=policy: p, seed, settings["steps"], world)
+        table = isinstance(policy, EventTablePolicy)
+        records.append(
+            {
+                "config": config,
+                "seed": seed,
+                "policy": "table" if table else "reference",
+                "threshold": threshold,
+                "states": len(events),
+                "train_crashes": crashes,
+                "forward_fraction": forward / settings["steps"],
+                "fallback_fraction": policy.fallbacks / policy.decisions if table else 0.0,
+                "wall_s": time.perf_counter() - start,
+            }
+        )
+    with SummaryWriter(str(Path(settings["out"]) / "tensorboard" / f"{config}_seed{seed}")) as writer:
+        for r in records:
+            for key in ("train_crashes", "forward_fraction", "fallback_fraction"):
+                writer.add_scalar(f"eval/{key}/threshold_{r['threshold']}", r[key], settings["steps"])
+    return records
+
+
+def dynamic_crashes(path: Path) -> dict[tuple[str, str, int], float]:
+    """dynamic.py's training crashes per (method label, world, seed); empty where ``path`` does not exist."""
+    if not path.is_file():
+        return {}
+    with open(path, newline="") as file:
+        return {(r["method"], r["config"], int(r["seed"])): float(r["train_crashes"]) for r in csv.DictReader(file)}
+
+
+def measured(values: list[float | None]) -> str:
+    """A table cell of dynamic.py's figures: mean +- std, or "-" where its runs.csv has none (a quick run)."""
+    return mean_std(values, 1) if any(v is not None for v in values) else "-"
+
+
+def summarise(rows: list[dict[str, Any]], crashes: dict, args: argparse.Namespace, wall: float) -> list[str]:
+    lines = [
+        "# A bound on the training crashes of one-step decisions from the learner's event",
+        "",
+        f"Per world and seed: {args.states:,} oracle-labelled states sampled on the training map itself (2/3 "
+        "forward-biased flight, 1/3 uniform), tabulated per event and action (with 3 beams: a classifier of the "
+        f"event fitted on them, the reference), and flown on that map for {args.steps:,} steps ({args.movers} "
+        "movers, episodes of at most 1000 steps, a collision ends one), as dynamic.py's learners train there. It "
+        "reads the truth on the map it flies and learns nothing while flying: an evaluation tool and an optimistic "
+        "bound, not a method. Mean +- std over seeds.",
+        "",
+        "| world | threshold | training crashes | forward fraction | fallback | learner (dynamic.py) | oracle |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    verdicts = []
+    for config in dict.fromkeys(r["config"] for r in rows):
+        seeds = sorted({r["seed"] for r in rows if r["config"] == config})
+
+        def of(method: str, config: str = config, seeds: list = seeds) -> list[float | None]:
+            return [crashes.get((method, config, s)) for s in seeds]
+
+        learner, oracle = of("AdverseEventLearner"), of("oracle")
+        kind = next(r["policy"] for r in rows if r["config"] == config)
+        best = None
+        for threshold in args.thresholds:
+            mine = [r for r in rows if r["config"] == config and r["threshold"] == threshold]
+            count = [r["train_crashes"] for r in mine]
+            forward = [r["forward_fraction"] for r in mine]
+            lines.append(
+                f"| {config} | {threshold} | {mean_std(count, 1)} | {mean_std(forward, 3)} | "
+                f"{mean_std([r['fallback_fraction'] for r in mine], 3)} | {measured(learner)} | {measured(oracle)} |"
+            )
+            if np.mean(forward) >= 0.5 and (best is None or np.mean(count) < best[1]):
+                best = (threshold, float(np.mean(count)))
+        if best is None:
+            continue
+        text = (
+            f"**{config}**: the {kind}'s best (threshold {best[0]}, forward >= 0.5) crashes {best[1]:.1f} times in "
+            f"{args.steps:,} steps"
+        )
+        rl = {m: of(m) for m in RL_METHODS}
+        rl = {m: float(np.mean(v)) for m, v in rl.items() if all(x is not None for x in v)}
+        if rl:
+            name, value = min(rl.items(), key=lambda item: item[1])
+            text += f"; the target (1/5 of the best RL baseline's, {name}'s {value:.1f}) allows {value / 5:.1f}"
+        if all(v is not None for v in learner):
+            text += f"; the learner crashed {np.mean(learner):.1f} times while learning"
+        if all(v is not None for v in oracle):
+            text += f"; the oracle {np.mean(oracle):.1f}"
+        verdicts.append(text + ".")
+    return [*lines, "", *verdicts, "", f"Wall time {wall:.0f} s."]
+
+
+def main() -> None:
+    args = parser.parse_args()
+    if args.quick:
+        args.seeds, args.configs = args.seeds[:1], args.configs[:1]
+        args.states, args.steps = 3_000, 300
+    claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "bounds.csv", "tensorboard"))
+    start = time.perf_counter()
+    try:
+        settings = {k: getattr(args, k) for k in ("states", "thresholds", "epochs", "movers", "steps")}
+        settings["out"] = str(args.out)
+        grid = [(config, seed) for config in args.configs for seed in args.seeds]
+        rows = [r for records in run_grid(run, grid, settings, args.jobs, None) for r in records]
+        write_csv(args.out / "bounds.csv", rows)
+        # A quick run's budget is not dynamic.py's, so its crashes are not set beside them.
+        crashes = {} if args.quick else dynamic_crashes(args.runs)
+        write_summary(args.out, summarise(rows, crashes, args, time.perf_counter() - start))
+    finally:
+        release_results_dir(args.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,73 @@
+"""training_crash_bound.py (an evaluation tool built from the oracle's labels) and dynamic.py's flight of the
+training map it shares with the oracle and random flight."""
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SCRIPT = Path(__file__).parent.parent / "benchmarks" / "training_crash_bound.py"
+sys.path.insert(0, str(SCRIPT.parent))
+
+from dynamic import fly_training_map  # noqa: E402
+
+
+class Always:
+    def __init__(self, action: int) -> None:
+        self.action = action
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.full(len(obs), self.action), state
+
+
+def test_the_training_flight_counts_the_crashes_a_single_env_meets_on_the_same_map():
+    # Always forward in the static world: each episode flies straight from the map's start into a wall. The same
+    # flight, step by step, in a single UavGridEnv of the same map and seed is the independent count.
+    import envs
+
+    world = {"speed_control": True}
+    crashes, forward, agent = fly_training_map(lambda vec: Always(0), 3, 400, world)
+    env = envs.UavGridEnv(map_seed=3, max_episode_steps=1000, **world)
+    env.reset(seed=3)
+    expected = 0
+    for _ in range(400):
+        _, _, terminated, truncated, info = env.step(0)
+        expected += bool(info["collision"])
+        if terminated or truncated:
+            env.reset()
+    assert crashes == expected > 0 and forward == 400 and isinstance(agent, Always)
+    # Rotating in place never meets a wall and never flies forward.
+    assert fly_training_map(lambda vec: Always(2), 3, 400, world)[:2] == (0, 0)
+
+
+def test_the_states_are_sampled_on_the_training_map():
+    # The bound fits its policy on sample_states(n_maps=1, map_seed=seed): that must be the map the training
+    # flight (and dynamic.py's learners) fly, UavGridVecEnv(1, map_seed=seed).
+    import envs
+    from sb3_adverse.flights import held_out_maps
+
+    world = {"speed_control": True, "movers": 4}
+    for seed in (1, 5):
+        training = envs.UavGridVecEnv(1, map_seed=seed, max_episode_steps=1000, **world)
+        training.seed(seed)
+        training.reset()
+        sampled, _ = held_out_maps(1, seed, np.random.default_rng(0), world)
+        assert np.array_equal(training.get_attr("grid")[0], sampled.get_attr("grid")[0])
+
+
+@pytest.mark.slow
+def test_quick_run_writes_its_bounds(tmp_path):
+    command = [sys.executable, str(SCRIPT), "--quick", "--jobs", "1", "--out", str(tmp_path)]
+    subprocess.run(command, check=True)
+    with open(tmp_path / "bounds.csv") as file:
+        rows = list(csv.DictReader(file))
+    assert [float(r["threshold"]) for r in rows] == [0.5, 0.2, 0.1, 0.05, 0.02]
+    assert all(r["policy"] == "table" and int(r["states"]) == 3_000 for r in rows)
+    assert all(0 <= float(r["forward_fraction"]) <= 1 and int(r["train_crashes"]) >= 0 for r in rows)
+    assert "an evaluation tool" in (tmp_path / "summary.md").read_text()
+    assert len(list((tmp_path / "tensorboard").iterdir())) == 1 and not (tmp_path / ".run-in-progress").exists()
+    again = subprocess.run(command, capture_output=True, text=True)
+    assert again.returncode != 0 and "holds an earlier run" in again.stderr
