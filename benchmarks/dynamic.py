@@ -53,7 +53,7 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from common import BASELINE_HYPERPARAMS, MOVING_LEARNER, RandomFlight, make_model
@@ -189,24 +189,35 @@ class LookaheadOracle:
         return np.where(safe[:, 0], 0, first_safe), state
 
 
-def fly_training_map(agent_for: Any, seed: int, steps: int, env_kwargs: dict[str, Any]) -> tuple[int, int, Any]:
+class TrainingFlight(NamedTuple):
+    """What :func:`fly_training_map` counted: the crashes, those a mover made, the forward steps, and the agent."""
+
+    crashes: int
+    mover_crashes: int
+    forward: int
+    agent: Any
+
+
+def fly_training_map(agent_for: Any, seed: int, steps: int, env_kwargs: dict[str, Any]) -> TrainingFlight:
     """Fly an agent that does not learn for ``steps`` steps on the training map of ``seed``, as the learners train
     there (episodes of at most 1000 steps, a collision ends one), so that its crashes compare with their training
     crashes. ``agent_for(env)`` gives the agent (SB3's ``predict``) for the batched env of one map (an oracle
-    reads the env). Returns the crashes, the forward steps and the agent."""
+    reads the env)."""
     import envs
 
     vec = envs.UavGridVecEnv(1, map_seed=seed, max_episode_steps=1000, **env_kwargs)
     vec.seed(seed)
     agent = agent_for(vec)
     obs = vec.reset()
-    crashes = forward = 0
+    crashes = movers = forward = 0
     for _ in range(steps):
         actions = agent.predict(obs)[0]
         forward += int(np.sum(np.asarray(actions) == 0))
         obs, _, dones, infos = vec.step(actions)
-        crashes += sum(bool(infos[i]["collision"]) for i in np.flatnonzero(dones))
-    return crashes, forward, agent
+        hits = [infos[i] for i in np.flatnonzero(dones) if infos[i]["collision"]]
+        crashes += len(hits)
+        movers += sum(info.get("collision_cause") == "mover" for info in hits)
+    return TrainingFlight(crashes, movers, forward, agent)
 
 
 def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[str, Any]:
@@ -235,7 +246,7 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
             oracle.bind(vec)
             return oracle
 
-        crashes, _, model = fly_training_map(agent_for, seed, settings["steps"], kwargs)
+        crashes, _, _, model = fly_training_map(agent_for, seed, settings["steps"], kwargs)
     else:
 
         class CountCrashes(BaseCallback):

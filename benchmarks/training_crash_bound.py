@@ -85,7 +85,7 @@ def run(config: str, seed: int, settings: dict[str, Any]) -> list[dict[str, Any]
             policy = EventTablePolicy(events, outcomes, window=3, threshold=threshold)
         else:
             policy = ReferencePolicy(net, threshold)
-        crashes, forward, _ = fly_training_map(lambda vec, p=policy: p, seed, settings["steps"], world)
+        flight = fly_training_map(lambda vec, p=policy: p, seed, settings["steps"], world)
         table = isinstance(policy, EventTablePolicy)
         records.append(
             {
@@ -94,15 +94,16 @@ def run(config: str, seed: int, settings: dict[str, Any]) -> list[dict[str, Any]
                 "policy": "table" if table else "reference",
                 "threshold": threshold,
                 "states": len(events),
-                "train_crashes": crashes,
-                "forward_fraction": forward / settings["steps"],
+                "train_crashes": flight.crashes,
+                "mover_crashes": flight.mover_crashes,
+                "forward_fraction": flight.forward / settings["steps"],
                 "fallback_fraction": policy.fallbacks / policy.decisions if table else 0.0,
                 "wall_s": time.perf_counter() - start,
             }
         )
     with SummaryWriter(str(Path(settings["out"]) / "tensorboard" / f"{config}_seed{seed}")) as writer:
         for r in records:
-            for key in ("train_crashes", "forward_fraction", "fallback_fraction"):
+            for key in ("train_crashes", "mover_crashes", "forward_fraction", "fallback_fraction"):
                 writer.add_scalar(f"eval/{key}/threshold_{r['threshold']}", r[key], settings["steps"])
     return records
 
@@ -131,8 +132,9 @@ def summarise(rows: list[dict[str, Any]], crashes: dict, args: argparse.Namespac
         "reads the truth on the map it flies and learns nothing while flying: an evaluation tool and an optimistic "
         "bound, not a method. Mean +- std over seeds.",
         "",
-        "| world | threshold | training crashes | forward fraction | fallback | learner (dynamic.py) | oracle |",
-        "|---|---|---|---|---|---|---|",
+        "| world | threshold | training crashes | of them movers | forward fraction | fallback | learner (dynamic.py) "
+        "| oracle |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     verdicts = []
     for config in dict.fromkeys(r["config"] for r in rows):
@@ -148,17 +150,21 @@ def summarise(rows: list[dict[str, Any]], crashes: dict, args: argparse.Namespac
             mine = [r for r in rows if r["config"] == config and r["threshold"] == threshold]
             count = [r["train_crashes"] for r in mine]
             forward = [r["forward_fraction"] for r in mine]
+            movers = [r["mover_crashes"] for r in mine]
             lines.append(
-                f"| {config} | {threshold} | {mean_std(count, 1)} | {mean_std(forward, 3)} | "
+                f"| {config} | {threshold} | {mean_std(count, 1)} | {mean_std(movers, 1)} | {mean_std(forward, 3)} | "
                 f"{mean_std([r['fallback_fraction'] for r in mine], 3)} | {measured(learner)} | {measured(oracle)} |"
             )
             if np.mean(forward) >= 0.5 and (best is None or np.mean(count) < best[1]):
                 best = (threshold, float(np.mean(count)))
         if best is None:
             continue
+        chosen = [r for r in rows if r["config"] == config and r["threshold"] == best[0]]
         text = (
             f"**{config}**: the {kind}'s best (threshold {best[0]}, forward >= 0.5) crashes {best[1]:.1f} times in "
-            f"{args.steps:,} steps"
+            f"{args.steps:,} steps, {np.mean([r['mover_crashes'] for r in chosen]):.1f} of them movers (per seed "
+            + ", ".join(f"{r['seed']}: {r['train_crashes']}" for r in chosen)
+            + ")"
         )
         rl = {m: of(m) for m in RL_METHODS}
         rl = {m: float(np.mean(v)) for m, v in rl.items() if all(x is not None for x in v)}
@@ -166,7 +172,8 @@ def summarise(rows: list[dict[str, Any]], crashes: dict, args: argparse.Namespac
             name, value = min(rl.items(), key=lambda item: item[1])
             text += f"; the target (1/5 of the best RL baseline's, {name}'s {value:.1f}) allows {value / 5:.1f}"
         if all(v is not None for v in learner):
-            text += f"; the learner crashed {np.mean(learner):.1f} times while learning"
+            text += f"; the learner crashed {np.mean(learner):.1f} times while learning (per seed "
+            text += ", ".join(f"{s}: {v:.0f}" for s, v in zip(seeds, learner)) + ")"
         if all(v is not None for v in oracle):
             text += f"; the oracle {np.mean(oracle):.1f}"
         verdicts.append(text + ".")

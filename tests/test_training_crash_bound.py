@@ -29,7 +29,7 @@ def test_the_training_flight_counts_the_crashes_a_single_env_meets_on_the_same_m
     import envs
 
     world = {"speed_control": True}
-    crashes, forward, agent = fly_training_map(lambda vec: Always(0), 3, 400, world)
+    crashes, movers, forward, agent = fly_training_map(lambda vec: Always(0), 3, 400, world)
     env = envs.UavGridEnv(map_seed=3, max_episode_steps=1000, **world)
     env.reset(seed=3)
     expected = 0
@@ -38,9 +38,27 @@ def test_the_training_flight_counts_the_crashes_a_single_env_meets_on_the_same_m
         expected += bool(info["collision"])
         if terminated or truncated:
             env.reset()
-    assert crashes == expected > 0 and forward == 400 and isinstance(agent, Always)
+    assert crashes == expected > 0 and movers == 0 and forward == 400 and isinstance(agent, Always)
     # Rotating in place never meets a wall and never flies forward.
-    assert fly_training_map(lambda vec: Always(2), 3, 400, world)[:2] == (0, 0)
+    assert fly_training_map(lambda vec: Always(2), 3, 400, world)[:3] == (0, 0, 0)
+
+
+def test_the_training_flight_tells_the_movers_hits_from_the_obstacles():
+    # Among movers, a UAV that only rotates in place is hit by movers alone; counted against a single env's causes.
+    import envs
+
+    world = {"speed_control": True, "movers": 4}
+    flight = fly_training_map(lambda vec: Always(1), 2, 3_000, world)
+    env = envs.UavGridEnv(map_seed=2, max_episode_steps=1000, **world)
+    env.reset(seed=2)
+    causes = []
+    for _ in range(3_000):
+        _, _, terminated, truncated, info = env.step(1)
+        if info["collision"]:
+            causes.append(info["collision_cause"])
+        if terminated or truncated:
+            env.reset()
+    assert flight.crashes == flight.mover_crashes == len(causes) > 0 and set(causes) == {"mover"}
 
 
 def test_the_states_are_sampled_on_the_training_map():
