@@ -14,7 +14,10 @@ the learner's budget as dynamic.py flies its oracle and random flight there (``d
 episodes of at most 1000 steps, a collision ends one), at each of ``--thresholds``. Its crashes are those of a
 decision that knows from the first step what the learner's event can tell, and spends nothing on learning it.
 Everything here reads the truth (the oracle's labels on the map flown): an evaluation tool, nothing reaches a
-learner, and its figure is a bound a learner would be lucky to reach, not a method.
+learner, and its figure is a bound a learner would be lucky to reach, not a method. It is optimistic in what it
+knows, not in how it flies: it flies deterministically, so on one map it can meet a mover's beat again and again
+where a learner's random movements would not (in the first run the learner of one seed of five crashed less), and
+it is a bound on the mean over seeds rather than on each seed.
 
 The learner's, the RL baselines' and the oracle's training crashes are read from dynamic.py's ``--runs``
 (runs.csv, of a run with the same ``--movers`` and ``--steps``).
