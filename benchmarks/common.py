@@ -218,12 +218,23 @@ def measured_on() -> str:
     import platform
     from importlib.metadata import version
 
-    cpu = next(
-        (line.split(":", 1)[1].strip() for line in _read_lines("/proc/cpuinfo") if line.startswith("model name")),
-        platform.processor() or platform.machine(),
-    )
+    import torch as th
+
+    info = {}
+    for line in _read_lines("/proc/cpuinfo"):
+        key, _, value = line.partition(":")
+        info.setdefault(key.strip(), value.strip())
+    cpu = info.get("model name") or platform.processor() or platform.machine()
+    # Two machines that both call themselves "AMD EPYC" trained the same learners otherwise: the family and model
+    # tell the CPUs apart, and torch's kernels (AVX2, AVX512, ...) are chosen by what the CPU offers.
+    if "cpu family" in info and "model" in info:
+        cpu += f" (family {info['cpu family']}, model {info['model']})"
+    kernels = th.backends.cpu.get_cpu_capability()
     packages = ", ".join(f"{name} {version(name)}" for name in ("torch", "numpy", "gymnasium", "stable-baselines3"))
-    return f"Measured on: {cpu}, {os.cpu_count()} cores; Python {platform.python_version()}, {packages}."
+    return (
+        f"Measured on: {cpu}, {os.cpu_count()} cores, torch's {kernels} kernels; Python {platform.python_version()}, "
+        f"{packages}."
+    )
 
 
 def _read_lines(path: str) -> list[str]:

@@ -80,6 +80,9 @@ def test_the_tables_are_written_with_their_header_and_the_summary_is_printed(tmp
     from importlib.metadata import version
 
     assert where.startswith("Measured on: ") and f"torch {version('torch')}, numpy {np.__version__}" in where
+    import torch as th
+
+    assert f"torch's {th.backends.cpu.get_cpu_capability()} kernels" in where
 
 
 def test_a_quick_run_shrinks_every_method_and_a_full_one_keeps_its_settings():
