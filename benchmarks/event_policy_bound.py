@@ -36,6 +36,7 @@ import argparse
 import csv
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -122,34 +123,43 @@ def _frequencies(events: np.ndarray, outcomes: np.ndarray) -> dict[tuple[int, ..
     return {tuple(key): rate for key, rate in zip(keys.tolist(), hits / counts[:, None])}
 
 
+def fitted_decision(
+    world: dict[str, Any], seed: int, n_states: int, epochs: int, n_maps: int, map_seed: int
+) -> tuple[np.ndarray, Callable[[float], Any]]:
+    """Oracle-labelled states of the maps ``map_seed, ...`` (2/3 flown ``FORWARD_BIASED``, 1/3 uniformly) and the
+    one-step decision fitted to them: the table with one beam, the reference classifier (``epochs`` passes) with
+    several. Returns the sampled events and the decision at a given threshold. An evaluation tool."""
+    from sb3_adverse import sample_states
+    from sb3_adverse.states import FORWARD_BIASED
+
+    maps = {"n_maps": n_maps, "map_seed": map_seed}
+    biased = sample_states(2 * n_states // 3, BIASED_SEED + seed, action_probs=FORWARD_BIASED, **maps, **world)
+    uniform = sample_states(n_states - 2 * n_states // 3, UNIFORM_SEED + seed, **maps, **world)
+    events, outcomes = (np.concatenate(pair) for pair in zip(biased, uniform))
+    if world["beams"] == 1:
+        return events, lambda threshold: EventTablePolicy(events, outcomes, window=3, threshold=threshold)
+    import torch as th
+    from mover_foresight_bound import fit
+
+    th.set_num_threads(1)
+    net = fit(events, outcomes, epochs, seed=seed)
+    return events, lambda threshold: ReferencePolicy(net, threshold)
+
+
 def run(config: str, seed: int, settings: dict[str, Any]) -> list[dict[str, Any]]:
     """The table of one world and seed, flown at every threshold; one record per threshold."""
     from dynamic import CONFIGS
     from torch.utils.tensorboard import SummaryWriter
 
-    from sb3_adverse import sample_states
     from sb3_adverse.flights import evaluate_flights
-    from sb3_adverse.states import FORWARD_BIASED
 
     start = time.perf_counter()
     world = {"speed_control": True, "movers": settings["movers"], **CONFIGS[config]}
-    maps, n = settings["eval_maps"], settings["states"]
-    biased = sample_states(2 * n // 3, BIASED_SEED + seed, maps, action_probs=FORWARD_BIASED, **world)
-    uniform = sample_states(n - 2 * n // 3, UNIFORM_SEED + seed, maps, **world)
-    events, outcomes = (np.concatenate(pair) for pair in zip(biased, uniform))
-    net = None
-    if world["beams"] > 1:
-        import torch as th
-        from mover_foresight_bound import fit
-
-        th.set_num_threads(1)
-        net = fit(events, outcomes, settings["epochs"], seed=seed)
+    maps = settings["eval_maps"]
+    events, decision = fitted_decision(world, seed, settings["states"], settings["epochs"], maps, map_seed=10_000)
     records = []
     for threshold in settings["thresholds"]:
-        if net is None:
-            policy = EventTablePolicy(events, outcomes, window=3, threshold=threshold)
-        else:
-            policy = ReferencePolicy(net, threshold)
+        policy = decision(threshold)
         flights = evaluate_flights(policy, maps, steps=settings["eval_steps"], seed=seed, env_kwargs=world)
         table = isinstance(policy, EventTablePolicy)
         records.append(

@@ -52,8 +52,6 @@ parser.add_argument("--quick", action="store_true", help="smoke run: the first w
 parser.add_argument("--out", type=Path, default=Path("results/training_crash_bound"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
-#: Seed offsets of the two samples, so that they are not the training flight's own.
-BIASED_SEED, UNIFORM_SEED = 1_000, 2_000
 #: dynamic.py's baselines whose training crashes the target compares with.
 RL_METHODS = ("PPO", "RecurrentPPO", "DQN")
 
@@ -61,33 +59,16 @@ RL_METHODS = ("PPO", "RecurrentPPO", "DQN")
 def run(config: str, seed: int, settings: dict[str, Any]) -> list[dict[str, Any]]:
     """The policy of one world and seed, fitted on its training map and flown there at every threshold."""
     from dynamic import CONFIGS, fly_training_map
-    from event_policy_bound import EventTablePolicy, ReferencePolicy
+    from event_policy_bound import EventTablePolicy, fitted_decision
     from torch.utils.tensorboard import SummaryWriter
-
-    from sb3_adverse import sample_states
-    from sb3_adverse.states import FORWARD_BIASED
 
     start = time.perf_counter()
     world = {"speed_control": True, "movers": settings["movers"], **CONFIGS[config]}
-    n = settings["states"]
     # One map, the training map: map_seed=seed draws the map dynamic.py's learners train on.
-    on_map = {"n_maps": 1, "map_seed": seed}
-    biased = sample_states(2 * n // 3, BIASED_SEED + seed, action_probs=FORWARD_BIASED, **on_map, **world)
-    uniform = sample_states(n - 2 * n // 3, UNIFORM_SEED + seed, **on_map, **world)
-    events, outcomes = (np.concatenate(pair) for pair in zip(biased, uniform))
-    net = None
-    if world["beams"] > 1:
-        import torch as th
-        from mover_foresight_bound import fit
-
-        th.set_num_threads(1)
-        net = fit(events, outcomes, settings["epochs"], seed=seed)
+    events, decision = fitted_decision(world, seed, settings["states"], settings["epochs"], n_maps=1, map_seed=seed)
     records = []
     for threshold in settings["thresholds"]:
-        if net is None:
-            policy = EventTablePolicy(events, outcomes, window=3, threshold=threshold)
-        else:
-            policy = ReferencePolicy(net, threshold)
+        policy = decision(threshold)
         flight = fly_training_map(lambda vec, p=policy: p, seed, settings["steps"], world)
         table = isinstance(policy, EventTablePolicy)
         records.append(
