@@ -185,7 +185,8 @@ def run(config: str, seed: int, settings: dict[str, Any]) -> list[dict[str, Any]
 
 
 def dynamic_figures(path: Path) -> dict[tuple[str, str, int], dict[str, float]]:
-    """dynamic.py's held-out figures per (method label, world, seed); empty where ``path`` does not exist."""
+    """dynamic.py's figures per (method label, world, seed): the held-out ``collisions`` and ``forward`` fraction,
+    and the ``train_crashes``; empty where ``path`` does not exist."""
     if not path.is_file():
         return {}
     with open(path, newline="") as file:
@@ -193,9 +194,17 @@ def dynamic_figures(path: Path) -> dict[tuple[str, str, int], dict[str, float]]:
             (r["method"], r["config"], int(r["seed"])): {
                 "collisions": float(r["collisions_per_1000_steps"]),
                 "forward": float(r["forward_fraction"]),
+                "train_crashes": float(r["train_crashes"]),
             }
             for r in csv.DictReader(file)
         }
+
+
+def rl_labels() -> list[str]:
+    """dynamic.py's labels of its RL baselines, as its runs.csv names them."""
+    from dynamic import LABELS, RL_BASELINES
+
+    return [LABELS[m] for m in RL_BASELINES]
 
 
 def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespace, wall: float) -> list[str]:
@@ -236,7 +245,7 @@ def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespac
                 best = (threshold, float(np.mean(coll)))
         if best is None or any(v is None for v in oracle):
             continue
-        rl = {m: of(m, "collisions") for m in ("PPO", "RecurrentPPO", "DQN")}
+        rl = {m: of(m, "collisions") for m in rl_labels()}
         rl = {m: float(np.mean(v)) for m, v in rl.items() if all(x is not None for x in v)}
         ceiling = float(np.mean(oracle))
         text = (

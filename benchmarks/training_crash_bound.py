@@ -29,7 +29,6 @@ scalars (``tensorboard --logdir <out>/tensorboard``).
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import time
 from pathlib import Path
@@ -37,6 +36,7 @@ from typing import Any
 
 import numpy as np
 from common import claim_results_dir, mean_std, release_results_dir, run_grid, write_csv, write_summary
+from event_policy_bound import EventTablePolicy, dynamic_figures, fitted_decision, rl_labels
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--configs", nargs="+", default=["b1", "b3"], help="dynamic.py's worlds")
@@ -52,14 +52,10 @@ parser.add_argument("--quick", action="store_true", help="smoke run: the first w
 parser.add_argument("--out", type=Path, default=Path("results/training_crash_bound"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
-#: dynamic.py's baselines whose training crashes the target compares with.
-RL_METHODS = ("PPO", "RecurrentPPO", "DQN")
-
 
 def run(config: str, seed: int, settings: dict[str, Any]) -> list[dict[str, Any]]:
     """The policy of one world and seed, fitted on its training map and flown there at every threshold."""
     from dynamic import CONFIGS, fly_training_map
-    from event_policy_bound import EventTablePolicy, fitted_decision
     from torch.utils.tensorboard import SummaryWriter
 
     start = time.perf_counter()
@@ -92,20 +88,12 @@ def run(config: str, seed: int, settings: dict[str, Any]) -> list[dict[str, Any]
     return records
 
 
-def dynamic_crashes(path: Path) -> dict[tuple[str, str, int], float]:
-    """dynamic.py's training crashes per (method label, world, seed); empty where ``path`` does not exist."""
-    if not path.is_file():
-        return {}
-    with open(path, newline="") as file:
-        return {(r["method"], r["config"], int(r["seed"])): float(r["train_crashes"]) for r in csv.DictReader(file)}
-
-
 def measured(values: list[float | None]) -> str:
     """A table cell of dynamic.py's figures: mean +- std, or "-" where its runs.csv has none (a quick run)."""
     return mean_std(values, 1) if any(v is not None for v in values) else "-"
 
 
-def summarise(rows: list[dict[str, Any]], crashes: dict, args: argparse.Namespace, wall: float) -> list[str]:
+def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespace, wall: float) -> list[str]:
     lines = [
         "# A bound on the training crashes of one-step decisions from the learner's event",
         "",
@@ -125,7 +113,7 @@ def summarise(rows: list[dict[str, Any]], crashes: dict, args: argparse.Namespac
         seeds = sorted({r["seed"] for r in rows if r["config"] == config})
 
         def of(method: str, config: str = config, seeds: list = seeds) -> list[float | None]:
-            return [crashes.get((method, config, s)) for s in seeds]
+            return [figures.get((method, config, s), {}).get("train_crashes") for s in seeds]
 
         learner, oracle = of("AdverseEventLearner"), of("oracle")
         kind = next(r["policy"] for r in rows if r["config"] == config)
@@ -150,7 +138,7 @@ def summarise(rows: list[dict[str, Any]], crashes: dict, args: argparse.Namespac
             + ", ".join(f"{r['seed']}: {r['train_crashes']}" for r in chosen)
             + ")"
         )
-        rl = {m: of(m) for m in RL_METHODS}
+        rl = {m: of(m) for m in rl_labels()}
         rl = {m: float(np.mean(v)) for m, v in rl.items() if all(x is not None for x in v)}
         if rl:
             name, value = min(rl.items(), key=lambda item: item[1])
@@ -178,8 +166,8 @@ def main() -> None:
         rows = [r for records in run_grid(run, grid, settings, args.jobs, None) for r in records]
         write_csv(args.out / "bounds.csv", rows)
         # A quick run's budget is not dynamic.py's, so its crashes are not set beside them.
-        crashes = {} if args.quick else dynamic_crashes(args.runs)
-        write_summary(args.out, summarise(rows, crashes, args, time.perf_counter() - start))
+        figures = {} if args.quick else dynamic_figures(args.runs)
+        write_summary(args.out, summarise(rows, figures, args, time.perf_counter() - start))
     finally:
         release_results_dir(args.out)
 
