@@ -124,15 +124,16 @@ def _frequencies(events: np.ndarray, outcomes: np.ndarray) -> dict[tuple[int, ..
 
 
 def fitted_decision(
-    world: dict[str, Any], seed: int, n_states: int, epochs: int, n_maps: int, map_seed: int
+    world: dict[str, Any], seed: int, n_states: int, epochs: int, n_maps: int, map_seed: int | None = None
 ) -> tuple[np.ndarray, Callable[[float], Any]]:
-    """Oracle-labelled states of the maps ``map_seed, ...`` (2/3 flown ``FORWARD_BIASED``, 1/3 uniformly) and the
-    one-step decision fitted to them: the table with one beam, the reference classifier (``epochs`` passes) with
-    several. Returns the sampled events and the decision at a given threshold. An evaluation tool."""
+    """Oracle-labelled states of the ``n_maps`` maps from ``map_seed`` (None: ``sample_states``' own, the held-out
+    maps of ``evaluate_flights``), 2/3 flown ``FORWARD_BIASED`` and 1/3 uniformly, and the one-step decision
+    fitted to them: the table with one beam, the reference classifier (``epochs`` passes) with several. Returns
+    the sampled events and the decision at a given threshold. An evaluation tool."""
     from sb3_adverse import sample_states
     from sb3_adverse.states import FORWARD_BIASED
 
-    maps = {"n_maps": n_maps, "map_seed": map_seed}
+    maps = {"n_maps": n_maps} | ({} if map_seed is None else {"map_seed": map_seed})
     biased = sample_states(2 * n_states // 3, BIASED_SEED + seed, action_probs=FORWARD_BIASED, **maps, **world)
     uniform = sample_states(n_states - 2 * n_states // 3, UNIFORM_SEED + seed, **maps, **world)
     events, outcomes = (np.concatenate(pair) for pair in zip(biased, uniform))
@@ -156,7 +157,7 @@ def run(config: str, seed: int, settings: dict[str, Any]) -> list[dict[str, Any]
     start = time.perf_counter()
     world = {"speed_control": True, "movers": settings["movers"], **CONFIGS[config]}
     maps = settings["eval_maps"]
-    events, decision = fitted_decision(world, seed, settings["states"], settings["epochs"], maps, map_seed=10_000)
+    events, decision = fitted_decision(world, seed, settings["states"], settings["epochs"], maps)
     records = []
     for threshold in settings["thresholds"]:
         policy = decision(threshold)
