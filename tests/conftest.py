@@ -9,8 +9,9 @@ th.set_num_threads(1)
 @pytest.fixture(scope="session", autouse=True)
 def sb3_log_dir(tmp_path_factory: pytest.TempPathFactory):
     """SB3's ``learn`` without ``tensorboard_log`` makes a log folder, ``$SB3_LOGDIR`` or else a new
-    ``SB3-<date>`` folder in the system's temporary directory: hundreds of them a test run. This puts them under
-    pytest's own temporary directory, which it prunes, and hands subprocesses the same."""
+    ``SB3-<date>`` folder in the system's temporary directory: hundreds of them a test run. With ``$SB3_LOGDIR``
+    every ``learn`` reuses one folder, here under pytest's own temporary directory (which it prunes), and
+    subprocesses inherit it."""
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("SB3_LOGDIR", str(tmp_path_factory.mktemp("sb3_logs")))
         yield
