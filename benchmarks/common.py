@@ -4,7 +4,10 @@ worker processes or as Ray tasks, and the "mean +- std over seeds" cells of thei
 
 from __future__ import annotations
 
+import argparse
+import ast
 import csv
+import json
 import multiprocessing
 import os
 import shutil
@@ -84,6 +87,49 @@ def map_seeker_settings(movers: int, sensor_noise: float, beams: int = 1) -> dic
     return settings
 
 
+def add_learner_hyperparams(parser: argparse.ArgumentParser) -> None:
+    """The ``--learner-hyperparams KEY:VALUE ...`` option (read by :func:`parse_hyperparams`)."""
+    parser.add_argument(
+        "--learner-hyperparams",
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help="more constructor arguments of the learners, VALUE a Python literal (e.g. forward_term_weight:1.0)",
+    )
+
+
+def parse_hyperparams(pairs: list[str]) -> dict[str, Any]:
+    """``["forward_term_weight:1.0", ...]`` as keyword arguments of ``AdverseEventLearner``, checked against its
+    constructor (a learner's own arguments only: the policy, env and seed are the benchmark's)."""
+    import inspect
+
+    from sb3_adverse import AdverseEventLearner
+
+    allowed = sorted(
+        set(inspect.signature(AdverseEventLearner).parameters) - {"policy", "env", "seed", "_init_setup_model"}
+    )
+    hyperparams: dict[str, Any] = {}
+    for pair in pairs:
+        key, colon, text = pair.partition(":")
+        if not colon or key not in allowed:
+            raise SystemExit(
+                f"--learner-hyperparams: {pair!r} is not KEY:VALUE with KEY one of AdverseEventLearner's arguments "
+                f"({', '.join(allowed)})"
+            )
+        try:
+            hyperparams[key] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            raise SystemExit(
+                f"--learner-hyperparams: the value of {key!r}, {text!r}, is not a Python literal"
+            ) from None
+    return hyperparams
+
+
+def describe_hyperparams(hyperparams: dict[str, Any]) -> str:
+    """How a run records its learner's extra settings (``""``: none), one canonical string per setting."""
+    return json.dumps(hyperparams, sort_keys=True) if hyperparams else ""
+
+
 def quick_learner_kwargs(kwargs: dict[str, Any], quick: bool) -> dict[str, Any]:
     """The learner's ``kwargs``, with its retraining capped at :data:`QUICK_TRAIN_EPOCHS` epochs in a smoke run."""
     if not quick:
@@ -100,20 +146,29 @@ def learn_goal_learner(
     quick: bool = False,
     tensorboard_log: str | None = None,
     tb_log_name: str = "AdverseEventLearner",
+    hyperparams: dict[str, Any] | None = None,
 ):
     """The learner the goal-reaching benchmarks fly with: the project's defaults (among movers,
     :data:`MOVING_LEARNER`) on the default map with speed control and ``beams`` beams, ``steps`` env steps. A
     new learner of several beams judges each on its own (``beam_model="per_beam"``). ``quick`` (a smoke run)
-    retrains for :data:`QUICK_TRAIN_EPOCHS` epochs; ``tensorboard_log`` and ``tb_log_name`` as in SB3."""
+    retrains for :data:`QUICK_TRAIN_EPOCHS` epochs; ``tensorboard_log`` and ``tb_log_name`` as in SB3;
+    ``hyperparams`` (``--learner-hyperparams``, :func:`parse_hyperparams`) are more constructor arguments, over
+    those defaults."""
     import envs
     from sb3_adverse import AdverseEventLearner
 
     env = envs.UavGridEnv(
         grid=envs.DEFAULT_MAP, speed_control=True, beams=beams, movers=movers, sensor_noise=sensor_noise
     )
-    kwargs = quick_learner_kwargs(MOVING_LEARNER if movers else {}, quick)
+    kwargs = quick_learner_kwargs((MOVING_LEARNER if movers else {}) | (hyperparams or {}), quick)
     learner = AdverseEventLearner("LstmCollisionPolicy", env, seed=seed, tensorboard_log=tensorboard_log, **kwargs)
     return learner.learn(steps, tb_log_name=tb_log_name)
+
+
+def describe_goal_learner(movers: int, hyperparams: dict[str, Any]) -> str:
+    """How a goal-reaching benchmark's summary names the settings of :func:`learn_goal_learner`'s learner."""
+    base = "project defaults" + (f" but {MOVING_LEARNER} (as dynamic.py)" if movers else "")
+    return base + (f", with `--learner-hyperparams` {describe_hyperparams(hyperparams)}" if hyperparams else "")
 
 
 def make_model(method: str, env, seed: int, hyperparams: dict[str, Any], quick: bool):

@@ -47,7 +47,6 @@ a rerun of some runs after a change replaces them); each run's record is also ap
 from __future__ import annotations
 
 import argparse
-import ast
 import csv
 import json
 import os
@@ -56,7 +55,15 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
-from common import BASELINE_HYPERPARAMS, MOVING_LEARNER, RandomFlight, make_model
+from common import (
+    BASELINE_HYPERPARAMS,
+    MOVING_LEARNER,
+    RandomFlight,
+    add_learner_hyperparams,
+    describe_hyperparams,
+    make_model,
+    parse_hyperparams,
+)
 
 #: Methods by the names their users know them by (also the TensorBoard run names).
 LABELS = {
@@ -86,17 +93,6 @@ HYPERPARAMS: dict[str, dict[str, Any]] = {
 COLOURS = dict(zip(METHODS, ("C0", "C9", "C2", "C3", "C1", "C7", "C8")))
 
 
-def add_learner_hyperparams(parser: argparse.ArgumentParser) -> None:
-    """The ``--learner-hyperparams KEY:VALUE ...`` option (read by :func:`parse_hyperparams`)."""
-    parser.add_argument(
-        "--learner-hyperparams",
-        nargs="+",
-        default=[],
-        metavar="KEY:VALUE",
-        help="more constructor arguments of the learners, VALUE a Python literal (e.g. forward_term_weight:1.0)",
-    )
-
-
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
 parser.add_argument("--configs", nargs="+", choices=tuple(CONFIGS), default=list(CONFIGS))
@@ -121,38 +117,6 @@ parser.add_argument(
     help="also summarise the runs.csv of earlier runs of this script (other methods, worlds or seeds); where two "
     "directories hold the same method, world and seed, the later one's run counts",
 )
-
-
-def parse_hyperparams(pairs: list[str]) -> dict[str, Any]:
-    """``["forward_term_weight:1.0", ...]`` as keyword arguments of ``AdverseEventLearner``, checked against its
-    constructor (a learner's own arguments only: the policy, env and seed are the benchmark's)."""
-    import inspect
-
-    from sb3_adverse import AdverseEventLearner
-
-    allowed = sorted(
-        set(inspect.signature(AdverseEventLearner).parameters) - {"policy", "env", "seed", "_init_setup_model"}
-    )
-    hyperparams: dict[str, Any] = {}
-    for pair in pairs:
-        key, colon, text = pair.partition(":")
-        if not colon or key not in allowed:
-            raise SystemExit(
-                f"--learner-hyperparams: {pair!r} is not KEY:VALUE with KEY one of AdverseEventLearner's arguments "
-                f"({', '.join(allowed)})"
-            )
-        try:
-            hyperparams[key] = ast.literal_eval(text)
-        except (ValueError, SyntaxError):
-            raise SystemExit(
-                f"--learner-hyperparams: the value of {key!r}, {text!r}, is not a Python literal"
-            ) from None
-    return hyperparams
-
-
-def describe_hyperparams(hyperparams: dict[str, Any]) -> str:
-    """How a run records its learner's extra settings (``""``: none), one canonical string per setting."""
-    return json.dumps(hyperparams, sort_keys=True) if hyperparams else ""
 
 
 def method_hyperparams(method: str, settings: dict[str, Any]) -> dict[str, Any]:
@@ -540,6 +504,7 @@ def main() -> None:
     from common import claim_results_dir, release_results_dir, run_grid
 
     args = parser.parse_args()
+    hyperparams = parse_hyperparams(args.learner_hyperparams)  # before the claim: a bad one leaves no trace
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "tensorboard", PARTIAL))
     settings = {
         "steps": args.steps,
@@ -549,7 +514,7 @@ def main() -> None:
         "states": args.states,
         "quick": args.quick,
         "out": str(args.out),
-        "learner_hyperparams": parse_hyperparams(args.learner_hyperparams),
+        "learner_hyperparams": hyperparams,
     }
     if args.quick:
         args.seeds = args.seeds[:1]

@@ -49,6 +49,9 @@ several beams: ``beam_model="per_beam"``), and where the flying env has 3 beams 
 (``BugSeeker`` with it) and ``map_seeker_per_beam`` fly too: BugSeeker judges each diagonal by the learner's
 forward term and the way ahead by every beam, where the one-beam learner sees the forward beam alone.
 
+``--learner-hyperparams KEY:VALUE ...`` (as dynamic.py's) sets more of the learners' constructor arguments, over
+those defaults, e.g. ``policy_kwargs:{'optimizer_kwargs':{'weight_decay':1e-4}}``; the summary names them.
+
 Writes to ``--out``: ``summary.md``, ``episodes.csv`` (one row per episode), ``escape.png`` (every agent from the
 ``u_shape`` map's start, first seed, one beam and three).
 """
@@ -66,12 +69,14 @@ from common import (
     FEW_BEAMS,
     GUESS_MIN_BEAMS,
     MAP_SEEKER_AMONG_MOVERS,
-    MOVING_LEARNER,
     SIGHTINGS,
+    add_learner_hyperparams,
     claim_results_dir,
+    describe_goal_learner,
     hitter,
     learn_goal_learner,
     map_seeker_settings,
+    parse_hyperparams,
     release_results_dir,
     run_grid,
     sighting,
@@ -129,6 +134,7 @@ parser.add_argument(
     action="store_true",
     help="also learn on 3 beams (beam_model='per_beam') and fly BugSeeker with it where the env has 3 beams",
 )
+add_learner_hyperparams(parser)
 parser.add_argument("--jobs", type=int, default=1, help="learner seeds run at once, in worker processes")
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 2,000 learner steps, few episodes")
 parser.add_argument("--out", type=Path, default=Path("results/goal_seeker"))
@@ -208,11 +214,12 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
 
     th.set_num_threads(1)
     world = {"movers": config["movers"], "sensor_noise": config["sensor_noise"]}
-    learner = learn_goal_learner(seed, config["learner_steps"], quick=config["quick"], **world)
+    learn = {"quick": config["quick"], "hyperparams": config["learner_hyperparams"], **world}
+    learner = learn_goal_learner(seed, config["learner_steps"], **learn)
     bug = {"reverse_after": config["reverse_after"], "leave_margin": config["leave_margin"]}
     beam_learner = None
     if config["per_beam_learner"]:  # a learner of the 3 beams it flies with
-        beam_learner = learn_goal_learner(seed, config["learner_steps"], beams=3, quick=config["quick"], **world)
+        beam_learner = learn_goal_learner(seed, config["learner_steps"], beams=3, **learn)
     records, pictures = [], {}
     for beams in config["beams"]:
         memory = map_seeker_memory(config, beams)
@@ -258,7 +265,7 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
 
     sets = ["random", *envs.GOAL_MAPS, "concave (3 maps)"]
     world = f"{config['movers']} movers, sensor noise {config['sensor_noise']}"
-    learner = "project defaults" + (f" but {MOVING_LEARNER} (as dynamic.py)" if config["movers"] else "")
+    learner = describe_goal_learner(config["movers"], config["learner_hyperparams"])
     lines = [
         "# Goal reaching with the learned classifier: GoalSeeker, BugSeeker, MapSeeker "
         f"(learner seeds {args.seeds}; {world})",
@@ -319,6 +326,7 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
 
 def main() -> None:
     args = parser.parse_args()
+    hyperparams = parse_hyperparams(args.learner_hyperparams)  # before the claim: a bad one leaves no trace
     claim_results_dir(args.out, args.overwrite, EARLIER)
     config = {
         "learner_steps": args.learner_steps,
@@ -338,6 +346,7 @@ def main() -> None:
         "movers": args.movers,
         "sensor_noise": args.sensor_noise,
         "per_beam_learner": args.per_beam_learner,
+        "learner_hyperparams": hyperparams,
         "quick": args.quick,
     }
     if args.quick:

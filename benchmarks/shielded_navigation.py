@@ -43,6 +43,8 @@ tuning set), so the default seeds and episodes avoid them.
 
 ``--movers K`` and ``--sensor-noise p`` put every env in that world: the learner's (which then explores with
 dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``), PPO's training envs and every flight.
+``--learner-hyperparams KEY:VALUE ...`` (as dynamic.py's) sets more of the learners' constructor arguments, over
+those defaults; the summary names them.
 
 Writes to ``--out``: ``summary.md`` (mean +- std over seeds), ``runs.csv`` (one row per method and seed),
 ``paths_*.png`` (flown paths like Fig. 20) and TensorBoard runs (``tensorboard --logdir <out>/tensorboard``).
@@ -62,11 +64,13 @@ import numpy as np
 from common import (
     FEW_BEAMS,
     GUESS_MIN_BEAMS,
-    MOVING_LEARNER,
+    add_learner_hyperparams,
     claim_results_dir,
+    describe_goal_learner,
     learn_goal_learner,
     map_seeker_settings,
     mean_std,
+    parse_hyperparams,
     release_results_dir,
     write_csv,
     write_summary,
@@ -99,6 +103,7 @@ parser.add_argument(
     metavar="B",
     help="also train PPO and shielded PPO seeing B beams (3, 5 or 7): ppo_Bbeams, shielded_ppo_Bbeams; 0: not",
 )
+add_learner_hyperparams(parser)
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budgets")
 parser.add_argument("--out", type=Path, default=Path("results/shielded_navigation"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
@@ -192,6 +197,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
     def learn(beams: int, name: str) -> tuple[Any, int, float]:
         t0 = time.perf_counter()
         kwargs = {"quick": config["quick"], "tensorboard_log": tensorboard, "tb_log_name": f"{name}_seed{seed}"}
+        kwargs["hyperparams"] = config["learner_hyperparams"]
         learner = learn_goal_learner(seed, config["learner_steps"], beams=beams, **world(config), **kwargs)
         return learner, learner.num_crashes, time.perf_counter() - t0
 
@@ -329,9 +335,7 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
             if config["wide_ppo"]
             else ""
         )
-        + ". Learner: project defaults"
-        + (f" but {MOVING_LEARNER} (as dynamic.py)" if config["movers"] else "")
-        + ", "
+        + f". Learner: {describe_goal_learner(config['movers'], config['learner_hyperparams'])}, "
         f"{config['learner_steps']:,} env steps on the default map"
         + (
             " (bug_seeker_per_beam: a second one, the same on 3 beams, beam_model='per_beam')"
@@ -390,6 +394,7 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
 
 def main() -> None:
     args = parser.parse_args()
+    hyperparams = parse_hyperparams(args.learner_hyperparams)  # before the claim: a bad one leaves no trace
     claim_results_dir(args.out, args.overwrite)
     config = {
         "ppo_steps": args.ppo_steps,
@@ -407,6 +412,7 @@ def main() -> None:
         "quick": args.quick,
         "per_beam_learner": args.per_beam_learner,
         "wide_ppo": args.wide_ppo,
+        "learner_hyperparams": hyperparams,
     }
     if args.quick:
         args.seeds = args.seeds[:1]

@@ -37,15 +37,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, make_model, mean_std, release_results_dir, run_grid, write_csv, write_summary
-from dynamic import (
-    CONFIGS,
+from common import (
     add_learner_hyperparams,
+    claim_results_dir,
     describe_hyperparams,
-    method_hyperparams,
+    make_model,
+    mean_std,
     parse_hyperparams,
-    world,
+    release_results_dir,
+    run_grid,
+    write_csv,
+    write_summary,
 )
+from dynamic import CONFIGS, method_hyperparams, world
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--configs", nargs="+", choices=tuple(CONFIGS), default=["b1", "b3"], help="dynamic.py's worlds")
@@ -195,13 +199,14 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, setti
 
 def main() -> None:
     args = parser.parse_args()
+    hyperparams = parse_hyperparams(args.learner_hyperparams)  # before the claim: a bad one leaves no trace
     claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     settings = {
         "steps": args.steps,
         "movers": args.movers,
         "quick": args.quick,
         "out": str(args.out),
-        "learner_hyperparams": parse_hyperparams(args.learner_hyperparams),
+        "learner_hyperparams": hyperparams,
     }
     if args.quick:
         args.seeds, args.configs = args.seeds[:1], args.configs[:1]

@@ -104,6 +104,12 @@ def test_a_quick_run_shrinks_every_method_and_a_full_one_keeps_its_settings():
     # The goal benchmarks' learner (goal_seeker.py, mover_crashes.py; shielded_navigation.py builds its own).
     assert learn_goal_learner(0, 1, movers=2, quick=True).train_epochs == QUICK_TRAIN_EPOCHS
     assert learn_goal_learner(0, 1, quick=False).train_epochs == 200
+    # --learner-hyperparams of goal_seeker.py and shielded_navigation.py: over the defaults, among movers too.
+    decayed = {"forward_term_weight": 0.5, "policy_kwargs": {"optimizer_kwargs": {"weight_decay": 1e-4}}}
+    among_movers = learn_goal_learner(0, 1, movers=2, quick=True, hyperparams=decayed)
+    assert among_movers.forward_term_weight == 0.5 and among_movers.random_action_probs == (0.8, 0.1, 0.1)
+    assert among_movers.policy.optimizer.param_groups[0]["weight_decay"] == 1e-4
+    assert learn_goal_learner(0, 1, quick=True).policy.optimizer.param_groups[0]["weight_decay"] == 0
 
 
 @pytest.mark.slow

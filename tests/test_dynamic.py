@@ -150,6 +150,17 @@ def test_bad_learner_hyperparams_name_the_option(pairs, message):
     assert message in str(error.value)
 
 
+@pytest.mark.parametrize("script", ["dynamic.py", "training_crashes.py", "goal_seeker.py", "shielded_navigation.py"])
+def test_a_bad_learner_hyperparam_is_refused_before_the_results_dir_is_claimed(tmp_path, script):
+    # Refused after the claim, it would leave the marker that makes every later run into --out refuse too.
+    out = tmp_path / "out"
+    run = [sys.executable, str(SCRIPT.parent / script), "--quick", "--learner-hyperparams", "seed:3", "--out", str(out)]
+    refused = subprocess.run(run, capture_output=True, text=True)
+    assert refused.returncode != 0
+    assert "--learner-hyperparams: 'seed:3' is not KEY:VALUE" in refused.stderr
+    assert not out.exists()
+
+
 def test_a_summary_never_mixes_learner_runs_of_two_settings():
     sys.path.insert(0, str(SCRIPT.parent))
     from dynamic import check_one_setting, describe_hyperparams

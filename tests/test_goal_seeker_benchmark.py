@@ -29,9 +29,11 @@ def test_goal_seeker_benchmark_quick(tmp_path):
 def test_goal_seeker_benchmark_quick_among_movers(tmp_path):
     out = tmp_path / "gs"
     run = [sys.executable, str(ROOT / "benchmarks" / "goal_seeker.py"), "--quick", "--movers", "4", "--out", str(out)]
-    subprocess.run(run + ["--per-beam-learner"], check=True, cwd=ROOT, capture_output=True)
+    decayed = ["--learner-hyperparams", "policy_kwargs:{'optimizer_kwargs':{'weight_decay':1e-4}}"]
+    subprocess.run(run + ["--per-beam-learner", *decayed], check=True, cwd=ROOT, capture_output=True)
     summary = (out / "summary.md").read_text()
     assert "4 movers, sensor noise 0.0" in summary and "mover crashes (unseen / never seen / in place)" in summary
+    assert 'with `--learner-hyperparams` {"policy_kwargs": {"optimizer_kwargs": {"weight_decay": 0.0001}}}' in summary
     with open(out / "episodes.csv") as file:
         rows = list(csv.DictReader(file))
     for row in rows:

@@ -38,7 +38,7 @@ def test_quick_run(tmp_path):
 @pytest.mark.slow
 def test_quick_run_among_movers(tmp_path):
     command = [sys.executable, str(SCRIPT), "--quick", "--movers", "4", "--per-beam-learner", "--wide-ppo", "7"]
-    command += ["--out", str(tmp_path)]
+    command += ["--learner-hyperparams", "forward_term_weight:0.5", "--out", str(tmp_path)]
     subprocess.run(command, check=True)
     with open(tmp_path / "runs.csv") as file:
         rows = list(csv.DictReader(file))
@@ -58,6 +58,7 @@ def test_quick_run_among_movers(tmp_path):
     assert any("adverse_per_beam_seed2" in path.name for path in (tmp_path / "tensorboard").iterdir())
     summary = (tmp_path / "summary.md").read_text()
     assert "4 movers, sensor noise 0.0" in summary and "Among movers, bug_seeker_3beams: success" in summary
+    assert 'as dynamic.py), with `--learner-hyperparams` {"forward_term_weight": 0.5}, 2,000 env steps' in summary
     assert "Among movers, bug_seeker_per_beam: success" in summary and "beam_model='per_beam'" in summary
     assert (
         "Among movers, map_seeker_3beams: success" in summary
