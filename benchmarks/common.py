@@ -88,19 +88,31 @@ def map_seeker_settings(movers: int, sensor_noise: float, beams: int = 1) -> dic
 
 
 def add_learner_hyperparams(parser: argparse.ArgumentParser) -> None:
-    """The ``--learner-hyperparams KEY:VALUE ...`` option (read by :func:`parse_hyperparams`)."""
+    """The ``--learner-hyperparams KEY:VALUE ...`` option. ``parse_args`` checks each pair (:func:`hyperparam_pair`)
+    and stores them as one dict of keyword arguments, so a bad value is refused before a script claims its
+    ``--out``, whatever the script does after parsing."""
     parser.add_argument(
         "--learner-hyperparams",
         nargs="+",
-        default=[],
+        type=hyperparam_pair,
+        action=_StoreHyperparams,
+        default={},
         metavar="KEY:VALUE",
         help="more constructor arguments of the learners, VALUE a Python literal (e.g. forward_term_weight:1.0)",
     )
 
 
-def parse_hyperparams(pairs: list[str]) -> dict[str, Any]:
-    """``["forward_term_weight:1.0", ...]`` as keyword arguments of ``AdverseEventLearner``, checked against its
-    constructor (a learner's own arguments only: the policy, env and seed are the benchmark's)."""
+class _StoreHyperparams(argparse.Action):
+    """Stores the checked ``(key, value)`` pairs of ``--learner-hyperparams`` as a dict (the last of a repeated key)."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        setattr(namespace, self.dest, dict(values))
+
+
+def hyperparam_pair(pair: str) -> tuple[str, Any]:
+    """``"forward_term_weight:1.0"`` as ``("forward_term_weight", 1.0)``, the key checked against
+    ``AdverseEventLearner``'s constructor (a learner's own arguments only: the policy, env and seed are the
+    benchmark's) and the value read as a Python literal; else ``argparse.ArgumentTypeError`` naming both."""
     import inspect
 
     from sb3_adverse import AdverseEventLearner
@@ -108,21 +120,15 @@ def parse_hyperparams(pairs: list[str]) -> dict[str, Any]:
     allowed = sorted(
         set(inspect.signature(AdverseEventLearner).parameters) - {"policy", "env", "seed", "_init_setup_model"}
     )
-    hyperparams: dict[str, Any] = {}
-    for pair in pairs:
-        key, colon, text = pair.partition(":")
-        if not colon or key not in allowed:
-            raise SystemExit(
-                f"--learner-hyperparams: {pair!r} is not KEY:VALUE with KEY one of AdverseEventLearner's arguments "
-                f"({', '.join(allowed)})"
-            )
-        try:
-            hyperparams[key] = ast.literal_eval(text)
-        except (ValueError, SyntaxError):
-            raise SystemExit(
-                f"--learner-hyperparams: the value of {key!r}, {text!r}, is not a Python literal"
-            ) from None
-    return hyperparams
+    key, colon, text = pair.partition(":")
+    if not colon or key not in allowed:
+        raise argparse.ArgumentTypeError(
+            f"{pair!r} is not KEY:VALUE with KEY one of AdverseEventLearner's arguments ({', '.join(allowed)})"
+        )
+    try:
+        return key, ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        raise argparse.ArgumentTypeError(f"the value of {key!r}, {text!r}, is not a Python literal") from None
 
 
 def describe_hyperparams(hyperparams: dict[str, Any]) -> str:
@@ -152,7 +158,7 @@ def learn_goal_learner(
     :data:`MOVING_LEARNER`) on the default map with speed control and ``beams`` beams, ``steps`` env steps. A
     new learner of several beams judges each on its own (``beam_model="per_beam"``). ``quick`` (a smoke run)
     retrains for :data:`QUICK_TRAIN_EPOCHS` epochs; ``tensorboard_log`` and ``tb_log_name`` as in SB3;
-    ``hyperparams`` (``--learner-hyperparams``, :func:`parse_hyperparams`) are more constructor arguments, over
+    ``hyperparams`` (``--learner-hyperparams``, :func:`add_learner_hyperparams`) are more constructor arguments, over
     those defaults."""
     import envs
     from sb3_adverse import AdverseEventLearner

@@ -62,7 +62,6 @@ from common import (
     add_learner_hyperparams,
     describe_hyperparams,
     make_model,
-    parse_hyperparams,
 )
 
 #: Methods by the names their users know them by (also the TensorBoard run names).
@@ -504,7 +503,6 @@ def main() -> None:
     from common import claim_results_dir, release_results_dir, run_grid
 
     args = parser.parse_args()
-    hyperparams = parse_hyperparams(args.learner_hyperparams)  # before the claim: a bad one leaves no trace
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "tensorboard", PARTIAL))
     settings = {
         "steps": args.steps,
@@ -514,7 +512,7 @@ def main() -> None:
         "states": args.states,
         "quick": args.quick,
         "out": str(args.out),
-        "learner_hyperparams": hyperparams,
+        "learner_hyperparams": args.learner_hyperparams,
     }
     if args.quick:
         args.seeds = args.seeds[:1]

@@ -76,7 +76,6 @@ from common import (
     hitter,
     learn_goal_learner,
     map_seeker_settings,
-    parse_hyperparams,
     release_results_dir,
     run_grid,
     sighting,
@@ -326,7 +325,6 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
 
 def main() -> None:
     args = parser.parse_args()
-    hyperparams = parse_hyperparams(args.learner_hyperparams)  # before the claim: a bad one leaves no trace
     claim_results_dir(args.out, args.overwrite, EARLIER)
     config = {
         "learner_steps": args.learner_steps,
@@ -346,7 +344,7 @@ def main() -> None:
         "movers": args.movers,
         "sensor_noise": args.sensor_noise,
         "per_beam_learner": args.per_beam_learner,
-        "learner_hyperparams": hyperparams,
+        "learner_hyperparams": args.learner_hyperparams,
         "quick": args.quick,
     }
     if args.quick:

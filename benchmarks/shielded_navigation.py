@@ -70,7 +70,6 @@ from common import (
     learn_goal_learner,
     map_seeker_settings,
     mean_std,
-    parse_hyperparams,
     release_results_dir,
     write_csv,
     write_summary,
@@ -394,7 +393,6 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
 
 def main() -> None:
     args = parser.parse_args()
-    hyperparams = parse_hyperparams(args.learner_hyperparams)  # before the claim: a bad one leaves no trace
     claim_results_dir(args.out, args.overwrite)
     config = {
         "ppo_steps": args.ppo_steps,
@@ -412,7 +410,7 @@ def main() -> None:
         "quick": args.quick,
         "per_beam_learner": args.per_beam_learner,
         "wide_ppo": args.wide_ppo,
-        "learner_hyperparams": hyperparams,
+        "learner_hyperparams": args.learner_hyperparams,
     }
     if args.quick:
         args.seeds = args.seeds[:1]

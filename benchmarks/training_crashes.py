@@ -43,7 +43,6 @@ from common import (
     describe_hyperparams,
     make_model,
     mean_std,
-    parse_hyperparams,
     release_results_dir,
     run_grid,
     write_csv,
@@ -199,14 +198,13 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, setti
 
 def main() -> None:
     args = parser.parse_args()
-    hyperparams = parse_hyperparams(args.learner_hyperparams)  # before the claim: a bad one leaves no trace
     claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     settings = {
         "steps": args.steps,
         "movers": args.movers,
         "quick": args.quick,
         "out": str(args.out),
-        "learner_hyperparams": hyperparams,
+        "learner_hyperparams": args.learner_hyperparams,
     }
     if args.quick:
         args.seeds, args.configs = args.seeds[:1], args.configs[:1]

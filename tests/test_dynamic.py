@@ -117,12 +117,14 @@ def test_a_grid_stopped_half_way_keeps_the_runs_it_finished(tmp_path):
 def test_learner_hyperparams_reach_both_learners_and_only_them():
     sys.path.insert(0, str(SCRIPT.parent))
     from common import MOVING_LEARNER, make_model
-    from dynamic import HYPERPARAMS, method_hyperparams, parse_hyperparams
+    from dynamic import HYPERPARAMS, method_hyperparams, parser
 
     import envs
 
-    extra = parse_hyperparams(["forward_term_weight:1.0", "train_epochs:3", "policy_kwargs:{'beam_model': 'joint'}"])
-    assert extra == {"forward_term_weight": 1.0, "train_epochs": 3, "policy_kwargs": {"beam_model": "joint"}}
+    pairs = ["forward_term_weight:1.0", "train_epochs:3", "policy_kwargs:{'beam_model': 'joint'}", "train_epochs:4"]
+    extra = parser.parse_args(["--learner-hyperparams", *pairs]).learner_hyperparams
+    assert extra == {"forward_term_weight": 1.0, "train_epochs": 4, "policy_kwargs": {"beam_model": "joint"}}
+    assert parser.parse_args([]).learner_hyperparams == {}
     settings = {"learner_hyperparams": {"forward_term_weight": 0.5}}
     for method in ("adverse", "adverse_window1"):
         assert method_hyperparams(method, settings) == {**MOVING_LEARNER, "forward_term_weight": 0.5}
@@ -133,21 +135,25 @@ def test_learner_hyperparams_reach_both_learners_and_only_them():
 
 
 @pytest.mark.parametrize(
-    "pairs, message",
+    "pair, message",
     [
-        (["forward_term_weight=1"], "is not KEY:VALUE with KEY one of AdverseEventLearner's arguments"),
-        (["no_such_argument:1"], "forward_term_weight"),  # the allowed keys are listed
-        (["seed:3"], "is not KEY:VALUE"),  # the benchmark's own
-        (["forward_term_weight:one"], "the value of 'forward_term_weight', 'one', is not a Python literal"),
+        ("forward_term_weight=1", "'forward_term_weight=1' is not KEY:VALUE with KEY one of AdverseEventLearner's"),
+        ("no_such_argument:1", "'no_such_argument:1' is not KEY:VALUE"),
+        ("seed:3", "'seed:3' is not KEY:VALUE"),  # the benchmark's own
+        ("forward_term_weight:one", "the value of 'forward_term_weight', 'one', is not a Python literal"),
     ],
 )
-def test_bad_learner_hyperparams_name_the_option(pairs, message):
+def test_bad_learner_hyperparams_name_the_option(pair, message, capsys):
     sys.path.insert(0, str(SCRIPT.parent))
-    from dynamic import parse_hyperparams
+    from dynamic import parser
 
-    with pytest.raises(SystemExit, match="--learner-hyperparams") as error:
-        parse_hyperparams(pairs)
-    assert message in str(error.value)
+    with pytest.raises(SystemExit) as error:
+        parser.parse_args(["--learner-hyperparams", "train_epochs:3", pair])
+    assert error.value.code == 2  # argparse's usage error, before the script does anything
+    stderr = capsys.readouterr().err
+    assert f"argument --learner-hyperparams: {message}" in stderr
+    if "KEY:VALUE" in message:
+        assert "forward_term_weight, " in stderr and "seed," not in stderr  # the allowed keys are listed
 
 
 @pytest.mark.parametrize("script", ["dynamic.py", "training_crashes.py", "goal_seeker.py", "shielded_navigation.py"])
