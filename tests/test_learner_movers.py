@@ -630,3 +630,30 @@ def test_a_model_saved_before_forward_term_weight_loads_with_the_weight_it_train
                 data = json.dumps(fields).encode()
             dst.writestr(item, data)
     assert AdverseEventLearner.load(tmp_path / "old").forward_term_weight == 0.0
+
+
+def test_the_backoff_is_refitted_from_the_memory_at_each_training_and_saved_with_the_model(tmp_path):
+    env = UavGridEnv(**CROWDED)
+    model = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, policy_kwargs={"backoff": True}, **FAST)
+    model.learn(3_000)
+    model.train()  # the flights since the last new collision event count too
+    flights: dict[tuple[int, int], list[int]] = {}
+    for event, action, flown, collided in zip(*model.memory.pairs()):
+        if action == FORWARD:
+            counts = flights.setdefault((int(event[2]), int(event[3])), [0, 0])
+            counts[0] += int(flown)
+            counts[1] += int(collided)
+    expected = np.zeros(tuple(model.policy.backoff_risk.shape))
+    for (reading, speed), (flown, collided) in flights.items():
+        expected[reading, speed] = collided / (flown + 1)
+    np.testing.assert_allclose(model.policy.backoff_risk.numpy(), expected, rtol=1e-6)
+    assert (expected >= model.threshold).any()  # some coarse event mostly collided: the back-off has a say
+    events = model.memory.pairs()[0]
+    lstm = th.sigmoid(model.policy.logits_and_forward_term(th.as_tensor(events))[0][:, FORWARD]).detach().numpy()
+    np.testing.assert_allclose(
+        model.predict_collision(events), np.maximum(lstm, expected[events[:, 2], events[:, 3]]), atol=1e-6
+    )
+    model.save(tmp_path / "backoff")
+    loaded = AdverseEventLearner.load(tmp_path / "backoff", env=UavGridEnv(**CROWDED))
+    assert loaded.policy.backoff
+    np.testing.assert_array_equal(loaded.predict_collision(events), model.predict_collision(events))

@@ -138,3 +138,67 @@ def test_distinct_sequences_give_the_same_classifier(beams, beam_model):
         assert p.distinct_sequences(th.tensor([[1, 2, 3, 2, 4, 5, 6, 7, 8, 9]])) is None
     else:
         assert p.distinct_sequences(th.unique(events, dim=0)) is None
+
+
+def backoff_policy(beams=1, **kwargs):
+    env = envs.UavGridEnv(beams=beams, speed_control=True)
+    return LstmCollisionPolicy(
+        env.observation_space, env.action_space, lambda _: 1e-3, beams=beams, backoff=True, **kwargs
+    )
+
+
+def test_backoff_risks_are_the_forward_flights_collision_frequencies():
+    p = backoff_policy()
+    events = np.array([[9, 5, 2, 3], [4, 8, 2, 3], [7, 7, 2, 3], [9, 9, 9, 1], [9, 9, 9, 1]])
+    actions = np.array([0, 0, 1, 0, 2])  # a rotation's outcome says nothing of a forward move
+    flown, collided = np.array([1, 3, 5, 4, 6]), np.array([1, 0, 5, 1, 6])
+    p.fit_backoff(events, actions, flown, collided)
+    risk = p.backoff_risk.numpy()
+    assert risk[2, 3] == pytest.approx(1 / 5) and risk[9, 1] == pytest.approx(1 / 5)
+    assert np.count_nonzero(risk) == 2
+
+
+@pytest.mark.parametrize(("beams", "beam_model"), [(1, "joint"), (3, "per_beam")])
+def test_backoff_raises_the_forward_risk_to_its_coarse_event(beams, beam_model):
+    p = backoff_policy(beams, beam_model=beam_model)
+    with th.no_grad():
+        p.head.bias.fill_(-100.0)  # the LSTM calls every forward move safe
+    size = p.event_size
+    seen = np.ones((1, size), dtype=np.int64) * 9
+    seen[0, p.window - 1], seen[0, p.window] = 2, 3  # latest forward reading 2 at speed 3, once, collided
+    p.fit_backoff(seen, np.array([0]), np.array([1]), np.array([1]))
+    rare = seen.copy()
+    rare[0, : p.window - 1] = 14  # a history never flown, the same coarse event
+    other = seen.copy()
+    other[0, p.window - 1] = 3
+    events = np.concatenate([rare, other])
+    assert p.predict_collision(events) == pytest.approx([0.5, 0.0], abs=1e-6)
+    assert p.predict(events.astype(np.float32), deterministic=True)[0].tolist()[1] == 0
+    # The NumPy snapshot is the same classifier; training's logits are the LSTM's own.
+    assert np.abs(p.numpy_classifier()(events) - p.predict_collision(events)).max() < 1e-6
+    assert np.abs(p.numpy_classifier(all_actions=True)(events) - p.predict_action_risks(events)).max() < 1e-6
+    assert (th.sigmoid(p.logits_and_forward_term(th.as_tensor(events))[0][:, 0]) < 1e-6).all()
+    if beam_model == "per_beam":  # a beam's window judged as if the UAV faced it: the same coarse event
+        one_beam = events[:, [*range(p.window), p.window]]
+        assert p.numpy_classifier(forward_term=True)(one_beam) == pytest.approx([0.5, 0.0], abs=1e-6)
+
+
+def test_backoff_is_saved_with_the_policy(tmp_path):
+    p = backoff_policy()
+    p.fit_backoff(np.array([[5, 5, 1, 1]]), np.array([0]), np.array([3]), np.array([3]))
+    p.save(tmp_path / "policy.pth")
+    loaded = LstmCollisionPolicy.load(tmp_path / "policy.pth")
+    assert loaded.backoff and th.equal(loaded.backoff_risk, p.backoff_risk)
+    cube, _ = envs.event_space()
+    assert np.array_equal(loaded.predict_collision(cube), p.predict_collision(cube))
+
+
+def test_backoff_needs_bounded_cells():
+    from gymnasium import spaces
+
+    box = spaces.Box(0, np.inf, shape=(4,))
+    with pytest.raises(ValueError, match="backoff needs an observation space"):
+        LstmCollisionPolicy(box, spaces.Discrete(3), lambda _: 1e-3, backoff=True)
+    env = envs.UavGridEnv()
+    with pytest.raises(ValueError, match="backoff"):
+        LstmCollisionPolicy(env.observation_space, env.action_space, lambda _: 1e-3, backoff="yes")

@@ -141,8 +141,8 @@ class AdverseEventLearner(BaseAlgorithm):
     :param stats_window_size: window size for the rollout logging (episode reward and length means).
     :param tensorboard_log: the log location for TensorBoard (if None, no logging).
     :param policy_kwargs: additional arguments for the policy on creation (``hidden_size``,
-        ``input_encoding``, ``threshold``, ``event_window``, ``beam_model``, ``optimizer_kwargs``). With several
-        beams ``beam_model`` defaults to ``"per_beam"``.
+        ``input_encoding``, ``threshold``, ``event_window``, ``beam_model``, ``optimizer_kwargs``, ``backoff``).
+        With several beams ``beam_model`` defaults to ``"per_beam"``.
     :param verbose: 0 no output, 1 info messages, 2 debug messages.
     :param seed: seed for the pseudo random generators.
     :param device: device (cpu, cuda, ...) on which the code should be run.
@@ -646,6 +646,7 @@ class AdverseEventLearner(BaseAlgorithm):
             self.policy.optimizer.step()
         self._n_updates += self.train_epochs
         self.policy.set_training_mode(False)
+        self.policy.fit_backoff(pair_events, pair_actions, flown, collided)
         self._reset_prediction_cache()
         self.train_seconds += time.perf_counter() - start
         previous = self.collision_event_timesteps[-2] if len(self.collision_event_timesteps) > 1 else 0

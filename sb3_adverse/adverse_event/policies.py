@@ -14,7 +14,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 from torch.nn import functional as F
 
-from envs.checks import check_integer, check_number, check_probabilities
+from envs.checks import check_bool, check_integer, check_number, check_probabilities
 from envs.config import FORWARD, LEFT, RIGHT
 
 
@@ -175,6 +175,12 @@ class LstmCollisionPolicy(BasePolicy):
     :param optimizer_kwargs: extra arguments of the optimizer, for example ``weight_decay``.
     :param random_action_probs: probabilities of forward, left and right in the random movement of a safe event
         when not deterministic (uniform by default; ``AdverseEventLearner`` passes its own).
+    :param backoff: also judge a forward move by the coarser event of the forward beam's latest reading and
+        the speed, its window-1 view: the forward move's collision probability is the larger of the LSTM's and
+        that coarse event's collision frequency in the learner's own forward flights (``collided / (flown + 1)``,
+        set by :meth:`fit_backoff` after each training from the memory). A back-off of the kind n-gram models
+        use, toward caution: a rare history of a coarse event that mostly collided is not called safe on the
+        strength of the LSTM's extrapolation alone. Training fits the LSTM alone.
     """
 
     def __init__(
@@ -193,8 +199,10 @@ class LstmCollisionPolicy(BasePolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         random_action_probs: Iterable[float] = (1 / 3, 1 / 3, 1 / 3),
+        backoff: bool = False,
     ) -> None:
         check_integer(hidden_size, "hidden_size", 1)
+        check_bool(backoff, "backoff")
         check_number(input_scale, "input_scale")
         if input_scale <= 0:
             raise ValueError(f"input_scale must be a number > 0, got {input_scale!r}")
@@ -263,6 +271,17 @@ class LstmCollisionPolicy(BasePolicy):
         self.risky_actions: tuple[int, ...] = ()
         for action in risky:
             self.add_risky_action(action)
+        self.backoff = backoff
+        if backoff:
+            high = observation_space.high
+            top = (high[self.window - 1] if event_window is None else high[0], high[self.speed_index])
+            if not all(np.isfinite(v) and 1 <= v <= 10_000 for v in top):
+                raise ValueError(
+                    "backoff needs an observation space whose readings and speed are bounded cells (at most "
+                    f"10,000), got highs {top[0]} and {top[1]}"
+                )
+            #: Per (latest forward reading, speed): its collision frequency in the forward flights, as fitted.
+            self.register_buffer("backoff_risk", th.zeros(int(top[0]) + 1, int(top[1]) + 1))
 
     def add_risky_action(self, action: int) -> None:
         """Model ``action``'s collision probability from now on. The first call makes the heads of every
@@ -294,8 +313,31 @@ class LstmCollisionPolicy(BasePolicy):
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
             random_action_probs=self.random_action_probs,
+            backoff=self.backoff,
         )
         return data
+
+    def fit_backoff(self, events: np.ndarray, actions: np.ndarray, flown: np.ndarray, collided: np.ndarray) -> None:
+        """Set the back-off's risks from the memory's pairs (``EventMemory.pairs()``): per latest forward reading
+        and speed, the forward flights' collisions over the flights + 1. No effect without ``backoff``."""
+        if not self.backoff:
+            return
+        forward = np.asarray(actions) == FORWARD
+        events = np.asarray(events)[forward]
+        keys = (events[:, self.window - 1].astype(np.int64), events[:, self.window].astype(np.int64))
+        n = np.zeros(tuple(self.backoff_risk.shape))
+        c = np.zeros_like(n)
+        np.add.at(n, keys, np.asarray(flown)[forward])
+        np.add.at(c, keys, np.asarray(collided)[forward])
+        self.backoff_risk.copy_(th.as_tensor(c / (n + 1)))
+
+    def _with_backoff(self, forward_logits: th.Tensor, events: th.Tensor) -> th.Tensor:
+        """The forward logits raised to the back-off's (the larger probability), with ``backoff``."""
+        if not self.backoff:
+            return forward_logits
+        w = self.window
+        risk = self.backoff_risk[events[:, w - 1].long(), events[:, w].long()]
+        return th.maximum(forward_logits, th.logit(risk.to(forward_logits.dtype)))
 
     def beam_events(self, events: th.Tensor) -> th.Tensor:
         """Each beam's one-beam event ``(window readings, speed)``: ``(batch, beams, window + 1)``, the forward
@@ -346,13 +388,15 @@ class LstmCollisionPolicy(BasePolicy):
 
     def forward(self, events: th.Tensor, distinct: tuple[th.Tensor, th.Tensor] | None = None) -> th.Tensor:
         """Collision logits ``(batch,)`` of a forward move from raw events ``(batch, event_size)``
-        (``distinct``: optionally, :meth:`distinct_sequences` of ``events``)."""
-        return self._term_logits(self.head, self._hidden(events, distinct)).squeeze(-1)
+        (``distinct``: optionally, :meth:`distinct_sequences` of ``events``), with the back-off if any."""
+        return self._with_backoff(self._term_logits(self.head, self._hidden(events, distinct)).squeeze(-1), events)
 
     def action_logits(self, events: th.Tensor) -> th.Tensor:
         """Collision logits ``(batch, n_actions)`` of every action; ``-inf`` (probability 0) for an action
-        that is not modelled (not forward, not in ``risky_actions``)."""
-        return self.logits_and_forward_term(events)[0]
+        that is not modelled (not forward, not in ``risky_actions``). Forward's has the back-off, if any."""
+        logits = self.logits_and_forward_term(events)[0]
+        logits[:, FORWARD] = self._with_backoff(logits[:, FORWARD], events)
+        return logits
 
     def logits_and_forward_term(
         self, events: th.Tensor, distinct: tuple[th.Tensor, th.Tensor] | None = None
@@ -360,7 +404,7 @@ class LstmCollisionPolicy(BasePolicy):
         """:meth:`action_logits` and, with ``beam_model="per_beam"``, the forward beam's own term of a forward
         move ``(batch,)`` (what :meth:`numpy_classifier` gives with ``forward_term=True``), from one pass of
         the LSTM; None for the term with one set of terms (``distinct``: optionally, :meth:`distinct_sequences`
-        of ``events``)."""
+        of ``events``). The network's own logits, without the back-off: what training fits."""
         hidden = self._hidden(events, distinct)
         logits = th.full((len(events), int(self.action_space.n)), -th.inf, device=hidden.device)
         if self.terms == 1:
@@ -440,6 +484,7 @@ class LstmCollisionPolicy(BasePolicy):
             for action in self.risky_actions:
                 w_out[:, action, :], b_out[action] = weights[action - 1].T, biases[action - 1]
         unmodelled = ~np.isfinite(b_out[:, 0])
+        backoff = self.backoff_risk.cpu().double().numpy().copy() if self.backoff else None
 
         def lstm(inputs: np.ndarray) -> np.ndarray:
             h = np.zeros((len(inputs), n))
@@ -467,6 +512,9 @@ class LstmCollisionPolicy(BasePolicy):
                 logits[:, unmodelled] = -np.inf
             with np.errstate(over="ignore"):  # exp(inf) for the actions without a model: probability 0
                 p = 1.0 / (1.0 + np.exp(-logits))
+            if backoff is not None:
+                keys = (events[:, w - 1].astype(np.int64), events[:, w].astype(np.int64))
+                p[:, FORWARD] = np.maximum(p[:, FORWARD], backoff[keys])
             return p if all_actions else p[:, 0]
 
         return classify
