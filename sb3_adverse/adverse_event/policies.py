@@ -323,20 +323,26 @@ class LstmCollisionPolicy(BasePolicy):
         if not self.backoff:
             return
         forward = np.asarray(actions) == FORWARD
-        events = np.asarray(events)[forward]
-        keys = (events[:, self.window - 1].astype(np.int64), events[:, self.window].astype(np.int64))
+        keys = self._backoff_keys(np.asarray(events)[forward])
         n = np.zeros(tuple(self.backoff_risk.shape))
         c = np.zeros_like(n)
         np.add.at(n, keys, np.asarray(flown)[forward])
         np.add.at(c, keys, np.asarray(collided)[forward])
         self.backoff_risk.copy_(th.as_tensor(c / (n + 1)))
 
+    def _backoff_keys(self, events: np.ndarray | th.Tensor) -> tuple:
+        """Each event's coarse event, the back-off table's row and column: (latest forward reading, speed)."""
+        if isinstance(events, th.Tensor):
+            events = events.long()
+        else:
+            events = np.asarray(events).astype(np.int64)
+        return events[:, self.window - 1], events[:, self.window]
+
     def _with_backoff(self, forward_logits: th.Tensor, events: th.Tensor) -> th.Tensor:
         """The forward logits raised to the back-off's (the larger probability), with ``backoff``."""
         if not self.backoff:
             return forward_logits
-        w = self.window
-        risk = self.backoff_risk[events[:, w - 1].long(), events[:, w].long()]
+        risk = self.backoff_risk[self._backoff_keys(events)]
         return th.maximum(forward_logits, th.logit(risk.to(forward_logits.dtype)))
 
     def beam_events(self, events: th.Tensor) -> th.Tensor:
@@ -513,8 +519,7 @@ class LstmCollisionPolicy(BasePolicy):
             with np.errstate(over="ignore"):  # exp(inf) for the actions without a model: probability 0
                 p = 1.0 / (1.0 + np.exp(-logits))
             if backoff is not None:
-                keys = (events[:, w - 1].astype(np.int64), events[:, w].astype(np.int64))
-                p[:, FORWARD] = np.maximum(p[:, FORWARD], backoff[keys])
+                p[:, FORWARD] = np.maximum(p[:, FORWARD], backoff[self._backoff_keys(events)])
             return p if all_actions else p[:, 0]
 
         return classify
