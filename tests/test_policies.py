@@ -158,6 +158,21 @@ def test_backoff_risks_are_the_forward_flights_collision_frequencies():
     assert np.count_nonzero(risk) == 2
 
 
+def test_backoff_waits_for_its_minimum_of_collisions_and_is_saved_with_it(tmp_path):
+    p = backoff_policy(backoff_min_collisions=3)
+    events = np.array([[9, 5, 2, 3], [9, 9, 1, 1], [4, 4, 4, 2]])
+    flown, collided = np.array([4, 2, 9]), np.array([3, 2, 1])
+    p.fit_backoff(events, np.zeros(3, dtype=np.int64), flown, collided)
+    risk = p.backoff_risk.numpy()
+    assert risk[2, 3] == pytest.approx(3 / 5)  # collided 3 times: backs off
+    assert np.count_nonzero(risk) == 1  # collided twice, and once: the LSTM's alone
+    p.save(tmp_path / "policy.pth")
+    loaded = LstmCollisionPolicy.load(tmp_path / "policy.pth")
+    assert loaded.backoff_min_collisions == 3 and th.equal(loaded.backoff_risk, p.backoff_risk)
+    with pytest.raises(ValueError, match="backoff_min_collisions must be an integer >= 1, got 0"):
+        backoff_policy(backoff_min_collisions=0)
+
+
 @pytest.mark.parametrize(("beams", "beam_model"), [(1, "joint"), (3, "per_beam")])
 def test_backoff_raises_the_forward_risk_to_its_coarse_event(beams, beam_model):
     p = backoff_policy(beams, beam_model=beam_model)

@@ -141,7 +141,8 @@ class AdverseEventLearner(BaseAlgorithm):
     :param stats_window_size: window size for the rollout logging (episode reward and length means).
     :param tensorboard_log: the log location for TensorBoard (if None, no logging).
     :param policy_kwargs: additional arguments for the policy on creation (``hidden_size``,
-        ``input_encoding``, ``threshold``, ``event_window``, ``beam_model``, ``optimizer_kwargs``, ``backoff``).
+        ``input_encoding``, ``threshold``, ``event_window``, ``beam_model``, ``optimizer_kwargs``, ``backoff``,
+        ``backoff_min_collisions``).
         With several beams ``beam_model`` defaults to ``"per_beam"``.
     :param verbose: 0 no output, 1 info messages, 2 debug messages.
     :param seed: seed for the pseudo random generators.

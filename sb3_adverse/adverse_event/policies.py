@@ -181,6 +181,9 @@ class LstmCollisionPolicy(BasePolicy):
         set by :meth:`fit_backoff` after each training from the memory). A back-off of the kind n-gram models
         use, toward caution: a rare history of a coarse event that mostly collided is not called safe on the
         strength of the LSTM's extrapolation alone. Training fits the LSTM alone.
+    :param backoff_min_collisions: with ``backoff``, a coarse event backs off only once it has collided at least
+        this many times in the learner's forward flights (1: from its first collision); below that its risk is
+        the LSTM's alone, so that the first flights into a coarse event's dangers still reach the memory.
     """
 
     def __init__(
@@ -200,9 +203,11 @@ class LstmCollisionPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         random_action_probs: Iterable[float] = (1 / 3, 1 / 3, 1 / 3),
         backoff: bool = False,
+        backoff_min_collisions: int = 1,
     ) -> None:
         check_integer(hidden_size, "hidden_size", 1)
         check_bool(backoff, "backoff")
+        check_integer(backoff_min_collisions, "backoff_min_collisions", 1)
         check_number(input_scale, "input_scale")
         if input_scale <= 0:
             raise ValueError(f"input_scale must be a number > 0, got {input_scale!r}")
@@ -272,6 +277,7 @@ class LstmCollisionPolicy(BasePolicy):
         for action in risky:
             self.add_risky_action(action)
         self.backoff = backoff
+        self.backoff_min_collisions = backoff_min_collisions
         if backoff:
             high = observation_space.high
             top = (high[self.window - 1] if event_window is None else high[0], high[self.speed_index])
@@ -314,12 +320,14 @@ class LstmCollisionPolicy(BasePolicy):
             optimizer_kwargs=self.optimizer_kwargs,
             random_action_probs=self.random_action_probs,
             backoff=self.backoff,
+            backoff_min_collisions=self.backoff_min_collisions,
         )
         return data
 
     def fit_backoff(self, events: np.ndarray, actions: np.ndarray, flown: np.ndarray, collided: np.ndarray) -> None:
         """Set the back-off's risks from the memory's pairs (``EventMemory.pairs()``): per latest forward reading
-        and speed, the forward flights' collisions over the flights + 1. No effect without ``backoff``."""
+        and speed, the forward flights' collisions over the flights + 1, where they collided at least
+        ``backoff_min_collisions`` times (else 0). No effect without ``backoff``."""
         if not self.backoff:
             return
         forward = np.asarray(actions) == FORWARD
@@ -328,7 +336,7 @@ class LstmCollisionPolicy(BasePolicy):
         c = np.zeros_like(n)
         np.add.at(n, keys, np.asarray(flown)[forward])
         np.add.at(c, keys, np.asarray(collided)[forward])
-        self.backoff_risk.copy_(th.as_tensor(c / (n + 1)))
+        self.backoff_risk.copy_(th.as_tensor(np.where(c >= self.backoff_min_collisions, c / (n + 1), 0.0)))
 
     def _backoff_keys(self, events: np.ndarray | th.Tensor) -> tuple:
         """Each event's coarse event, the back-off table's row and column: (latest forward reading, speed)."""
