@@ -171,6 +171,9 @@ def test_backoff_waits_for_its_minimum_of_collisions_and_is_saved_with_it(tmp_pa
     assert loaded.backoff_min_collisions == 3 and th.equal(loaded.backoff_risk, p.backoff_risk)
     with pytest.raises(ValueError, match="backoff_min_collisions must be an integer >= 1, got 0"):
         backoff_policy(backoff_min_collisions=0)
+    env = envs.UavGridEnv(speed_control=True)
+    with pytest.raises(ValueError, match=r"backoff_min_collisions=2 needs backoff=True"):
+        LstmCollisionPolicy(env.observation_space, env.action_space, lambda _: 1e-3, backoff_min_collisions=2)
 
 
 @pytest.mark.parametrize(("beams", "beam_model"), [(1, "joint"), (3, "per_beam")])

@@ -183,7 +183,8 @@ class LstmCollisionPolicy(BasePolicy):
         strength of the LSTM's extrapolation alone. Training fits the LSTM alone.
     :param backoff_min_collisions: with ``backoff``, a coarse event backs off only once it has collided at least
         this many times in the learner's forward flights (1: from its first collision); below that its risk is
-        the LSTM's alone, so that the first flights into a coarse event's dangers still reach the memory.
+        the LSTM's alone, so that the first flights into a coarse event's dangers still reach the memory. A value
+        other than 1 without ``backoff`` is a ValueError.
     """
 
     def __init__(
@@ -208,6 +209,12 @@ class LstmCollisionPolicy(BasePolicy):
         check_integer(hidden_size, "hidden_size", 1)
         check_bool(backoff, "backoff")
         check_integer(backoff_min_collisions, "backoff_min_collisions", 1)
+        if backoff_min_collisions != 1 and not backoff:
+            # Silently inert otherwise: the threshold only applies to a back-off that exists.
+            raise ValueError(
+                f"backoff_min_collisions={backoff_min_collisions!r} needs backoff=True (without a back-off only the "
+                "default, 1, is allowed)"
+            )
         check_number(input_scale, "input_scale")
         if input_scale <= 0:
             raise ValueError(f"input_scale must be a number > 0, got {input_scale!r}")
