@@ -253,6 +253,35 @@ def release_results_dir(out: Path) -> None:
     (out / CLAIM).unlink(missing_ok=True)
 
 
+def refuse_earlier_file(out: Path, overwrite: bool) -> None:
+    """Stop (``SystemExit`` naming ``--out``) before a run whose results file ``out`` already exists, unless
+    ``overwrite``: checked at the start, so that a long run does not end in the refusal
+    :func:`write_results_file` would give."""
+    if out.exists() and not overwrite:
+        raise SystemExit(f"--out: {out} exists; pass --overwrite to replace it, or another --out")
+
+
+def write_results_file(out: Path, text: str, overwrite: bool) -> None:
+    """Write ``text`` to the results file ``out`` whole or not at all (a temporary file beside it, then moved
+    there), never replacing a file that exists without ``overwrite`` (one another run wrote meanwhile
+    included: the move is an exclusive create) nor a read-only one even with it; a file it replaces keeps its
+    mode (:func:`sb3_adverse.files.publish`). Refusals are a ``SystemExit`` naming ``--out``."""
+    import tempfile
+
+    from sb3_adverse.files import publish
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as file:
+        file.write(text)
+    try:
+        publish(tmp, out, overwrite)
+    except FileExistsError:
+        raise SystemExit(f"--out: {out} exists (written meanwhile?); pass --overwrite to replace it") from None
+    except PermissionError:
+        raise SystemExit(f"--out: {out} is read-only; it was not replaced") from None
+
+
 #: Issue 11's path target: within 1.5x of the shortest path on the median episode.
 PATH_TARGET = 1.5
 

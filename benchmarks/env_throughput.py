@@ -2,12 +2,13 @@
 
     python benchmarks/env_throughput.py [--steps 200000] [--sizes 1 16 256 4096] [--out results/env_throughput.json]
 
-Targets (issue 2): the single env's step within 1.5x of CartPole's, and the batched env >= 1M steps/s at
-N = 256, in the static world and with 4 movers; the dynamic rows (4 movers; 4 movers, 3 beams and sensor
-noise 0.1) are timed at N = 256 (``--dynamic-sizes``). Each figure is the best of ``--repeats`` timed runs of
+Targets: the single env's step within 1.5x of CartPole's and the batched env >= 1M steps/s at N = 256 (issue
+2), and >= 1M steps/s at N = 256 with 4 movers (issue 10); the dynamic rows (4 movers; 4 movers, 3 beams and
+sensor noise 0.1) are timed at N = 256 (``--dynamic-sizes``). Each figure is the best of ``--repeats`` timed runs of
 a pre-drawn random action sequence, so the action sampling is not timed; the batched env is stepped through
 SB3's ``VecEnv.step``, once as SB3's algorithms use it and once reading every info dict (the infos are built
-lazily, on first read). Results go to ``--out`` as JSON.
+lazily, on first read). Results go to ``--out`` as JSON, with the machine they were measured on; an
+existing file is kept unless ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from common import measured_on, refuse_earlier_file, write_results_file
 
 import envs
 
@@ -33,6 +35,7 @@ parser.add_argument("--repeats", type=int, default=3, help="timed runs per figur
 parser.add_argument("--seed", type=int, default=0)
 parser.add_argument("--cpu", type=int, default=0, help="pin the process to this core (-1: do not pin)")
 parser.add_argument("--out", type=Path, default=Path("results/env_throughput.json"))
+parser.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
 
 
 def time_single(env: gym.Env, actions: np.ndarray, repeats: int) -> float:
@@ -79,6 +82,7 @@ def time_batched(n: int, total_steps: int, repeats: int, seed: int, read_infos: 
 
 def main() -> None:
     args = parser.parse_args()
+    refuse_earlier_file(args.out, args.overwrite)
     if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {args.cpu})
     rng = np.random.default_rng(args.seed)
@@ -88,6 +92,7 @@ def main() -> None:
     cart_actions = [int(a) for a in rng.integers(0, 2, size=args.steps)]
     results = {
         "machine": {"python": platform.python_version(), "numpy": np.__version__, "cpus": os.cpu_count()},
+        "measured_on": measured_on(),
         "single_steps_per_s": {
             "UavGrid-v0": time_single(uav, uav_actions, args.repeats),
             "CartPole-v1": time_single(cartpole, cart_actions, args.repeats),
@@ -119,8 +124,7 @@ def main() -> None:
             results["batched_dynamic_steps_per_s"][f"{name}, N = {n}"] = rate
             target = "  (target >= 1,000,000)" if n == 256 and name == "4 movers" else ""
             print(f"  {name:30s} N = {n:5d} {rate:14,.0f} env steps/s{target}")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2))
+    write_results_file(args.out, json.dumps(results, indent=2) + "\n", args.overwrite)
     print(f"wrote {args.out}")
 
 

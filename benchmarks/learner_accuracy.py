@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
+from common import refuse_earlier_file, write_results_file
 from stable_baselines3.common.vec_env import VecMonitor
 
 import envs
@@ -180,8 +181,7 @@ def summarise(settings: str, rows: list[dict], args: argparse.Namespace) -> str:
 
 def main() -> None:
     args = parser.parse_args()
-    if args.out.exists() and not args.overwrite:
-        raise SystemExit(f"--out: {args.out} exists; pass --overwrite to replace it, or another --out")
+    refuse_earlier_file(args.out, args.overwrite)
     if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {args.cpu})
     th.set_num_threads(1)
@@ -194,11 +194,8 @@ def main() -> None:
     print()
     for settings in args.settings:
         print(summarise(settings, [r for r in results if r["settings"] == settings], args))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps({"args": {**vars(args), "out": str(args.out)}, "runs": results}, indent=2)
-    # Exclusive create: a run that finished meanwhile with the same --out is not replaced without --overwrite.
-    with open(args.out, "w" if args.overwrite else "x") as file:
-        file.write(text)
+    write_results_file(args.out, text, args.overwrite)
     print(f"wrote {args.out}")
 
 

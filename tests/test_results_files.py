@@ -1,0 +1,56 @@
+"""A benchmark's single results file: written whole, never replacing one without ``--overwrite``, keeping its mode."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).parent.parent / "benchmarks"
+sys.path.insert(0, str(BENCHMARKS))
+try:
+    from common import refuse_earlier_file, write_results_file
+finally:
+    sys.path.remove(str(BENCHMARKS))
+
+
+def test_a_results_file_is_refused_before_the_run_and_at_its_end(tmp_path):
+    out = tmp_path / "sub" / "results.json"
+    refuse_earlier_file(out, overwrite=False)  # nothing there yet
+    write_results_file(out, "first", overwrite=False)
+    assert out.read_text() == "first"
+    with pytest.raises(SystemExit, match="--out: .*results.json exists; pass --overwrite"):
+        refuse_earlier_file(out, overwrite=False)
+    # A run that passed the first check while another wrote the file meanwhile: still not replaced.
+    with pytest.raises(SystemExit, match="written meanwhile"):
+        write_results_file(out, "second", overwrite=False)
+    assert out.read_text() == "first"
+    refuse_earlier_file(out, overwrite=True)
+    os.chmod(out, 0o640)
+    write_results_file(out, "second", overwrite=True)
+    assert out.read_text() == "second" and out.stat().st_mode & 0o777 == 0o640
+    os.chmod(out, 0o444)
+    with pytest.raises(SystemExit, match="read-only"):
+        write_results_file(out, "third", overwrite=True)
+    assert out.read_text() == "second"
+    assert sorted(p.name for p in out.parent.iterdir()) == ["results.json"]  # no temporary file left behind
+
+
+def test_env_throughput_records_the_dynamic_rows_and_keeps_an_earlier_file(tmp_path):
+    out = tmp_path / "throughput.json"
+    command = [
+        sys.executable,
+        str(BENCHMARKS / "env_throughput.py"),
+        *("--steps", "50", "--batched-steps", "40", "--sizes", "1", "--dynamic-sizes", "4", "--repeats", "1"),
+        *("--cpu", "-1", "--out", str(out)),
+    ]
+    subprocess.run(command, check=True, capture_output=True)
+    results = json.loads(out.read_text())
+    assert set(results["batched_dynamic_steps_per_s"]) == {"4 movers, N = 4", "4 movers, 3 beams, noise 0.1, N = 4"}
+    assert all(rate > 0 for rate in results["batched_dynamic_steps_per_s"].values())
+    assert results["measured_on"].startswith("Measured on: ")
+    before = out.read_text()
+    again = subprocess.run(command, capture_output=True, text=True)
+    assert again.returncode != 0 and "pass --overwrite" in again.stderr and out.read_text() == before
