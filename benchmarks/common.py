@@ -265,17 +265,11 @@ def write_results_file(out: Path, text: str, overwrite: bool) -> None:
     """Write ``text`` to the results file ``out`` whole or not at all (a temporary file beside it, then moved
     there), never replacing a file that exists without ``overwrite`` (one another run wrote meanwhile
     included: the move is an exclusive create) nor a read-only one even with it; a file it replaces keeps its
-    mode (:func:`sb3_adverse.files.publish`). Refusals are a ``SystemExit`` naming ``--out``."""
-    import tempfile
+    mode (:func:`sb3_adverse.files.write_new`). Refusals are a ``SystemExit`` naming ``--out``."""
+    from sb3_adverse.files import write_new
 
-    from sb3_adverse.files import publish
-
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as file:
-        file.write(text)
     try:
-        publish(tmp, out, overwrite)
+        write_new(out, lambda tmp: Path(tmp).write_text(text), overwrite)
     except FileExistsError:
         raise SystemExit(f"--out: {out} exists (written meanwhile?); pass --overwrite to replace it") from None
     except PermissionError:

@@ -24,7 +24,7 @@ from envs.config import has_speed_actions
 from sb3_adverse.adverse_event import THESIS_HYPERPARAMS, AdverseEventLearner
 from sb3_adverse.agents import SIDE_TIES
 from sb3_adverse.callbacks import EventClassifierEvalCallback, LearningProgressBar
-from sb3_adverse.files import publish
+from sb3_adverse.files import write_new
 from sb3_adverse.flights import evaluate_flights
 from sb3_adverse.scoring import ClassifierMetrics, evaluate_event_classifier
 
@@ -318,15 +318,13 @@ def render(args: argparse.Namespace) -> int:
     side_tie = f" (side_tie={args.side_tie})" if args.side_tie else ""
     title = f"{args.algo}{side_tie}{', ' + str(args.beams) + ' beams' if args.beams > 1 else ''}"
     title += " + shield" if args.shield else ""
-    handle, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=out.suffix)
-    os.close(handle)
     try:
-        save_flight(flight, tmp, title=flight_title(title, flight), fps=args.fps)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    try:
-        publish(tmp, out, args.overwrite)
+        write_new(
+            out,
+            lambda tmp: save_flight(flight, tmp, title=flight_title(title, flight), fps=args.fps),
+            args.overwrite,
+            suffix=out.suffix,
+        )
     except FileExistsError:
         raise CliError(
             f"--out: {out} was created by someone else while this run worked; it was not replaced", FAILURE

@@ -1,10 +1,27 @@
 """Writing a finished file where the user asked, without losing what is there: the one move that the learner's
-``save`` and the CLI's pictures share."""
+``save``, the CLI's pictures and the benchmarks' results files share."""
 
 from __future__ import annotations
 
 import os
+import tempfile
+from collections.abc import Callable
 from pathlib import Path
+
+
+def write_new(path: Path, write: Callable[[str], None], overwrite: bool, suffix: str = ".tmp") -> None:
+    """Have ``write`` write the whole file to a temporary path beside ``path`` (ending in ``suffix``, for writers
+    that choose the format by it), then :func:`publish` it there; the temporary file goes in any case. Raises
+    what ``write`` raises, and ``publish``'s ``FileExistsError`` and ``PermissionError``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.close(handle)
+    try:
+        write(tmp)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    publish(tmp, path, overwrite)
 
 
 def publish(tmp: str | os.PathLike, path: Path, overwrite: bool) -> None:

@@ -8,7 +8,6 @@ import os
 import pathlib
 import pickle
 import sys
-import tempfile
 import time
 import warnings
 import zipfile
@@ -32,7 +31,7 @@ from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, has_speed_actions
 from envs.physics import N_HEADINGS
 from sb3_adverse.adverse_event.memory import EventMemory
 from sb3_adverse.adverse_event.policies import LstmCollisionPolicy, escape_actions
-from sb3_adverse.files import publish
+from sb3_adverse.files import write_new
 
 SelfAdverseEventLearner = TypeVar("SelfAdverseEventLearner", bound="AdverseEventLearner")
 
@@ -784,17 +783,13 @@ class AdverseEventLearner(BaseAlgorithm):
             path = path.with_suffix(".zip")
         if path.is_dir():
             raise IsADirectoryError(f"path: {path} is a directory; name the zip to write, e.g. {path / 'model.zip'}")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        os.close(handle)
-        try:
+
+        def write(tmp: str) -> None:
             with open(tmp, "wb") as file:
-                super().save(file, exclude, include)
-        except BaseException:
-            os.remove(tmp)
-            raise
+                super(AdverseEventLearner, self).save(file, exclude, include)
+
         try:
-            publish(tmp, path, overwrite)
+            write_new(path, write, overwrite)
         except FileExistsError:
             raise FileExistsError(f"path: {path} exists; it was not replaced") from None
         except PermissionError:
