@@ -99,6 +99,8 @@ def advance(
     if cells.shape[1] == 1:
         return _advance_one_env(blocked, cells, headings, uav, mover_speed, moves)
     if mover_speed == 1:
+        if len(cells) <= IN_ORDER_MAX_MOVERS:
+            return _advance_in_order(blocked, cells, headings, uav, moves)
         return _advance_one_cell(blocked, cells, headings, uav, moves)
     hit = np.zeros(len(uav), dtype=bool)
     for k in range(len(cells)):
@@ -134,6 +136,30 @@ def _advance_one_env(
                 hit = hit or new == target
     cells[:, 0], headings[:, 0] = where, facing
     return np.array([hit])
+
+
+#: Up to this many movers, :func:`advance` at ``mover_speed=1`` takes them one after the other
+#: (:func:`_advance_in_order`); beyond, all at once (:func:`_advance_one_cell`), which needs fewer NumPy calls
+#: for many movers and more for few (at N = 256: 4 movers about 40 % faster in order, 8 alike, 16 twice as slow).
+IN_ORDER_MAX_MOVERS = 8
+
+
+def _advance_in_order(
+    blocked: np.ndarray, cells: np.ndarray, headings: np.ndarray, uav: np.ndarray, moves: np.ndarray
+) -> np.ndarray:
+    """The rule for ``mover_speed=1`` as it reads, mover after mover, each one over all envs: mover ``k`` meets
+    the movers before it where they moved to (already in ``cells``) and those after it where they are."""
+    new = cells + moves[headings]
+    stop = blocked[new]
+    for k in range(len(cells)):
+        blocked_k, new_k = stop[k], new[k]  # views: the or-ing below fills stop
+        for i in range(len(cells)):
+            if i != k:
+                blocked_k |= new_k == cells[i]
+        np.copyto(cells[k], new_k, where=~blocked_k)
+    hit = ((new == uav) & ~stop).any(axis=0)
+    headings ^= stop * 4  # a reversal is 4 turns of 45 degrees: heading ^ 4 for headings 0..7
+    return hit
 
 
 def _advance_one_cell(

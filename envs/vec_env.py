@@ -18,6 +18,12 @@ from envs.maps import Mover
 from envs.physics import HEADINGS, N_HEADINGS, add_noise, beam_offsets, collides, distance_table
 from envs.uav_grid import MOVER_BLOCK, NOISE_BLOCK
 
+#: Each action's turn (in 45 degree steps) and change of speed, looked up for all envs in one gather.
+TURNS = np.zeros(5, dtype=np.int64)
+TURNS[LEFT], TURNS[RIGHT] = -1, 1
+SPEED_CHANGES = np.zeros(5, dtype=np.int64)
+SPEED_CHANGES[FASTER], SPEED_CHANGES[SLOWER] = 1, -1
+
 
 class StepInfos(Sequence):
     """The infos of one batched step: a sequence of dicts, each built when first read.
@@ -144,6 +150,10 @@ class UavGridVecEnv(VecEnv):
         self._placement_row = np.full(num_envs, MOVER_BLOCK, dtype=np.int64)
         self._placed_cells = np.zeros((num_envs, MOVER_BLOCK, config.movers), dtype=np.int64)
         self._placed_headings = np.zeros((num_envs, MOVER_BLOCK, config.movers), dtype=np.int64)
+        # What the beams read at the start among each row's movers, before noise, and ahead from the map alone:
+        # an auto-reset looks them up instead of sensing again (a handful of envs a step, at a whole step's cost).
+        self._placed_readings = np.zeros((num_envs, MOVER_BLOCK, config.beams), dtype=np.int64)
+        self._start_forward_map = np.zeros(num_envs, dtype=np.int64)
         self._forward_true = np.zeros(num_envs, dtype=np.int64)  # the last forward readings, movers included
         self._forward_map = np.zeros(num_envs, dtype=np.int64)  # and from the map alone
         self._noise = np.zeros((num_envs, NOISE_BLOCK, config.beams))
@@ -189,16 +199,17 @@ class UavGridVecEnv(VecEnv):
             if self._placement_row[i] < MOVER_BLOCK:
                 self._precompute_placements(i)  # the rest of the block, around the new map's start
 
-    def _place_movers(self, envs: np.ndarray, positions: list[tuple[int, int]] | None = None) -> None:
+    def _place_movers(self, envs: np.ndarray, positions: list[tuple[int, int]] | None = None) -> np.ndarray | None:
         """This episode's movers in ``envs``: the maps', then ``movers`` random ones (as ``UavGridEnv``'s) placed
-        around each map's start, or around ``positions`` when given."""
+        around each map's start, or around ``positions`` when given. Placed around the start, it returns the
+        rows of the block they came from (:meth:`_precompute_placements`), else None."""
         config = self.config
         n_fixed = self._n_movers - config.movers
         if n_fixed:
             self._cells[:n_fixed, envs] = self._fixed_cells[envs].T + self._base[envs]
             self._mover_headings[:n_fixed, envs] = self._fixed_headings[envs].T
         if not config.movers:
-            return
+            return None
         for i in envs[self._placement_row[envs] == MOVER_BLOCK].tolist():
             self._placement[i] = self._rngs[i].random((MOVER_BLOCK, 2 * config.movers))
             self._placement_row[i] = 0
@@ -213,6 +224,7 @@ class UavGridVecEnv(VecEnv):
             cells = np.take_along_axis(candidates, picks, axis=1)
         self._cells[n_fixed:, envs] = cells.T + self._base[envs]
         self._mover_headings[n_fixed:, envs] = headings.T
+        return rows if positions is None else None
 
     def _precompute_placements(self, i: int) -> None:
         """Place env ``i``'s random movers around its map's start for every row of its block at once: resets
@@ -222,6 +234,20 @@ class UavGridVecEnv(VecEnv):
         counts = np.full(MOVER_BLOCK, self._start_counts[i])
         picks, self._placed_headings[i] = mover_rule.place(self._placement[i], counts)
         self._placed_cells[i] = self._start_candidates[i][picks]
+        # The UAV at the start, facing the start heading, among each row's movers (the map's, then the random ones).
+        rows = np.ones(MOVER_BLOCK, dtype=np.int64)
+        fixed = np.broadcast_to(self._fixed_cells[i], (MOVER_BLOCK, self._fixed_cells.shape[1]))
+        movers = np.concatenate((fixed, self._placed_cells[i]), axis=1)
+        readings, forward_map = self._beam_readings(
+            rows * self.config.start_heading,
+            rows * self._starts[i, 0],
+            rows * self._starts[i, 1],
+            rows * self._env_offset[i],
+            movers.T + self._base[i],
+            rows * self._base[i],
+        )
+        self._placed_readings[i] = readings.T
+        self._start_forward_map[i] = forward_map[0]
 
     def _candidates_around(self, envs: np.ndarray, positions: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
         """The flat cells (without the env's base) random movers may start on, around other cells than the start."""
@@ -236,29 +262,34 @@ class UavGridVecEnv(VecEnv):
             row[: len(cells)] = cells
         return candidates, np.array(counts, dtype=np.int64)
 
-    def _sense(self, envs: np.ndarray | None = None) -> np.ndarray:
+    def _sense(
+        self,
+        envs: np.ndarray | None = None,
+        known: tuple[np.ndarray, np.ndarray] | None = None,
+        uav: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Every beam's reading ``(beams, n)`` of ``envs`` (all when ``None``): ahead then left to right, movers
-        included, with the sensor's noise (as ``UavGridEnv._sense``); all beams in one gather."""
-        if envs is None:
-            heading, row, col, offset, cells, base = (
-                self._heading,
-                self._row,
-                self._col,
-                self._env_offset,
-                self._cells,
-                self._base,
+        included, with the sensor's noise (as ``UavGridEnv._sense``); all beams in one gather. ``known``: the
+        readings before noise and the forward ones of the map alone, where they were computed before; ``uav``:
+        all UAVs' flat cells in the padded maps, where known."""
+        target = slice(None) if envs is None else envs
+        if known is not None:
+            readings, forward_map = known
+        elif envs is None:
+            readings, forward_map = self._beam_readings(
+                self._heading, self._row, self._col, self._env_offset, self._cells, self._base, uav
             )
         else:
-            heading, row, col = self._heading[envs], self._row[envs], self._col[envs]
-            offset, cells, base = self._env_offset[envs], self._cells[:, envs], self._base[envs]
-        height, width = self._shape
-        target = slice(None) if envs is None else envs
-        beam_headings = heading[None] if self.config.beams == 1 else (heading + self._offsets[:, None]) % N_HEADINGS
-        readings = self._flat_table[((offset + beam_headings) * height + row) * width + col].astype(np.int64)
+            readings, forward_map = self._beam_readings(
+                self._heading[envs],
+                self._row[envs],
+                self._col[envs],
+                self._env_offset[envs],
+                self._cells[:, envs],
+                self._base[envs],
+            )
         if self._n_movers:
-            self._forward_map[target] = readings[0]
-            uav = mover_rule.flat_cells(row, col, width, base)
-            readings = mover_rule.mover_distance(readings, uav, beam_headings, cells[:, None], self._ray_steps)
+            self._forward_map[target] = forward_map
         self._forward_true[target] = readings[0]
         p = self.config.sensor_noise
         if p > 0:
@@ -270,6 +301,30 @@ class UavGridVecEnv(VecEnv):
             readings = add_noise(readings, self._noise[envs, self._noise_row[envs]].T, p, self.config.max_range)
             self._noise_row[envs] += 1
         return readings
+
+    def _beam_readings(
+        self,
+        heading: np.ndarray,
+        row: np.ndarray,
+        col: np.ndarray,
+        offset: np.ndarray,
+        cells: np.ndarray,
+        base: np.ndarray,
+        uav: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """What every beam reads ``(beams, n)`` before noise, movers included, and ahead from the map alone
+        ``(n,)``, for UAVs at ``(row, col)`` facing ``heading`` in the maps at ``offset`` (in the sensor table) and
+        ``base`` (in the padded maps; ``uav``: their flat cells there, where known), among movers at flat cells
+        ``(K, n)``."""
+        height, width = self._shape
+        beam_headings = heading[None] if self.config.beams == 1 else (heading + self._offsets[:, None]) % N_HEADINGS
+        readings = self._flat_table[((offset + beam_headings) * height + row) * width + col].astype(np.int64)
+        forward_map = readings[0]
+        if self._n_movers:
+            if uav is None:
+                uav = mover_rule.flat_cells(row, col, width, base)
+            readings = mover_rule.mover_distance(readings, uav, beam_headings, cells[:, None], self._ray_steps)
+        return readings, forward_map
 
     def _set_windows(self, envs: np.ndarray, readings: np.ndarray) -> None:
         """Fill the windows of ``envs`` with their first readings ``(beams, n)``, as at a reset."""
@@ -385,15 +440,16 @@ class UavGridVecEnv(VecEnv):
         moves = self._moves[self._heading]
         self._row += step * moves[:, 0]
         self._col += step * moves[:, 1]
-        self._heading = (self._heading + (actions == RIGHT) - (actions == LEFT)) % N_HEADINGS
+        self._heading = (self._heading + TURNS[actions]) % N_HEADINGS
         if config.speed_control:
-            speed += (actions == FASTER) & (speed < config.max_speed)
-            speed -= (actions == SLOWER) & (speed > 1)
+            speed += SPEED_CHANGES[actions]
+            np.clip(speed, 1, config.max_speed, out=speed)  # faster at the top speed, or slower at 1: no change
         self._steps += 1
         window = self._window
         window[:, :-1] = window[:, 1:]
         paid = move
         if self._dynamic:
+            uav = None
             if self._n_movers:
                 uav = mover_rule.flat_cells(self._row, self._col, self._shape[1], self._base)
                 hit = mover_rule.advance(
@@ -407,7 +463,7 @@ class UavGridVecEnv(VecEnv):
                 by_mover |= hit & ~collision
                 collision |= hit
                 paid = move & ~hit  # the move happened, but the step is a collision: it earns no forward reward
-            readings = self._sense()
+            readings = self._sense(uav=uav)
             window[:, -1] = readings[0]
             if config.beams > 1:
                 beams = self._beam_windows
@@ -446,8 +502,9 @@ class UavGridVecEnv(VecEnv):
         self._speed[done] = config.start_speed
         self._steps[done] = 0
         if self._dynamic:
-            self._place_movers(done)
-            self._set_windows(done, self._sense(done))
+            rows = self._place_movers(done)
+            known = None if rows is None else (self._placed_readings[done, rows].T, self._start_forward_map[done])
+            self._set_windows(done, self._sense(done, known))
         else:
             height, width = self._shape
             index = ((self._env_offset[done] + config.start_heading) * height + self._row[done]) * width

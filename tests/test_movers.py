@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -288,10 +288,13 @@ def test_bad_values_at_reset_name_the_argument():
         vec.reset()
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**31), st.integers(1, 6), st.integers(1, 3), st.sampled_from([1, 5]))
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**31), st.integers(1, 12), st.integers(1, 3), st.sampled_from([1, 5]))
+@example(seed=0, n_movers=4, mover_speed=1, n_envs=5)  # in order
+@example(seed=0, n_movers=10, mover_speed=1, n_envs=5)  # all at once
 def test_advance_is_the_rule_read_literally(seed, n_movers, mover_speed, n_envs):
-    """All movers at once, the vectorised loop and the one-env loop against the rule, mover after mover."""
+    """Each of the vectorised ways (in order up to ``IN_ORDER_MAX_MOVERS``, all at once beyond, the loop at
+    higher speeds) and the one-env loop against the rule, mover after mover."""
     rng = np.random.default_rng(seed)
     grid = rng.random((6, 7)) < 0.25
     free = np.argwhere(~grid)

@@ -47,6 +47,8 @@ def assert_infos_equal(a, b):
             "max_episode_steps": 25,
         },
         {"grid": "S...>.#\n..v....\n.^....<", "max_range": 4, "movers": 2, "sensor_noise": 0.2},
+        # Episodes of 3 steps: each env goes through more than one block of mover placements (64 resets).
+        {"grid": "S...>.#\n..v....\n.^....<", "movers": 2, "beams": 3, "sensor_noise": 0.2, "max_episode_steps": 3},
     ],
 )
 def test_identical_to_single_envs(kwargs):
