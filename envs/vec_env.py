@@ -442,8 +442,8 @@ class UavGridVecEnv(VecEnv):
         self._col += step * moves[:, 1]
         self._heading = (self._heading + TURNS[actions]) % N_HEADINGS
         if config.speed_control:
-            speed += SPEED_CHANGES[actions]
-            np.clip(speed, 1, config.max_speed, out=speed)  # faster at the top speed, or slower at 1: no change
+            speed += SPEED_CHANGES[actions]  # faster at the top speed, or slower at 1, changes nothing:
+            np.minimum(np.maximum(speed, 1, out=speed), config.max_speed, out=speed)
         self._steps += 1
         window = self._window
         window[:, :-1] = window[:, 1:]
