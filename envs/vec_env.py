@@ -125,7 +125,9 @@ class UavGridVecEnv(VecEnv):
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._window = np.zeros((num_envs, config.window), dtype=np.float32)
         self._env_offset = np.arange(num_envs, dtype=np.int64) * N_HEADINGS
-        self._moves = HEADINGS
+        self._row_moves, self._col_moves = HEADINGS[:, 0].copy(), HEADINGS[:, 1].copy()
+        self._forward_reward = np.float32(config.forward_reward)
+        self._collision_penalty = np.float32(config.collision_penalty)
         self._trails: list[list[tuple[int, int]]] = [[] for _ in range(num_envs)]
         # Movers, noise and beams (see UavGridEnv); none of it is touched when they are off.
         self._dynamic = config.dynamic
@@ -148,7 +150,7 @@ class UavGridVecEnv(VecEnv):
         self._start_counts = np.zeros(num_envs, dtype=np.int64)
         self._placement = np.zeros((num_envs, MOVER_BLOCK, 2 * config.movers))
         self._placement_row = np.full(num_envs, MOVER_BLOCK, dtype=np.int64)
-        self._placed_cells = np.zeros((num_envs, MOVER_BLOCK, config.movers), dtype=np.int64)
+        self._placed_cells = np.zeros((num_envs, MOVER_BLOCK, config.movers), dtype=np.int64)  # with the env's base
         self._placed_headings = np.zeros((num_envs, MOVER_BLOCK, config.movers), dtype=np.int64)
         # What the beams read at the start among each row's movers, before noise, and ahead from the map alone:
         # an auto-reset looks them up instead of sensing again (a handful of envs a step, at a whole step's cost).
@@ -221,8 +223,8 @@ class UavGridVecEnv(VecEnv):
         else:
             candidates, counts = self._candidates_around(envs, positions)
             picks, headings = mover_rule.place(self._placement[envs, rows], counts)
-            cells = np.take_along_axis(candidates, picks, axis=1)
-        self._cells[n_fixed:, envs] = cells.T + self._base[envs]
+            cells = np.take_along_axis(candidates, picks, axis=1) + self._base[envs, None]
+        self._cells[n_fixed:, envs] = cells.T
         self._mover_headings[n_fixed:, envs] = headings.T
         return rows if positions is None else None
 
@@ -233,17 +235,17 @@ class UavGridVecEnv(VecEnv):
             return  # _set_map has refused this map already
         counts = np.full(MOVER_BLOCK, self._start_counts[i])
         picks, self._placed_headings[i] = mover_rule.place(self._placement[i], counts)
-        self._placed_cells[i] = self._start_candidates[i][picks]
+        self._placed_cells[i] = self._start_candidates[i][picks] + self._base[i]
         # The UAV at the start, facing the start heading, among each row's movers (the map's, then the random ones).
         rows = np.ones(MOVER_BLOCK, dtype=np.int64)
-        fixed = np.broadcast_to(self._fixed_cells[i], (MOVER_BLOCK, self._fixed_cells.shape[1]))
+        fixed = np.broadcast_to(self._fixed_cells[i] + self._base[i], (MOVER_BLOCK, self._fixed_cells.shape[1]))
         movers = np.concatenate((fixed, self._placed_cells[i]), axis=1)
         readings, forward_map = self._beam_readings(
             rows * self.config.start_heading,
             rows * self._starts[i, 0],
             rows * self._starts[i, 1],
             rows * self._env_offset[i],
-            movers.T + self._base[i],
+            movers.T,
             rows * self._base[i],
         )
         self._placed_readings[i] = readings.T
@@ -336,29 +338,34 @@ class UavGridVecEnv(VecEnv):
         index = ((self._env_offset + self._heading) * height + self._row) * width + self._col
         return self._flat_table[index]
 
-    def _obs(self) -> np.ndarray:
+    def _obs(self, envs: np.ndarray | None = None) -> np.ndarray:
+        """The observations of ``envs`` (all when ``None``)."""
         if self.config.beams > 1:
-            return self._beam_obs()
+            return self._beam_obs(envs)
+        window = self._window if envs is None else self._window[envs]
+        speed = self._speed if envs is None else self._speed[envs]
         if self.config.observation == "window":
-            obs = np.empty((self.num_envs, self.config.window + 1), dtype=np.float32)
-            obs[:, :-1] = self._window
+            obs = np.empty((len(window), self.config.window + 1), dtype=np.float32)
+            obs[:, :-1] = window
         else:
-            obs = np.empty((self.num_envs, 2), dtype=np.float32)
-            obs[:, 0] = self._window[:, -1]
-        obs[:, -1] = self._speed
+            obs = np.empty((len(window), 2), dtype=np.float32)
+            obs[:, 0] = window[:, -1]
+        obs[:, -1] = speed
         return obs
 
-    def _beam_obs(self) -> np.ndarray:
-        """The forward window, the speed, then the other beams' windows (last readings in reading mode)."""
-        windows = self._window, self._beam_windows
+    def _beam_obs(self, envs: np.ndarray | None = None) -> np.ndarray:
+        """The forward window, the speed, then the other beams' windows (last readings in reading mode), of
+        ``envs`` (all when ``None``)."""
+        forward, others, speed = self._window, self._beam_windows, self._speed
+        if envs is not None:
+            forward, others, speed = forward[envs], others[envs], speed[envs]
         if self.config.observation == "reading":
-            windows = self._window[:, -1:], self._beam_windows[:, :, -1:]
-        forward, others = windows
+            forward, others = forward[:, -1:], others[:, :, -1:]
         n = forward.shape[1]
-        obs = np.empty((self.num_envs, n * self.config.beams + 1), dtype=np.float32)
+        obs = np.empty((len(forward), n * self.config.beams + 1), dtype=np.float32)
         obs[:, :n] = forward
-        obs[:, n] = self._speed
-        obs[:, n + 1 :] = others.reshape(self.num_envs, -1)
+        obs[:, n] = speed
+        obs[:, n + 1 :] = others.reshape(len(forward), -1)
         return obs
 
     def _reset_info(self, i: int) -> dict[str, Any]:
@@ -437,9 +444,8 @@ class UavGridVecEnv(VecEnv):
             collision = forward & collides(self._readings(), speed)
         move = forward & ~collision
         step = speed * move
-        moves = self._moves[self._heading]
-        self._row += step * moves[:, 0]
-        self._col += step * moves[:, 1]
+        self._row += step * self._row_moves[self._heading]
+        self._col += step * self._col_moves[self._heading]
         self._heading = (self._heading + TURNS[actions]) % N_HEADINGS
         if config.speed_control:
             speed += SPEED_CHANGES[actions]  # faster at the top speed, or slower at 1, changes nothing:
@@ -471,7 +477,7 @@ class UavGridVecEnv(VecEnv):
                 beams[:, :, -1] = readings[1:].T
         else:
             window[:, -1] = self._readings()
-        rewards = paid * np.float32(config.forward_reward) - collision * np.float32(config.collision_penalty)
+        rewards = paid * self._forward_reward - collision * self._collision_penalty
         if config.max_episode_steps is None:
             truncated = np.zeros(self.num_envs, dtype=bool)
         else:
@@ -482,11 +488,11 @@ class UavGridVecEnv(VecEnv):
                 self._trails[i].append((int(self._row[i]), int(self._col[i])))
         infos = StepInfos(self, collision, truncated, by_mover)
         obs = self._obs()
-        if dones.any():
-            done = np.flatnonzero(dones)
+        done = np.flatnonzero(dones)
+        if len(done):
             infos.terminal = dict(zip(done.tolist(), obs[done]))
             self._auto_reset(done)
-            obs = self._obs()
+            obs[done] = self._obs(done)
         return obs, rewards.astype(np.float32, copy=False), dones, infos
 
     def _auto_reset(self, done: np.ndarray) -> None:

@@ -68,6 +68,7 @@ def test_identical_to_single_envs(kwargs):
         assert np.array_equal(rew_a, rew_b) and rew_a.dtype == rew_b.dtype
         assert np.array_equal(done_a, done_b)
         assert_infos_equal(info_a, info_b)
+        assert_infos_equal(batched.reset_infos, singles.reset_infos)  # those of the auto-resets too
         assert batched.get_attr("movers") == singles.get_attr("movers")
         dones_seen += done_a.sum()
     assert dones_seen > 10
