@@ -212,12 +212,15 @@ class UavGridVecEnv(VecEnv):
             self._mover_headings[:n_fixed, envs] = self._fixed_headings[envs].T
         if not config.movers:
             return None
-        for i in envs[self._placement_row[envs] == MOVER_BLOCK].tolist():
-            self._placement[i] = self._rngs[i].random((MOVER_BLOCK, 2 * config.movers))
-            self._placement_row[i] = 0
-            self._precompute_placements(i)
         rows = self._placement_row[envs]
-        self._placement_row[envs] += 1
+        used_up = rows == MOVER_BLOCK
+        if used_up.any():
+            for i in envs[used_up].tolist():
+                self._placement[i] = self._rngs[i].random((MOVER_BLOCK, 2 * config.movers))
+                self._placement_row[i] = 0
+                self._precompute_placements(i)
+            rows = self._placement_row[envs]
+        self._placement_row[envs] = rows + 1
         if positions is None:  # around the map's start: placed when the block was drawn
             cells, headings = self._placed_cells[envs, rows], self._placed_headings[envs, rows]
         else:
@@ -236,17 +239,20 @@ class UavGridVecEnv(VecEnv):
         counts = np.full(MOVER_BLOCK, self._start_counts[i])
         picks, self._placed_headings[i] = mover_rule.place(self._placement[i], counts)
         self._placed_cells[i] = self._start_candidates[i][picks] + self._base[i]
-        # The UAV at the start, facing the start heading, among each row's movers (the map's, then the random ones).
-        rows = np.ones(MOVER_BLOCK, dtype=np.int64)
-        fixed = np.broadcast_to(self._fixed_cells[i] + self._base[i], (MOVER_BLOCK, self._fixed_cells.shape[1]))
-        movers = np.concatenate((fixed, self._placed_cells[i]), axis=1)
+        # The UAV at the start, facing the start heading, among each row's movers (the map's, then the random ones);
+        # the UAV's arrays of one element broadcast over the rows.
+        movers = self._placed_cells[i].T
+        if self._fixed_cells.shape[1]:
+            fixed = np.repeat((self._fixed_cells[i] + self._base[i])[:, None], MOVER_BLOCK, axis=1)
+            movers = np.concatenate((fixed, movers))
+        one = np.ones(1, dtype=np.int64)
         readings, forward_map = self._beam_readings(
-            rows * self.config.start_heading,
-            rows * self._starts[i, 0],
-            rows * self._starts[i, 1],
-            rows * self._env_offset[i],
-            movers.T,
-            rows * self._base[i],
+            one * self.config.start_heading,
+            one * self._starts[i, 0],
+            one * self._starts[i, 1],
+            one * self._env_offset[i],
+            movers,
+            one * self._base[i],
         )
         self._placed_readings[i] = readings.T
         self._start_forward_map[i] = forward_map[0]
