@@ -165,6 +165,7 @@ class UavGridVecEnv(VecEnv):
             for i in range(num_envs):
                 self._set_map(i, config.fixed_grid, config.start, config.fixed_movers)
         self._actions = np.zeros(num_envs, dtype=np.int64)
+        self._reset_distance = np.zeros(num_envs, dtype=np.int64)  # the first reading of a pending reset info
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         # Copies (deepcopy, pickle) must keep the flat table a view of the table, not a copy of its old contents.
@@ -524,9 +525,26 @@ class UavGridVecEnv(VecEnv):
         if self._render_mode is not None:
             for i in done.tolist():
                 self._trails[i] = [(int(self._row[i]), int(self._col[i]))]
-        columns = (self._window[done, -1].astype(np.int64), self._row[done], self._col[done], self._speed[done])
-        for i, distance, row, col, speed in zip(done.tolist(), *(c.tolist() for c in columns)):
-            self.reset_infos[i] = build_info(False, distance, (row, col), config.start_heading, speed, 0)
+        self._reset_distance[done] = self._window[done, -1]
+        self._reset_pending[done] = True
+
+    @property
+    def reset_infos(self) -> list[dict[str, Any]]:
+        """SB3's ``reset_infos``: each env's info of its last reset. Those of auto-resets at the map's start are
+        built when first read: most steps nobody reads them, and building the step's few cost 8 % of it."""
+        pending = np.flatnonzero(self._reset_pending)
+        if len(pending):
+            config = self.config
+            for i, distance in zip(pending.tolist(), self._reset_distance[pending].tolist()):
+                start = (int(self._starts[i, 0]), int(self._starts[i, 1]))
+                self._reset_infos[i] = build_info(False, distance, start, config.start_heading, config.start_speed, 0)
+            self._reset_pending[pending] = False
+        return self._reset_infos
+
+    @reset_infos.setter
+    def reset_infos(self, infos: list[dict[str, Any]]) -> None:
+        self._reset_infos = infos
+        self._reset_pending = np.zeros(len(infos), dtype=bool)
 
     def close(self) -> None:
         pass
