@@ -140,7 +140,7 @@ def _advance_one_env(
 
 #: Up to this many movers, :func:`advance` at ``mover_speed=1`` takes them one after the other
 #: (:func:`_advance_in_order`); beyond, all at once (:func:`_advance_one_cell`), which needs fewer NumPy calls
-#: for many movers and more for few (at N = 256: 4 movers about 40 % faster in order, 8 alike, 16 twice as slow).
+#: for many movers and more for few (at N = 256: 4 movers about 40 % faster in order, 8 alike, 16 1.5-2x slower).
 IN_ORDER_MAX_MOVERS = 8
 
 
