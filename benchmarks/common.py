@@ -257,6 +257,8 @@ def refuse_earlier_file(out: Path, overwrite: bool) -> None:
     """Stop (``SystemExit`` naming ``--out``) before a run whose results file ``out`` already exists, unless
     ``overwrite``: checked at the start, so that a long run does not end in the refusal
     :func:`write_results_file` would give."""
+    if out.is_dir():
+        raise SystemExit(f"--out: {out} is a directory; name the results file to write, e.g. {out / 'results.json'}")
     if out.exists() and not overwrite:
         raise SystemExit(f"--out: {out} exists; pass --overwrite to replace it, or another --out")
 

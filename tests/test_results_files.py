@@ -36,6 +36,8 @@ def test_a_results_file_is_refused_before_the_run_and_at_its_end(tmp_path):
         write_results_file(out, "third", overwrite=True)
     assert out.read_text() == "second"
     assert sorted(p.name for p in out.parent.iterdir()) == ["results.json"]  # no temporary file left behind
+    with pytest.raises(SystemExit, match="--out: .*sub is a directory; name the results file"):
+        refuse_earlier_file(out.parent, overwrite=True)
 
 
 def test_env_throughput_records_the_dynamic_rows_and_keeps_an_earlier_file(tmp_path):
