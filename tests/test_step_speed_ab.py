@@ -1,0 +1,27 @@
+"""The interleaved step-speed comparison of two checkouts: each process imports its own envs, every run is recorded."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).parent.parent
+SCRIPT = REPO / "benchmarks" / "step_speed_ab.py"
+
+
+def test_two_checkouts_are_timed_in_turn_and_recorded(tmp_path):
+    other = tmp_path / "other"
+    shutil.copytree(REPO / "envs", other / "envs")
+    out = tmp_path / "ab.json"
+    command = [sys.executable, str(SCRIPT), "--roots", str(REPO), str(other), "--num-envs", "8"]
+    command += ["--steps", "5", "--runs", "3", "--rounds", "1", "--cpu", "-1", "--out", str(out)]
+    printed = subprocess.run(command, check=True, capture_output=True, text=True).stdout
+    record = json.loads(out.read_text())
+    assert list(record["rates"]) == [str(REPO), str(other)]
+    assert all(len(rounds) == 1 and all(len(runs) == 3 for runs in rounds) for rounds in record["rates"].values())
+    assert printed.index(f"{REPO} ") < printed.index(str(other)) and printed.count("round 1") == 2
+    again = subprocess.run(command, capture_output=True, text=True)
+    assert again.returncode != 0 and "pass --overwrite" in again.stderr
+    bad = subprocess.run([*command[:3], str(tmp_path), *command[5:], "--overwrite"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "is not a checkout of this project" in bad.stderr
