@@ -240,6 +240,8 @@ class UavGridVecEnv(VecEnv):
         counts = np.full(MOVER_BLOCK, self._start_counts[i])
         picks, self._placed_headings[i] = mover_rule.place(self._placement[i], counts)
         self._placed_cells[i] = self._start_candidates[i][picks] + self._base[i]
+        if self.config.randomize_map:
+            return  # every reset draws a new map and senses (_reset_env): only _auto_reset reads the readings below
         # The UAV at the start, facing the start heading, among each row's movers (the map's, then the random ones);
         # the UAV's arrays of one element broadcast over the rows.
         movers = self._placed_cells[i].T
