@@ -15,7 +15,7 @@ from envs import rendering
 from envs.checks import check_integer, check_seed
 from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, UavGridConfig, build_info
 from envs.maps import Mover
-from envs.physics import HEADINGS, N_HEADINGS, add_noise, beam_offsets, collides, distance_table
+from envs.physics import N_HEADINGS, add_noise, beam_offsets, collides, distance_table
 from envs.uav_grid import MOVER_BLOCK, NOISE_BLOCK
 
 #: Each action's turn (in 45 degree steps) and change of speed, looked up for all envs in one gather.
@@ -23,6 +23,14 @@ TURNS = np.zeros(5, dtype=np.int64)
 TURNS[LEFT], TURNS[RIGHT] = -1, 1
 SPEED_CHANGES = np.zeros(5, dtype=np.int64)
 SPEED_CHANGES[FASTER], SPEED_CHANGES[SLOWER] = 1, -1
+
+# Rows of the batched env's state (one column per env). The UAV's cell is its flat cell in the padded maps
+# (envs.movers), so moving, sensing and meeting movers each index by it directly.
+POSITION, HEADING, SPEED, STEPS = 0, 1, 2, 3
+FORWARD_TRUE = 4  # the last forward reading before noise, movers included
+FORWARD_MAP = 5  # and from the map alone
+FIRST_READING = 6  # the episode's first forward reading, for the info of an auto-reset (built when read)
+MOVERS = 7  # then the movers' cells, their headings and every beam's window
 
 
 class StepInfos(Sequence):
@@ -32,22 +40,14 @@ class StepInfos(Sequence):
     them; SB3 reads them by index, iteration and slicing, which all work here as on a list.
     """
 
-    __slots__ = ("_columns", "_lists", "_built", "terminal", "_by_mover")
+    __slots__ = ("_columns", "_lists", "_built", "terminal", "_by_mover", "_width", "_base")
 
     def __init__(
         self, env: UavGridVecEnv, collision: np.ndarray, truncated: np.ndarray, by_mover: np.ndarray | None = None
     ) -> None:
         self._by_mover = by_mover
-        self._columns = (
-            collision,
-            env._window[:, -1].astype(np.int64),
-            env._row.copy(),
-            env._col.copy(),
-            env._heading.copy(),
-            env._speed.copy(),
-            env._steps.copy(),
-            truncated,
-        )
+        self._width, self._base = env._shape[1], env._base
+        self._columns = (collision, env._state[env._info_rows], truncated)  # the fancy index copies the rows
         self._lists: tuple[list, ...] | None = None
         self._built: list[dict[str, Any] | None] = [None] * len(collision)
         self.terminal: dict[int, np.ndarray] = {}
@@ -61,7 +61,11 @@ class StepInfos(Sequence):
         info = self._built[index]
         if info is None:
             if self._lists is None:
-                self._lists = tuple(column.tolist() for column in self._columns)
+                collision, (distance, position, heading, speed, steps), truncated = self._columns
+                rows, cols = mover_rule.unflatten(position, self._width, self._base)
+                self._lists = tuple(
+                    c.tolist() for c in (collision, distance, rows, cols, heading, speed, steps, truncated)
+                )
             index = range(len(self))[index]
             collision, distance, row, col, heading, speed, steps, truncated = (c[index] for c in self._lists)
             cause = "mover" if self._by_mover is not None and self._by_mover[index] else "obstacle"
@@ -115,17 +119,7 @@ class UavGridVecEnv(VecEnv):
         self._grids = np.zeros((num_envs, *shape), dtype=bool)
         self._starts = np.zeros((num_envs, 2), dtype=np.int64)
         self._has_map = np.zeros(num_envs, dtype=bool)
-        self._table = np.zeros((num_envs, N_HEADINGS, *shape), dtype=np.int16)
-        self._flat_table = self._table.reshape(-1)
         self._rngs: list[np.random.Generator | None] = [None] * num_envs
-        self._row = np.zeros(num_envs, dtype=np.int64)
-        self._col = np.zeros(num_envs, dtype=np.int64)
-        self._heading = np.zeros(num_envs, dtype=np.int64)
-        self._speed = np.zeros(num_envs, dtype=np.int64)
-        self._steps = np.zeros(num_envs, dtype=np.int64)
-        self._window = np.zeros((num_envs, config.window), dtype=np.float32)
-        self._env_offset = np.arange(num_envs, dtype=np.int64) * N_HEADINGS
-        self._row_moves, self._col_moves = HEADINGS[:, 0].copy(), HEADINGS[:, 1].copy()
         self._forward_reward = np.float32(config.forward_reward)
         self._collision_penalty = np.float32(config.collision_penalty)
         self._trails: list[list[tuple[int, int]]] = [[] for _ in range(num_envs)]
@@ -139,9 +133,19 @@ class UavGridVecEnv(VecEnv):
         self._padded = np.ones((num_envs, padded_cells), dtype=bool)
         self._flat_moves = mover_rule.flat_moves(shape[1])
         self._ray_steps = mover_rule.ray_steps(*shape, config.max_range)
-        # Mover-major (K, N): a mover's row is contiguous, and reductions over movers are over rows.
-        self._cells = np.zeros((self._n_movers, num_envs), dtype=np.int64)
-        self._mover_headings = np.zeros((self._n_movers, num_envs), dtype=np.int64)
+        # The sensor table over the padded maps, heading-major: a reading is the entry heading * stride + cell.
+        self._table = np.zeros((N_HEADINGS, num_envs, padded_cells), dtype=np.int16)
+        self._stride = num_envs * padded_cells
+        # The state, one row per quantity and one column per env (the rows above, then the movers' cells and
+        # headings, then every beam's window, oldest reading first): an auto-reset writes all of it in one go.
+        self._n_rows = MOVERS + 2 * self._n_movers + config.beams * config.window
+        self._state = np.zeros((self._n_rows, num_envs), dtype=np.int64)
+        window_last = MOVERS + 2 * self._n_movers + config.window - 1
+        self._info_rows = np.array([window_last, POSITION, HEADING, SPEED, STEPS])
+        # Each env's state at the start of its map's episodes, one for each row of its block of mover
+        # placements (one in all when no mover is placed at random): an auto-reset at the start copies it.
+        self._start_states = np.zeros((self._n_rows, num_envs, MOVER_BLOCK if config.movers else 1), dtype=np.int64)
+        self._bind_views()
         self._map_movers: list[list[Mover]] = [[] for _ in range(num_envs)]
         n_fixed = self._n_movers - config.movers
         self._fixed_cells = np.zeros((num_envs, n_fixed), dtype=np.int64)  # without the env's base
@@ -150,27 +154,44 @@ class UavGridVecEnv(VecEnv):
         self._start_counts = np.zeros(num_envs, dtype=np.int64)
         self._placement = np.zeros((num_envs, MOVER_BLOCK, 2 * config.movers))
         self._placement_row = np.full(num_envs, MOVER_BLOCK, dtype=np.int64)
-        self._placed_cells = np.zeros((num_envs, MOVER_BLOCK, config.movers), dtype=np.int64)  # with the env's base
-        self._placed_headings = np.zeros((num_envs, MOVER_BLOCK, config.movers), dtype=np.int64)
-        # What the beams read at the start among each row's movers, before noise, and ahead from the map alone:
-        # an auto-reset looks them up instead of sensing again (a handful of envs a step, at a whole step's cost).
-        self._placed_readings = np.zeros((num_envs, MOVER_BLOCK, config.beams), dtype=np.int64)
-        self._start_forward_map = np.zeros(num_envs, dtype=np.int64)
-        self._forward_true = np.zeros(num_envs, dtype=np.int64)  # the last forward readings, movers included
-        self._forward_map = np.zeros(num_envs, dtype=np.int64)  # and from the map alone
         self._noise = np.zeros((num_envs, NOISE_BLOCK, config.beams))
         self._noise_row = np.full(num_envs, NOISE_BLOCK, dtype=np.int64)
-        self._beam_windows = np.zeros((num_envs, config.beams - 1, config.window), dtype=np.float32)
         if config.fixed_grid is not None:
             for i in range(num_envs):
                 self._set_map(i, config.fixed_grid, config.start, config.fixed_movers)
         self._actions = np.zeros(num_envs, dtype=np.int64)
-        self._reset_distance = np.zeros(num_envs, dtype=np.int64)  # the first reading of a pending reset info
+
+    # Views of the state and of the sensor table, bound again in copies (deepcopy, pickle), where a copied view
+    # would no longer be a view of the copied state.
+    _VIEWS = ("_position", "_heading", "_speed", "_steps", "_forward_true", "_forward_map", "_first_reading")
+    _VIEWS += ("_cells", "_mover_headings", "_windows", "_start_windows", "_flat_table")
+
+    def _bind_views(self) -> None:
+        state, k, config = self._state, self._n_movers, self.config
+        self._position, self._heading, self._speed, self._steps = (
+            state[POSITION],
+            state[HEADING],
+            state[SPEED],
+            state[STEPS],
+        )
+        self._forward_true, self._forward_map = state[FORWARD_TRUE], state[FORWARD_MAP]
+        self._first_reading = state[FIRST_READING]
+        self._cells = state[MOVERS : MOVERS + k]  # (K, N), mover-major: reductions over movers are over rows
+        self._mover_headings = state[MOVERS + k : MOVERS + 2 * k]
+        windows = (config.beams, config.window)
+        self._windows = state[MOVERS + 2 * k :].reshape(*windows, self.num_envs)  # (beams, window, N)
+        self._start_windows = self._start_states[MOVERS + 2 * k :].reshape(*windows, *self._start_states.shape[1:])
+        self._flat_table = self._table.reshape(-1)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        for name in self._VIEWS:
+            del state[name]
+        return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        # Copies (deepcopy, pickle) must keep the flat table a view of the table, not a copy of its old contents.
         self.__dict__.update(state)
-        self._flat_table = self._table.reshape(-1)
+        self._bind_views()
 
     # -- state --------------------------------------------------------------------------------------------
     def _set_map(self, i: int, grid: np.ndarray, start: tuple[int, int], map_movers: list[Mover]) -> None:
@@ -181,84 +202,86 @@ class UavGridVecEnv(VecEnv):
                 f"grid must give every env of the batched env {self._n_movers} movers (its own and movers="
                 f"{self.config.movers}), got a map with {len(map_movers)}"
             )
+        config = self.config
+        height, width = self._shape
         self._grids[i] = grid
         self._starts[i] = start
-        self._table[i] = distance_table(grid, self.config.max_range)
+        self._table[:, i].reshape(N_HEADINGS, height + 2, width + 2)[:, 1:-1, 1:-1] = distance_table(
+            grid, config.max_range
+        )
         self._has_map[i] = True
         self._map_movers[i] = map_movers
         self._padded[i] = mover_rule.padded(grid)
         if map_movers:
             rows, cols, headings = np.array(map_movers, dtype=np.int64).T
-            self._fixed_cells[i] = mover_rule.flat_cells(rows, cols, grid.shape[1])
+            self._fixed_cells[i] = mover_rule.flat_cells(rows, cols, width)
             self._fixed_headings[i] = headings
-        if self.config.movers:
-            self.config.check_mover_start(map_movers, start)
-            candidates = self.config.check_mover_room(grid, start, map_movers)
+        starts = self._start_states[:, i]  # (rows, block)
+        starts[POSITION] = mover_rule.flat_cells(start[0], start[1], width, self._base[i])
+        starts[HEADING], starts[SPEED], starts[STEPS] = config.start_heading, config.start_speed, 0
+        n_fixed = len(map_movers)
+        starts[MOVERS : MOVERS + n_fixed] = (self._fixed_cells[i] + self._base[i])[:, None]
+        starts[MOVERS + self._n_movers : MOVERS + self._n_movers + n_fixed] = self._fixed_headings[i][:, None]
+        if config.movers:
+            config.check_mover_start(map_movers, start)
+            candidates = config.check_mover_room(grid, start, map_movers)
             self._start_candidates[i] = 0
             self._start_candidates[i, : len(candidates)] = mover_rule.flat_cells(
-                candidates[:, 0], candidates[:, 1], grid.shape[1]
+                candidates[:, 0], candidates[:, 1], width
             )
             self._start_counts[i] = len(candidates)
             if self._placement_row[i] < MOVER_BLOCK:
                 self._precompute_placements(i)  # the rest of the block, around the new map's start
+        elif not config.randomize_map:  # there every reset draws a new map and senses (_reset_env)
+            self._start_readings(i)
 
-    def _place_movers(self, envs: np.ndarray, positions: list[tuple[int, int]] | None = None) -> np.ndarray | None:
-        """This episode's movers in ``envs``: the maps', then ``movers`` random ones (as ``UavGridEnv``'s) placed
-        around each map's start, or around ``positions`` when given. Placed around the start, it returns the
-        rows of the block they came from (:meth:`_precompute_placements`), else None."""
-        config = self.config
-        n_fixed = self._n_movers - config.movers
-        if n_fixed:
-            self._cells[:n_fixed, envs] = self._fixed_cells[envs].T + self._base[envs]
-            self._mover_headings[:n_fixed, envs] = self._fixed_headings[envs].T
-        if not config.movers:
-            return None
+    def _place_movers(self, envs: np.ndarray, positions: list[tuple[int, int]], rows: np.ndarray) -> None:
+        """The random movers of ``envs`` placed not around their map's start but around ``positions``, from the
+        rows ``rows`` of their blocks of placement uniforms (as ``UavGridEnv`` places them)."""
+        if not self.config.movers:
+            return
+        candidates, counts = self._candidates_around(envs, positions)
+        picks, headings = mover_rule.place(self._placement[envs, rows], counts)
+        n_fixed = self._n_movers - self.config.movers
+        self._cells[n_fixed:, envs] = (np.take_along_axis(candidates, picks, axis=1) + self._base[envs, None]).T
+        self._mover_headings[n_fixed:, envs] = headings.T
+
+    def _next_placements(self, envs: np.ndarray) -> np.ndarray:
+        """The rows of their blocks of placement uniforms that the resets of ``envs`` take (a block used up is
+        drawn anew from the env's RNG, as ``UavGridEnv`` draws it, and placed around the map's start)."""
         rows = self._placement_row[envs]
         used_up = rows == MOVER_BLOCK
         if used_up.any():
             for i in envs[used_up].tolist():
-                self._placement[i] = self._rngs[i].random((MOVER_BLOCK, 2 * config.movers))
+                self._placement[i] = self._rngs[i].random((MOVER_BLOCK, 2 * self.config.movers))
                 self._placement_row[i] = 0
                 self._precompute_placements(i)
             rows = self._placement_row[envs]
         self._placement_row[envs] = rows + 1
-        if positions is None:  # around the map's start: placed when the block was drawn
-            cells, headings = self._placed_cells[envs, rows], self._placed_headings[envs, rows]
-        else:
-            candidates, counts = self._candidates_around(envs, positions)
-            picks, headings = mover_rule.place(self._placement[envs, rows], counts)
-            cells = np.take_along_axis(candidates, picks, axis=1) + self._base[envs, None]
-        self._cells[n_fixed:, envs] = cells.T
-        self._mover_headings[n_fixed:, envs] = headings.T
-        return rows if positions is None else None
+        return rows
 
     def _precompute_placements(self, i: int) -> None:
         """Place env ``i``'s random movers around its map's start for every row of its block at once: resets
-        then only look them up (``mover_rule.place`` is the same function ``UavGridEnv`` calls at each reset)."""
+        there then only copy them (``mover_rule.place`` is the same function ``UavGridEnv`` calls at each reset)."""
         if self._start_counts[i] < self.config.movers:
             return  # _set_map has refused this map already
         counts = np.full(MOVER_BLOCK, self._start_counts[i])
-        picks, self._placed_headings[i] = mover_rule.place(self._placement[i], counts)
-        self._placed_cells[i] = self._start_candidates[i][picks] + self._base[i]
-        if self.config.randomize_map:
-            return  # every reset draws a new map and senses (_reset_env): only _auto_reset reads the readings below
-        # The UAV at the start, facing the start heading, among each row's movers (the map's, then the random ones);
-        # the UAV's arrays of one element broadcast over the rows.
-        movers = self._placed_cells[i].T
-        if self._fixed_cells.shape[1]:
-            fixed = np.repeat((self._fixed_cells[i] + self._base[i])[:, None], MOVER_BLOCK, axis=1)
-            movers = np.concatenate((fixed, movers))
-        one = np.ones(1, dtype=np.int64)
+        picks, headings = mover_rule.place(self._placement[i], counts)
+        starts, first = self._start_states[:, i], MOVERS + self._n_movers - self.config.movers
+        starts[first : MOVERS + self._n_movers] = (self._start_candidates[i][picks] + self._base[i]).T
+        starts[first + self._n_movers : MOVERS + 2 * self._n_movers] = headings.T
+        if not self.config.randomize_map:  # there every reset draws a new map and senses (_reset_env)
+            self._start_readings(i)
+
+    def _start_readings(self, i: int) -> None:
+        """What env ``i``'s beams read at its map's start in each of its start states, before noise."""
+        starts = self._start_states[:, i]
         readings, forward_map = self._beam_readings(
-            one * self.config.start_heading,
-            one * self._starts[i, 0],
-            one * self._starts[i, 1],
-            one * self._env_offset[i],
-            movers,
-            one * self._base[i],
+            starts[HEADING], starts[POSITION], starts[MOVERS : MOVERS + self._n_movers]
         )
-        self._placed_readings[i] = readings.T
-        self._start_forward_map[i] = forward_map[0]
+        starts[FORWARD_TRUE] = starts[FIRST_READING] = readings[0]
+        starts[FORWARD_MAP] = forward_map
+        self._start_windows[:, :, i] = readings[:, None]
 
     def _candidates_around(self, envs: np.ndarray, positions: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
         """The flat cells (without the env's base) random movers may start on, around other cells than the start."""
@@ -273,119 +296,84 @@ class UavGridVecEnv(VecEnv):
             row[: len(cells)] = cells
         return candidates, np.array(counts, dtype=np.int64)
 
-    def _sense(
-        self,
-        envs: np.ndarray | None = None,
-        known: tuple[np.ndarray, np.ndarray] | None = None,
-        uav: np.ndarray | None = None,
-    ) -> np.ndarray:
+    def _sense(self, envs: np.ndarray | None = None) -> np.ndarray:
         """Every beam's reading ``(beams, n)`` of ``envs`` (all when ``None``): ahead then left to right, movers
-        included, with the sensor's noise (as ``UavGridEnv._sense``); all beams in one gather. ``known``: the
-        readings before noise and the forward ones of the map alone, where they were computed before; ``uav``:
-        all UAVs' flat cells in the padded maps, where known."""
-        target = slice(None) if envs is None else envs
-        if known is not None:
-            readings, forward_map = known
-        elif envs is None:
-            readings, forward_map = self._beam_readings(
-                self._heading, self._row, self._col, self._env_offset, self._cells, self._base, uav
-            )
+        included, with the sensor's noise (as ``UavGridEnv._sense``); all beams in one gather."""
+        if envs is None:
+            readings, forward_map = self._beam_readings(self._heading, self._position, self._cells)
+            self._forward_map[:], self._forward_true[:] = forward_map, readings[0]
         else:
-            readings, forward_map = self._beam_readings(
-                self._heading[envs],
-                self._row[envs],
-                self._col[envs],
-                self._env_offset[envs],
-                self._cells[:, envs],
-                self._base[envs],
-            )
-        if self._n_movers:
-            self._forward_map[target] = forward_map
-        self._forward_true[target] = readings[0]
-        p = self.config.sensor_noise
-        if p > 0:
-            envs = self._all if envs is None else envs
-            used_up = envs[self._noise_row[envs] == NOISE_BLOCK]
-            for i in used_up.tolist():
-                self._noise[i] = self._rngs[i].random((NOISE_BLOCK, self.config.beams))
-                self._noise_row[i] = 0
-            readings = add_noise(readings, self._noise[envs, self._noise_row[envs]].T, p, self.config.max_range)
-            self._noise_row[envs] += 1
+            readings, forward_map = self._beam_readings(self._heading[envs], self._position[envs], self._cells[:, envs])
+            self._forward_map[envs], self._forward_true[envs] = forward_map, readings[0]
+        if self.config.sensor_noise > 0:
+            readings = self._noisy(self._all if envs is None else envs, readings)
         return readings
 
+    def _noisy(self, envs: np.ndarray, readings: np.ndarray) -> np.ndarray:
+        """``readings`` ``(beams, n)`` of ``envs`` with the sensor's noise, each env's from its own blocks."""
+        used_up = envs[self._noise_row[envs] == NOISE_BLOCK]
+        for i in used_up.tolist():
+            self._noise[i] = self._rngs[i].random((NOISE_BLOCK, self.config.beams))
+            self._noise_row[i] = 0
+        rows = self._noise_row[envs]
+        self._noise_row[envs] = rows + 1
+        return add_noise(readings, self._noise[envs, rows].T, self.config.sensor_noise, self.config.max_range)
+
     def _beam_readings(
-        self,
-        heading: np.ndarray,
-        row: np.ndarray,
-        col: np.ndarray,
-        offset: np.ndarray,
-        cells: np.ndarray,
-        base: np.ndarray,
-        uav: np.ndarray | None = None,
+        self, heading: np.ndarray, position: np.ndarray, cells: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """What every beam reads ``(beams, n)`` before noise, movers included, and ahead from the map alone
-        ``(n,)``, for UAVs at ``(row, col)`` facing ``heading`` in the maps at ``offset`` (in the sensor table) and
-        ``base`` (in the padded maps; ``uav``: their flat cells there, where known), among movers at flat cells
-        ``(K, n)``."""
-        height, width = self._shape
+        ``(n,)``, for UAVs at flat cells ``position`` (in the padded maps) facing ``heading``, among movers at
+        flat cells ``(K, n)``."""
         beam_headings = heading[None] if self.config.beams == 1 else (heading + self._offsets[:, None]) % N_HEADINGS
-        readings = self._flat_table[((offset + beam_headings) * height + row) * width + col].astype(np.int64)
+        readings = self._flat_table[beam_headings * self._stride + position].astype(np.int64)
         forward_map = readings[0]
         if self._n_movers:
-            if uav is None:
-                uav = mover_rule.flat_cells(row, col, width, base)
-            readings = mover_rule.mover_distance(readings, uav, beam_headings, cells[:, None], self._ray_steps)
+            readings = mover_rule.mover_distance(readings, position, beam_headings, cells[:, None], self._ray_steps)
         return readings, forward_map
 
-    def _set_windows(self, envs: np.ndarray, readings: np.ndarray) -> None:
-        """Fill the windows of ``envs`` with their first readings ``(beams, n)``, as at a reset."""
-        self._window[envs] = readings[0, :, None]
-        self._beam_windows[envs] = readings[1:].T[:, :, None]
-
-    def _readings(self) -> np.ndarray:
-        height, width = self._shape
-        index = ((self._env_offset + self._heading) * height + self._row) * width + self._col
-        return self._flat_table[index]
+    def _map_reading(self) -> np.ndarray:
+        """Every UAV's forward reading from its map alone."""
+        return self._flat_table[self._heading * self._stride + self._position]
 
     def _obs(self, envs: np.ndarray | None = None) -> np.ndarray:
-        """The observations of ``envs`` (all when ``None``)."""
-        if self.config.beams > 1:
-            return self._beam_obs(envs)
-        window = self._window if envs is None else self._window[envs]
-        speed = self._speed if envs is None else self._speed[envs]
-        if self.config.observation == "window":
-            obs = np.empty((len(window), self.config.window + 1), dtype=np.float32)
-            obs[:, :-1] = window
-        else:
-            obs = np.empty((len(window), 2), dtype=np.float32)
-            obs[:, 0] = window[:, -1]
-        obs[:, -1] = speed
-        return obs
-
-    def _beam_obs(self, envs: np.ndarray | None = None) -> np.ndarray:
         """The forward window, the speed, then the other beams' windows (last readings in reading mode), of
         ``envs`` (all when ``None``)."""
-        forward, others, speed = self._window, self._beam_windows, self._speed
+        windows, speed = self._windows, self._speed
         if envs is not None:
-            forward, others, speed = forward[envs], others[envs], speed[envs]
+            windows, speed = windows[:, :, envs], speed[envs]
         if self.config.observation == "reading":
-            forward, others = forward[:, -1:], others[:, :, -1:]
-        n = forward.shape[1]
-        obs = np.empty((len(forward), n * self.config.beams + 1), dtype=np.float32)
-        obs[:, :n] = forward
-        obs[:, n] = speed
-        obs[:, n + 1 :] = others.reshape(len(forward), -1)
+            windows = windows[:, -1:]
+        n, width = len(speed), windows.shape[1]
+        obs = np.empty((n, width * self.config.beams + 1), dtype=np.float32)
+        obs[:, :width] = windows[0].T
+        obs[:, width] = speed
+        if self.config.beams > 1:
+            obs[:, width + 1 :] = windows[1:].reshape(-1, n).T
         return obs
+
+    def _cell(self, i: int) -> tuple[int, int]:
+        """The UAV's ``(row, col)`` in env ``i``."""
+        row, col = mover_rule.unflatten(int(self._position[i]), self._shape[1], int(self._base[i]))
+        return int(row), int(col)
 
     def _reset_info(self, i: int) -> dict[str, Any]:
         return build_info(
             False,
-            int(self._window[i, -1]),
-            (int(self._row[i]), int(self._col[i])),
+            int(self._windows[0, -1, i]),
+            self._cell(i),
             int(self._heading[i]),
             int(self._speed[i]),
             int(self._steps[i]),
         )
+
+    def _copy_start(self, envs: np.ndarray) -> np.ndarray | int:
+        """Put ``envs`` in their map's start state, with the movers of the next row of their placement blocks;
+        return those rows. The readings are those before noise (stale on random maps, where nothing is sensed
+        in advance)."""
+        rows = self._next_placements(envs) if self.config.movers else 0
+        self._state[:, envs] = self._start_states[:, envs, rows]
+        return rows
 
     def _reset_env(self, i: int, seed: int | None, options: dict) -> dict[str, Any]:
         if seed is not None or self._rngs[i] is None:
@@ -400,14 +388,15 @@ class UavGridVecEnv(VecEnv):
         )
         if new_grid is not None:
             self._set_map(i, new_grid, start, movers)
-        self._row[i], self._col[i] = position
-        self._heading[i], self._speed[i], self._steps[i] = heading, speed, 0
-        if self._dynamic:
-            envs = np.array([i])
-            self._place_movers(envs, None if position == start else [position])
-            self._set_windows(envs, self._sense(envs))
-        else:
-            self._window[i] = self._table[i, heading, position[0], position[1]]
+        envs = np.array([i])
+        rows = self._copy_start(envs)
+        self._heading[i], self._speed[i] = heading, speed
+        if position != start:
+            self._position[i] = mover_rule.flat_cells(position[0], position[1], self._shape[1], self._base[i])
+            self._place_movers(envs, [position], rows)
+        readings = self._sense(envs)
+        self._windows[:, :, i] = readings
+        self._first_reading[i] = readings[0, 0]
         self._trails[i] = [position]
         return self._reset_info(i)
 
@@ -441,51 +430,43 @@ class UavGridVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         config = self.config
         actions = self._actions
-        speed = self._speed
+        heading, speed, position = self._heading, self._speed, self._position
         forward = actions == FORWARD
         by_mover = None
-        if self._dynamic and self._n_movers:
+        if self._n_movers:
             # The last observation saw the UAVs and the movers where they are now: its true reading is the distance.
-            static, distance = self._forward_map, self._forward_true
+            distance = self._forward_true
             collision = forward & collides(distance, speed)
-            by_mover = collision & (distance < static)
+            by_mover = collision & (distance < self._forward_map)
         else:
-            collision = forward & collides(self._readings(), speed)
+            collision = forward & collides(self._map_reading(), speed)
         move = forward & ~collision
-        step = speed * move
-        self._row += step * self._row_moves[self._heading]
-        self._col += step * self._col_moves[self._heading]
-        self._heading = (self._heading + TURNS[actions]) % N_HEADINGS
+        position += (speed * move) * self._flat_moves[heading]
+        heading += TURNS[actions]
+        heading &= N_HEADINGS - 1  # modulo 8, in place
         if config.speed_control:
             speed += SPEED_CHANGES[actions]  # faster at the top speed, or slower at 1, changes nothing:
             np.minimum(np.maximum(speed, 1, out=speed), config.max_speed, out=speed)
         self._steps += 1
-        window = self._window
-        window[:, :-1] = window[:, 1:]
+        windows = self._windows
+        windows[:, :-1] = windows[:, 1:]
         paid = move
         if self._dynamic:
-            uav = None
             if self._n_movers:
-                uav = mover_rule.flat_cells(self._row, self._col, self._shape[1], self._base)
                 hit = mover_rule.advance(
                     self._padded.reshape(-1),
                     self._cells,
                     self._mover_headings,
-                    uav,
+                    position,
                     config.mover_speed,
                     self._flat_moves,
                 )
                 by_mover |= hit & ~collision
                 collision |= hit
                 paid = move & ~hit  # the move happened, but the step is a collision: it earns no forward reward
-            readings = self._sense(uav=uav)
-            window[:, -1] = readings[0]
-            if config.beams > 1:
-                beams = self._beam_windows
-                beams[:, :, :-1] = beams[:, :, 1:]
-                beams[:, :, -1] = readings[1:].T
+            windows[:, -1] = self._sense()
         else:
-            window[:, -1] = self._readings()
+            windows[0, -1] = self._map_reading()
         rewards = paid * self._forward_reward - collision * self._collision_penalty
         if config.max_episode_steps is None:
             truncated = np.zeros(self.num_envs, dtype=bool)
@@ -493,8 +474,8 @@ class UavGridVecEnv(VecEnv):
             truncated = ~collision & (self._steps >= config.max_episode_steps)
         dones = collision | truncated
         if self._render_mode is not None:
-            for i in np.flatnonzero(move):
-                self._trails[i].append((int(self._row[i]), int(self._col[i])))
+            for i in np.flatnonzero(move).tolist():
+                self._trails[i].append(self._cell(i))
         infos = StepInfos(self, collision, truncated, by_mover)
         obs = self._obs()
         done = np.flatnonzero(dones)
@@ -509,25 +490,15 @@ class UavGridVecEnv(VecEnv):
             for i in done.tolist():
                 self.reset_infos[i] = self._reset_env(i, None, {})
             return
-        # The map is kept, so every finished env goes back to its start at once.
-        config = self.config
-        self._row[done] = self._starts[done, 0]
-        self._col[done] = self._starts[done, 1]
-        self._heading[done] = config.start_heading
-        self._speed[done] = config.start_speed
-        self._steps[done] = 0
-        if self._dynamic:
-            rows = self._place_movers(done)
-            known = None if rows is None else (self._placed_readings[done, rows].T, self._start_forward_map[done])
-            self._set_windows(done, self._sense(done, known))
-        else:
-            height, width = self._shape
-            index = ((self._env_offset[done] + config.start_heading) * height + self._row[done]) * width
-            self._window[done] = self._flat_table[index + self._col[done]][:, None]
+        # The map is kept, so every finished env goes back to its start at once, and reads what was read there.
+        self._copy_start(done)
+        if self.config.sensor_noise > 0:
+            readings = self._noisy(done, self._windows[:, -1, done])
+            self._windows[:, :, done] = readings[:, None]
+            self._first_reading[done] = readings[0]
         if self._render_mode is not None:
             for i in done.tolist():
-                self._trails[i] = [(int(self._row[i]), int(self._col[i]))]
-        self._reset_distance[done] = self._window[done, -1]
+                self._trails[i] = [self._cell(i)]
         self._reset_pending[done] = True
 
     @property
@@ -537,7 +508,7 @@ class UavGridVecEnv(VecEnv):
         pending = np.flatnonzero(self._reset_pending)
         if len(pending):
             config = self.config
-            for i, distance in zip(pending.tolist(), self._reset_distance[pending].tolist()):
+            for i, distance in zip(pending.tolist(), self._first_reading[pending].tolist()):
                 start = (int(self._starts[i, 0]), int(self._starts[i, 1]))
                 self._reset_infos[i] = build_info(False, distance, start, config.start_heading, config.start_speed, 0)
             self._reset_pending[pending] = False
@@ -556,13 +527,7 @@ class UavGridVecEnv(VecEnv):
             gym.logger.warn("get_images() needs render_mode='rgb_array'")
             return [None] * self.num_envs
         return [
-            rendering.rgb(
-                self._grids[i],
-                (int(self._row[i]), int(self._col[i])),
-                int(self._heading[i]),
-                self._trails[i],
-                movers=self.movers(i),
-            )
+            rendering.rgb(self._grids[i], self._cell(i), int(self._heading[i]), self._trails[i], movers=self.movers(i))
             for i in range(self.num_envs)
         ]
 

@@ -47,6 +47,9 @@ def assert_infos_equal(a, b):
             "max_episode_steps": 25,
         },
         {"grid": "S...>.#\n..v....\n.^....<", "max_range": 4, "movers": 2, "sensor_noise": 0.2},
+        # A mover next to the start hits the UAV at every episode's first step: the cause of a forward collision
+        # there comes from what the start state read ahead of the map alone.
+        {"grid": ".v....#\n.S.....", "max_range": 4, "sensor_noise": 0.2},
         # Episodes of 3 steps: each env goes through more than one block of mover placements (64 resets).
         {"grid": "S...>.#\n..v....\n.^....<", "movers": 2, "beams": 3, "sensor_noise": 0.2, "max_episode_steps": 3},
     ],
