@@ -6,9 +6,9 @@ Targets: the single env's step within 1.5x of CartPole's and the batched env >= 
 2), and >= 1M steps/s at N = 256 with 4 movers (issue 10); the dynamic rows (4 movers; 4 movers, 3 beams and
 sensor noise 0.1) are timed at N = 256 (``--dynamic-sizes``). Each figure is the best of ``--repeats`` timed runs of
 a pre-drawn random action sequence, so the action sampling is not timed; the batched env is stepped through
-SB3's ``VecEnv.step``, once as SB3's algorithms use it and once reading every info dict (the infos are built
-lazily, on first read). Results go to ``--out`` as JSON, with the machine they were measured on; an
-existing file is kept unless ``--overwrite``.
+SB3's ``VecEnv.step``, once bare and once reading every info dict, as SB3's algorithms do every step (their
+``_update_info_buffer`` reads each; the infos are built on first read, so a bare step builds none). Results go
+to ``--out`` as JSON, with the machine they were measured on; an existing file is kept unless ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -101,6 +101,7 @@ def main() -> None:
         "batched_steps_per_s": {},
         "batched_steps_per_s_reading_infos": {},
         "batched_dynamic_steps_per_s": {},
+        "batched_dynamic_steps_per_s_reading_infos": {},
     }
     single = results["single_steps_per_s"]
     ratio = single["CartPole-v1"] / single["UavGrid-v0"]
@@ -121,9 +122,13 @@ def main() -> None:
     for name, kwargs in DYNAMIC.items():
         for n in args.dynamic_sizes:
             rate = time_batched(n, args.batched_steps, args.repeats, args.seed, **kwargs)
+            with_infos = time_batched(n, args.batched_steps, args.repeats, args.seed, read_infos=True, **kwargs)
             results["batched_dynamic_steps_per_s"][f"{name}, N = {n}"] = rate
+            results["batched_dynamic_steps_per_s_reading_infos"][f"{name}, N = {n}"] = with_infos
             target = "  (target >= 1,000,000)" if n == 256 and name == "4 movers" else ""
-            print(f"  {name:30s} N = {n:5d} {rate:14,.0f} env steps/s{target}")
+            print(
+                f"  {name:30s} N = {n:5d} {rate:14,.0f} env steps/s{target};  reading every info: {with_infos:12,.0f}"
+            )
     write_results_file(args.out, json.dumps(results, indent=2) + "\n", args.overwrite)
     print(f"wrote {args.out}")
 

@@ -6,7 +6,8 @@ Arguments are at the top. On a machine whose speed drifts between runs (this pro
 third from minute to minute), one run of ``env_throughput.py`` per checkout cannot tell a change's gain from
 the drift. Alternating short timed runs of the two can. Each round runs each checkout in a process of its own
 (so that each imports its own ``envs``), pinned to ``--cpu``. A process makes ``--runs`` timed runs of ``--steps``
-batched steps of seeded random actions, after one untimed run. The script prints, per checkout and round, the
+batched steps of seeded random actions, after one untimed run; with ``--read-infos`` it also reads every info dict
+of every step, as SB3's algorithms do. The script prints, per checkout and round, the
 best and the median rate (env steps/s), and writes every run's rate to ``--out`` as JSON (kept unless
 ``--overwrite``).
 """
@@ -30,6 +31,7 @@ parser.add_argument("--sensor-noise", type=float, default=0.0, help="UavGridEnv(
 parser.add_argument("--steps", type=int, default=400, help="batched steps per timed run")
 parser.add_argument("--runs", type=int, default=40, help="timed runs per process")
 parser.add_argument("--rounds", type=int, default=3, help="times each checkout is run, alternating")
+parser.add_argument("--read-infos", action="store_true", help="read every info dict each step, as SB3's algorithms do")
 parser.add_argument("--seed", type=int, default=0)
 parser.add_argument("--cpu", type=int, default=0, help="pin every process to this core (-1: do not pin)")
 parser.add_argument("--out", type=Path, default=Path("results/step_speed_ab.json"))
@@ -55,7 +57,10 @@ def time_runs(args: argparse.Namespace) -> list[float]:
     for run in range(args.runs + 1):
         start = time.perf_counter()
         for batch in actions:
-            vec.step(batch)
+            infos = vec.step(batch)[3]
+            if args.read_infos:  # as SB3's _update_info_buffer does every step
+                for info in infos:
+                    info.get("episode")
         if run:  # the first run warms up
             rates.append(args.steps * args.num_envs / (time.perf_counter() - start))
     return rates
@@ -76,7 +81,8 @@ def main() -> None:
             raise SystemExit(f"--roots: {root} is not a checkout of this project (no envs/vec_env.py)")
     passed = [a for a in sys.argv[1:] if a != "--overwrite"]
     rates: dict[str, list[list[float]]] = {str(root): [] for root in args.roots}
-    print(f"N = {args.num_envs}, {args.movers} movers, {args.beams} beams, noise {args.sensor_noise}: best / median")
+    world = f"{args.movers} movers, {args.beams} beams, noise {args.sensor_noise}"
+    print(f"N = {args.num_envs}, {world}{', reading every info' if args.read_infos else ''}: best / median")
     for round_ in range(args.rounds):
         for root in args.roots:
             command = [sys.executable, __file__, *passed, "--worker", str(root)]

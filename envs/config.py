@@ -67,6 +67,47 @@ def build_info(
     return info
 
 
+def build_step_infos(
+    collision: list[bool],
+    distance: list[int],
+    row: list[int],
+    col: list[int],
+    heading: list[int],
+    speed: list[int],
+    movements: list[int],
+    truncated: list[bool],
+    by_mover: list[bool],
+) -> list[dict[str, Any]]:
+    """The info dicts of many envs' steps (no goal mode), each as :func:`build_info` builds it (``cause`` from
+    ``by_mover``) and then SB3's ``VecEnv`` adds ``TimeLimit.truncated``: one dict display per env, as calling
+    ``build_info`` for each costs about three times as much. Element ``i`` of every list is env ``i``'s."""
+    return [
+        {
+            "collision": c,
+            "distance": d,
+            "position": (r, k),
+            "heading": h,
+            "speed": s,
+            "movements": m,
+            "TimeLimit.truncated": t,
+        }
+        if not c
+        else {
+            "collision": c,
+            "distance": d,
+            "position": (r, k),
+            "heading": h,
+            "speed": s,
+            "movements": m,
+            "collision_cause": "mover" if b else "obstacle",
+            "TimeLimit.truncated": t,
+        }
+        for c, d, r, k, h, s, m, t, b in zip(
+            collision, distance, row, col, heading, speed, movements, truncated, by_mover
+        )
+    ]
+
+
 @dataclass
 class UavGridConfig:
     """All constructor arguments of :class:`envs.UavGridEnv`; see its docstring for their meaning."""

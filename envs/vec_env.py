@@ -13,7 +13,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 from envs import movers as mover_rule
 from envs import rendering
 from envs.checks import check_integer, check_seed
-from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, UavGridConfig, build_info
+from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, UavGridConfig, build_info, build_step_infos
 from envs.maps import Mover
 from envs.physics import N_HEADINGS, add_noise, beam_offsets, collides, distance_table
 from envs.uav_grid import MOVER_BLOCK, NOISE_BLOCK
@@ -34,13 +34,15 @@ MOVERS = 7  # then the movers' cells, their headings and every beam's window
 
 
 class StepInfos(Sequence):
-    """The infos of one batched step: a sequence of dicts, each built when first read.
+    """The infos of one batched step: a sequence of dicts, built when first read.
 
-    Building ``num_envs`` dicts every step would cost more than the step itself, and most steps nobody reads
-    them; SB3 reads them by index, iteration and slicing, which all work here as on a list.
+    Building ``num_envs`` dicts every step would cost more than the step itself, and a bare ``VecEnv.step``
+    reads none. SB3 reads them by index, iteration and slicing, which all work here as on a list; its algorithms
+    and ``VecMonitor`` iterate or slice them every step, which builds them all at once (``build_step_infos``), and
+    an index builds one.
     """
 
-    __slots__ = ("_columns", "_lists", "_built", "terminal", "_by_mover", "_width", "_base")
+    __slots__ = ("_columns", "_lists", "_read", "_complete", "terminal", "_by_mover", "_width", "_base")
 
     def __init__(
         self, env: UavGridVecEnv, collision: np.ndarray, truncated: np.ndarray, by_mover: np.ndarray | None = None
@@ -48,36 +50,55 @@ class StepInfos(Sequence):
         self._by_mover = by_mover
         self._width, self._base = env._shape[1], env._base
         self._columns = (collision, env._state[env._info_rows], truncated)  # the fancy index copies the rows
-        self._lists: tuple[list, ...] | None = None
-        self._built: list[dict[str, Any] | None] = [None] * len(collision)
+        self._lists: list[list] | None = None
+        self._read: dict[int, dict[str, Any]] = {}  # built one by one, by index
+        self._complete: list[dict[str, Any]] | None = None  # all of them
         self.terminal: dict[int, np.ndarray] = {}
 
     def __len__(self) -> int:
-        return len(self._built)
+        return len(self._columns[0])
+
+    def _columns_as_lists(self) -> list[list]:
+        """The ``build_step_infos`` arguments, in its order."""
+        if self._lists is None:
+            collision, (distance, position, heading, speed, steps), truncated = self._columns
+            rows, cols = mover_rule.unflatten(position, self._width, self._base)
+            by_mover = np.zeros_like(collision) if self._by_mover is None else self._by_mover
+            flags = np.vstack((collision, truncated, by_mover)).tolist()
+            counts = np.vstack((distance, rows, cols, heading, speed, steps)).tolist()
+            self._lists = [flags[0], *counts, flags[1], flags[2]]
+        return self._lists
+
+    def _all(self) -> list[dict[str, Any]]:
+        """Every info, those not read yet built now in one go (those read by index keep their identity)."""
+        if self._complete is None:
+            infos = build_step_infos(*self._columns_as_lists())
+            for i, observation in self.terminal.items():
+                infos[i]["terminal_observation"] = observation
+            for i, info in self._read.items():
+                infos[i] = info
+            self._complete = infos
+        return self._complete
+
+    def __iter__(self):
+        return iter(self._all())
 
     def __getitem__(self, index):
         if isinstance(index, slice):
-            return [self[i] for i in range(*index.indices(len(self)))]
-        info = self._built[index]
+            return self._all()[index]
+        if self._complete is not None:
+            return self._complete[index]
+        index = range(len(self))[index]
+        info = self._read.get(index)
         if info is None:
-            if self._lists is None:
-                collision, (distance, position, heading, speed, steps), truncated = self._columns
-                rows, cols = mover_rule.unflatten(position, self._width, self._base)
-                self._lists = tuple(
-                    c.tolist() for c in (collision, distance, rows, cols, heading, speed, steps, truncated)
-                )
-            index = range(len(self))[index]
-            collision, distance, row, col, heading, speed, steps, truncated = (c[index] for c in self._lists)
-            cause = "mover" if self._by_mover is not None and self._by_mover[index] else "obstacle"
-            info = build_info(collision, distance, (row, col), heading, speed, steps, cause=cause)
-            info["TimeLimit.truncated"] = truncated
+            info = build_step_infos(*([column[index]] for column in self._columns_as_lists()))[0]
             if index in self.terminal:
                 info["terminal_observation"] = self.terminal[index]
-            self._built[index] = info
+            self._read[index] = info
         return info
 
     def __repr__(self) -> str:
-        return repr(list(self))
+        return repr(self._all())
 
 
 class UavGridVecEnv(VecEnv):

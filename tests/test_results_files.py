@@ -52,6 +52,7 @@ def test_env_throughput_records_the_dynamic_rows_and_keeps_an_earlier_file(tmp_p
     results = json.loads(out.read_text())
     assert set(results["batched_dynamic_steps_per_s"]) == {"4 movers, N = 4", "4 movers, 3 beams, noise 0.1, N = 4"}
     assert all(rate > 0 for rate in results["batched_dynamic_steps_per_s"].values())
+    assert set(results["batched_dynamic_steps_per_s_reading_infos"]) == set(results["batched_dynamic_steps_per_s"])
     assert results["measured_on"].startswith("Measured on: ")
     before = out.read_text()
     again = subprocess.run(command, capture_output=True, text=True)

@@ -25,3 +25,13 @@ def test_two_checkouts_are_timed_in_turn_and_recorded(tmp_path):
     assert again.returncode != 0 and "pass --overwrite" in again.stderr
     bad = subprocess.run([*command[:3], str(tmp_path), *command[5:], "--overwrite"], capture_output=True, text=True)
     assert bad.returncode != 0 and "is not a checkout of this project" in bad.stderr
+
+
+def test_reading_every_info_is_timed_and_recorded(tmp_path):
+    out = tmp_path / "ab.json"
+    command = [sys.executable, str(SCRIPT), "--roots", str(REPO), "--num-envs", "4", "--movers", "2", "--read-infos"]
+    command += ["--steps", "5", "--runs", "2", "--rounds", "1", "--cpu", "-1", "--out", str(out)]
+    printed = subprocess.run(command, check=True, capture_output=True, text=True).stdout
+    record = json.loads(out.read_text())
+    assert record["settings"]["read_infos"] is True and "reading every info" in printed
+    assert len(record["rates"][str(REPO)][0]) == 2

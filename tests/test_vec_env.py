@@ -78,6 +78,32 @@ def test_identical_to_single_envs(kwargs):
     assert all(np.array_equal(a, b) for a, b in zip(batched.get_attr("grid"), singles.get_attr("grid")))
 
 
+def test_infos_read_by_index_then_whole_agree_with_the_single_envs():
+    # An index builds one info, iteration and slices build the rest at once: both must give the single envs'
+    # dicts, and an info read first must stay the object later reads return (a caller may have changed it).
+    kwargs = {"movers": 3, "sensor_noise": 0.2, "speed_control": True, "max_episode_steps": 6}
+    batched, singles = both(5, seed=4, **kwargs)
+    batched.reset(), singles.reset()
+    rng = np.random.default_rng(1)
+    kinds_seen = set()
+    for step in range(60):
+        actions = rng.integers(0, batched.action_space.n, 5)
+        dones, infos = batched.step(actions)[2:]
+        expected = singles.step(actions)[3]
+        first = [int(np.flatnonzero(dones)[0]) if dones.any() else step % 5, -1]
+        read = [infos[i] for i in first]
+        read[0]["read first"] = expected[first[0]]["read first"] = True
+        assert_infos_equal([infos[-1]], [expected[-1]])
+        assert infos[first[0]] is read[0] and infos[4] is read[1]
+        whole = infos[1:4] if step % 2 else list(infos)
+        expected_whole = expected[1:4] if step % 2 else expected
+        assert_infos_equal(whole, expected_whole)
+        assert list(infos)[first[0]]["read first"] and infos[1:3] == list(infos)[1:3]
+        assert [list(info) for info in infos] == [list(info) for info in expected]  # the keys in the same order
+        kinds_seen |= {"collision_cause" in info for info in infos} | {"terminal_observation" in i for i in infos}
+    assert kinds_seen == {True, False}
+
+
 def test_options_apply_at_the_next_reset_only():
     batched, singles = both(3, seed=2, grid="S....#")
     for vec in (batched, singles):
