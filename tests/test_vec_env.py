@@ -1,3 +1,6 @@
+import copy
+import pickle
+
 import numpy as np
 import pytest
 from stable_baselines3 import PPO
@@ -102,6 +105,26 @@ def test_infos_read_by_index_then_whole_agree_with_the_single_envs():
         assert [list(info) for info in infos] == [list(info) for info in expected]  # the keys in the same order
         kinds_seen |= {"collision_cause" in info for info in infos} | {"terminal_observation" in i for i in infos}
     assert kinds_seen == {True, False}
+
+
+@pytest.mark.parametrize("copy_of", [copy.deepcopy, lambda vec: pickle.loads(pickle.dumps(vec))])
+def test_a_copy_continues_identically_and_apart(copy_of):
+    # The state's views (position, movers, windows...) must be views of the copy's own state: a copy that shared
+    # them with the original, or held stale copies of them, would drift from it.
+    vec = UavGridVecEnv(4, movers=3, sensor_noise=0.2, beams=3, speed_control=True, max_episode_steps=5)
+    vec.seed(3)
+    vec.reset()
+    actions = np.random.default_rng(3).integers(0, vec.action_space.n, (80, 4))
+    for batch in actions[:10]:
+        vec.step(batch)
+    clone = copy_of(vec)
+    for batch in actions[10:]:
+        a, b = vec.step(batch), clone.step(batch)
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[2], b[2])
+        assert_infos_equal(a[3], b[3])
+        assert vec.get_attr("movers") == clone.get_attr("movers")
+    clone.step(actions[0])
+    assert not np.array_equal(vec._state, clone._state)  # stepping one left the other as it was
 
 
 def test_options_apply_at_the_next_reset_only():
