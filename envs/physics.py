@@ -74,8 +74,12 @@ def beam_offsets(beams: int) -> np.ndarray:
     return np.array([0, *range(-half, 0), *range(1, half + 1)], dtype=np.int64)
 
 
-def add_noise(readings, uniforms, p: float, max_range: int):
-    """Readings off by one cell with probability ``p``: one uniform ``u`` in [0, 1) per reading, ``u < p / 2``
-    reads one cell less, ``p / 2 <= u < p`` one cell more, clipped to ``1..max_range``. Element-wise."""
-    off = (uniforms < p).astype(np.int64) - 2 * (uniforms < p / 2)
+def noise_offsets(uniforms, p: float):
+    """How many cells each reading is off by, from one uniform ``u`` in [0, 1) per reading: -1 where
+    ``u < p / 2``, +1 where ``p / 2 <= u < p``, else 0 (so off with probability ``p``). Element-wise."""
+    return (uniforms < p).astype(np.int64) - 2 * (uniforms < p / 2)
+
+
+def add_noise(readings, off, max_range: int):
+    """Readings off by ``off`` cells (:func:`noise_offsets`), clipped to ``1..max_range``. Element-wise."""
     return np.minimum(np.maximum(readings + off, 1), max_range)

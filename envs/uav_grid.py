@@ -14,7 +14,7 @@ from envs.checks import check_seed
 from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, UavGridConfig, build_info
 from envs.goals import goal_distance, reaches, relative_bearing
 from envs.maps import Mover
-from envs.physics import HEADINGS, N_HEADINGS, add_noise, beam_offsets, collides, distance_table
+from envs.physics import HEADINGS, N_HEADINGS, add_noise, beam_offsets, collides, distance_table, noise_offsets
 
 #: Sensor noise is drawn from the env's RNG in blocks of this many observations (see ``UavGridEnv``).
 NOISE_BLOCK = 256
@@ -62,9 +62,10 @@ class UavGridEnv(gym.Env):
     (:func:`envs.movers.place`). The noise takes, for every observation (reset or step), the next row of a
     block ``np_random.random((256, B))``, drawn likewise when used up: one uniform ``u`` per beam, ahead first
     then left to right; ``u < p / 2`` reads one cell less, ``p / 2 <= u < p`` one more
-    (:func:`envs.physics.add_noise`). Blocks are dropped when ``reset(seed=...)`` reseeds the RNG. With
-    ``movers=0`` and ``sensor_noise=0`` nothing more is drawn than in the static world (a map's ``^ > v <``
-    draw nothing). ``copy.deepcopy(env)`` continues identically (audits rely on it).
+    (:func:`envs.physics.noise_offsets`, :func:`envs.physics.add_noise`). Blocks are dropped when
+    ``reset(seed=...)`` reseeds the RNG. With ``movers=0`` and ``sensor_noise=0`` nothing more is drawn than in
+    the static world (a map's ``^ > v <`` draw nothing). ``copy.deepcopy(env)`` continues identically (audits
+    rely on it).
 
     ## Action Space
 
@@ -218,7 +219,7 @@ class UavGridEnv(gym.Env):
         self._map_movers: list[Mover] = []
         self._dynamic = self.config.dynamic
         self._offsets = beam_offsets(self.config.beams)
-        self._noise = np.zeros((NOISE_BLOCK, self.config.beams))
+        self._noise = np.zeros((NOISE_BLOCK, self.config.beams), dtype=np.int64)  # offsets (physics.noise_offsets)
         self._noise_row = NOISE_BLOCK  # used up: the first observation with noise draws a block
         self._placement = np.zeros((MOVER_BLOCK, 2 * self.config.movers))
         self._placement_row = MOVER_BLOCK
@@ -322,9 +323,10 @@ class UavGridEnv(gym.Env):
         p = self.config.sensor_noise
         if p > 0:
             if self._noise_row == NOISE_BLOCK:
-                self._noise = self.np_random.random((NOISE_BLOCK, self.config.beams))
+                # Each uniform is turned into its reading's offset once, for the whole block.
+                self._noise = noise_offsets(self.np_random.random((NOISE_BLOCK, self.config.beams)), p)
                 self._noise_row = 0
-            readings = add_noise(readings, self._noise[self._noise_row], p, self.config.max_range)
+            readings = add_noise(readings, self._noise[self._noise_row], self.config.max_range)
             self._noise_row += 1
         return readings
 

@@ -15,7 +15,7 @@ from envs import rendering
 from envs.checks import check_integer, check_seed
 from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, UavGridConfig, build_info, build_step_infos
 from envs.maps import Mover
-from envs.physics import N_HEADINGS, add_noise, beam_offsets, collides, distance_table
+from envs.physics import N_HEADINGS, add_noise, beam_offsets, collides, distance_table, noise_offsets
 from envs.uav_grid import MOVER_BLOCK, NOISE_BLOCK
 
 #: Each action's turn (in 45 degree steps) and change of speed, looked up for all envs in one gather.
@@ -148,6 +148,7 @@ class UavGridVecEnv(VecEnv):
         self._dynamic = config.dynamic
         self._n_movers = len(config.fixed_movers) + config.movers
         self._offsets = beam_offsets(config.beams)
+        self._beam_headings = (np.arange(N_HEADINGS) + self._offsets[:, None]) % N_HEADINGS  # (beams, heading)
         self._all = np.arange(num_envs)
         padded_cells = (shape[0] + 2) * (shape[1] + 2)
         self._base = self._all * padded_cells
@@ -175,7 +176,7 @@ class UavGridVecEnv(VecEnv):
         self._start_counts = np.zeros(num_envs, dtype=np.int64)
         self._placement = np.zeros((num_envs, MOVER_BLOCK, 2 * config.movers))
         self._placement_row = np.full(num_envs, MOVER_BLOCK, dtype=np.int64)
-        self._noise = np.zeros((num_envs, NOISE_BLOCK, config.beams))
+        self._noise = np.zeros((num_envs, NOISE_BLOCK, config.beams), dtype=np.int8)  # offsets, -1, 0 or 1
         self._noise_row = np.full(num_envs, NOISE_BLOCK, dtype=np.int64)
         if config.fixed_grid is not None:
             for i in range(num_envs):
@@ -334,11 +335,13 @@ class UavGridVecEnv(VecEnv):
         """``readings`` ``(beams, n)`` of ``envs`` with the sensor's noise, each env's from its own blocks."""
         used_up = envs[self._noise_row[envs] == NOISE_BLOCK]
         for i in used_up.tolist():
-            self._noise[i] = self._rngs[i].random((NOISE_BLOCK, self.config.beams))
+            self._noise[i] = noise_offsets(
+                self._rngs[i].random((NOISE_BLOCK, self.config.beams)), self.config.sensor_noise
+            )
             self._noise_row[i] = 0
         rows = self._noise_row[envs]
         self._noise_row[envs] = rows + 1
-        return add_noise(readings, self._noise[envs, rows].T, self.config.sensor_noise, self.config.max_range)
+        return add_noise(readings, self._noise[envs, rows].T, self.config.max_range)
 
     def _beam_readings(
         self, heading: np.ndarray, position: np.ndarray, cells: np.ndarray
@@ -346,7 +349,7 @@ class UavGridVecEnv(VecEnv):
         """What every beam reads ``(beams, n)`` before noise, movers included, and ahead from the map alone
         ``(n,)``, for UAVs at flat cells ``position`` (in the padded maps) facing ``heading``, among movers at
         flat cells ``(K, n)``."""
-        beam_headings = heading[None] if self.config.beams == 1 else (heading + self._offsets[:, None]) % N_HEADINGS
+        beam_headings = heading[None] if self.config.beams == 1 else self._beam_headings[:, heading]
         readings = self._flat_table[beam_headings * self._stride + position].astype(np.int64)
         forward_map = readings[0]
         if self._n_movers:
