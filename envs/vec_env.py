@@ -190,14 +190,9 @@ class UavGridVecEnv(VecEnv):
 
     def _bind_views(self) -> None:
         state, k, config = self._state, self._n_movers, self.config
-        self._position, self._heading, self._speed, self._steps = (
-            state[POSITION],
-            state[HEADING],
-            state[SPEED],
-            state[STEPS],
-        )
-        self._forward_true, self._forward_map = state[FORWARD_TRUE], state[FORWARD_MAP]
-        self._first_reading = state[FIRST_READING]
+        # Unpacking the rows gives views of them, in the order of the row numbers above.
+        self._position, self._heading, self._speed, self._steps = state[POSITION : STEPS + 1]
+        self._forward_true, self._forward_map, self._first_reading = state[FORWARD_TRUE : FIRST_READING + 1]
         self._cells = state[MOVERS : MOVERS + k]  # (K, N), mover-major: reductions over movers are over rows
         self._mover_headings = state[MOVERS + k : MOVERS + 2 * k]
         windows = (config.beams, config.window)
