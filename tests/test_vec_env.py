@@ -135,6 +135,30 @@ def test_options_apply_at_the_next_reset_only():
     assert batched.reset()[0, -1] == 1
 
 
+def test_options_among_movers_and_noise_agree_with_the_single_envs():
+    # A start, heading or map of its own places an env's movers around another cell or senses another way;
+    # the auto-resets after it go back to the map's start (with the new map's start states).
+    kwargs = {"grid": "S......\n.......\n...#...\n.......", "movers": 2, "beams": 3, "sensor_noise": 0.2}
+    batched, singles = both(4, seed=5, max_episode_steps=4, speed_control=True, **kwargs)
+    options = [{"start": (2, 6)}, {"heading": 3, "speed": 2}, {"grid": "S.#....\n.......\n.....#.\n......."}, {}]
+    rng = np.random.default_rng(5)
+    for episode in range(2):  # options at the first reset only
+        for vec in (batched, singles):
+            if episode == 0:
+                vec.set_options(options)
+        assert np.array_equal(batched.reset(), singles.reset())
+        assert_infos_equal(batched.reset_infos, singles.reset_infos)
+        if episode == 0:
+            assert batched.reset_infos[0]["position"] == (2, 6) and batched.reset_infos[1]["heading"] == 3
+        for _ in range(30):
+            actions = rng.integers(0, batched.action_space.n, 4)
+            a, b = batched.step(actions), singles.step(actions)
+            assert np.array_equal(a[0], b[0]) and np.array_equal(a[2], b[2])
+            assert_infos_equal(a[3], b[3])
+            assert_infos_equal(batched.reset_infos, singles.reset_infos)
+            assert batched.get_attr("movers") == singles.get_attr("movers")
+
+
 def test_sb3_algorithms_and_wrappers_run_on_it():
     vec = VecMonitor(UavGridVecEnv(4, speed_control=True, max_episode_steps=50))
     vec.seed(0)
