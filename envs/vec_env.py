@@ -176,7 +176,9 @@ class UavGridVecEnv(VecEnv):
         self._start_counts = np.zeros(num_envs, dtype=np.int64)
         self._placement = np.zeros((num_envs, MOVER_BLOCK, 2 * config.movers))
         self._placement_row = np.full(num_envs, MOVER_BLOCK, dtype=np.int64)
-        self._noise = np.zeros((num_envs, NOISE_BLOCK, config.beams), dtype=np.int8)  # offsets, -1, 0 or 1
+        # Beam-major (beams, N, block): one gather gives every beam's offsets (-1, 0 or 1) of all envs.
+        self._noise = np.zeros((config.beams, num_envs, NOISE_BLOCK), dtype=np.int8)
+        self._noise_starts = (np.arange(config.beams)[:, None] * num_envs + self._all) * NOISE_BLOCK
         self._noise_row = np.full(num_envs, NOISE_BLOCK, dtype=np.int64)
         if config.fixed_grid is not None:
             for i in range(num_envs):
@@ -323,20 +325,27 @@ class UavGridVecEnv(VecEnv):
             readings, forward_map = self._beam_readings(self._heading[envs], self._position[envs], self._cells[:, envs])
             self._forward_map[envs], self._forward_true[envs] = forward_map, readings[0]
         if self.config.sensor_noise > 0:
-            readings = self._noisy(self._all if envs is None else envs, readings)
+            readings = self._noisy(envs, readings)
         return readings
 
-    def _noisy(self, envs: np.ndarray, readings: np.ndarray) -> np.ndarray:
-        """``readings`` ``(beams, n)`` of ``envs`` with the sensor's noise, each env's from its own blocks."""
-        used_up = envs[self._noise_row[envs] == NOISE_BLOCK]
-        for i in used_up.tolist():
-            self._noise[i] = noise_offsets(
-                self._rngs[i].random((NOISE_BLOCK, self.config.beams)), self.config.sensor_noise
-            )
-            self._noise_row[i] = 0
-        rows = self._noise_row[envs]
-        self._noise_row[envs] = rows + 1
-        return add_noise(readings, self._noise[envs, rows].T, self.config.max_range)
+    def _noisy(self, envs: np.ndarray | None, readings: np.ndarray) -> np.ndarray:
+        """``readings`` ``(beams, n)`` of ``envs`` (all when ``None``) with the sensor's noise, each env's from
+        the next row of its own block."""
+        rows = self._noise_row if envs is None else self._noise_row[envs]
+        used_up = np.flatnonzero(rows == NOISE_BLOCK)
+        if len(used_up):
+            for i in (used_up if envs is None else envs[used_up]).tolist():
+                uniforms = self._rngs[i].random((NOISE_BLOCK, self.config.beams))
+                self._noise[:, i] = noise_offsets(uniforms, self.config.sensor_noise).T
+                self._noise_row[i] = 0
+            rows = self._noise_row if envs is None else self._noise_row[envs]
+        starts = self._noise_starts if envs is None else self._noise_starts[:, envs]
+        off = self._noise.reshape(-1)[starts + rows]
+        if envs is None:
+            self._noise_row += 1  # rows is a view of it: off is taken already
+        else:
+            self._noise_row[envs] = rows + 1
+        return add_noise(readings, off, self.config.max_range)
 
     def _beam_readings(
         self, heading: np.ndarray, position: np.ndarray, cells: np.ndarray
@@ -386,12 +395,18 @@ class UavGridVecEnv(VecEnv):
             int(self._steps[i]),
         )
 
-    def _copy_start(self, envs: np.ndarray) -> np.ndarray | int:
+    def _copy_start(self, envs: np.ndarray, with_noise: bool = False) -> np.ndarray | int:
         """Put ``envs`` in their map's start state, with the movers of the next row of their placement blocks;
         return those rows. The readings are those before noise (stale on random maps, where nothing is sensed
-        in advance)."""
+        in advance), or with ``with_noise`` the sensor's noise drawn on them."""
         rows = self._next_placements(envs) if self.config.movers else 0
-        self._state[:, envs] = self._start_states[:, envs, rows]
+        starts = self._start_states[:, envs, rows]  # a copy: the noise goes on it before it is written back
+        if with_noise:
+            windows = starts[MOVERS + 2 * self._n_movers :].reshape(self.config.beams, self.config.window, len(envs))
+            readings = self._noisy(envs, windows[:, 0])  # before noise, all of a start window's readings are one
+            windows[:] = readings[:, None]
+            starts[FIRST_READING] = readings[0]
+        self._state[:, envs] = starts
         return rows
 
     def _reset_env(self, i: int, seed: int | None, options: dict) -> dict[str, Any]:
@@ -510,11 +525,7 @@ class UavGridVecEnv(VecEnv):
                 self.reset_infos[i] = self._reset_env(i, None, {})
             return
         # The map is kept, so every finished env goes back to its start at once, and reads what was read there.
-        self._copy_start(done)
-        if self.config.sensor_noise > 0:
-            readings = self._noisy(done, self._windows[:, -1, done])
-            self._windows[:, :, done] = readings[:, None]
-            self._first_reading[done] = readings[0]
+        self._copy_start(done, with_noise=self.config.sensor_noise > 0)
         if self._render_mode is not None:
             for i in done.tolist():
                 self._trails[i] = [self._cell(i)]
