@@ -68,7 +68,6 @@ def build_info(
 
 
 def build_step_infos(
-    collision: list[bool],
     distance: list[int],
     row: list[int],
     col: list[int],
@@ -76,14 +75,15 @@ def build_step_infos(
     speed: list[int],
     movements: list[int],
     truncated: list[bool],
-    by_mover: list[bool],
+    causes: dict[int, str],
 ) -> list[dict[str, Any]]:
-    """The info dicts of many envs' steps (no goal mode), each as :func:`build_info` builds it (``cause`` from
-    ``by_mover``) and then SB3's ``VecEnv`` adds ``TimeLimit.truncated``: one dict display per env, as calling
-    ``build_info`` for each costs about three times as much. Element ``i`` of every list is env ``i``'s."""
-    return [
+    """The info dicts of many envs' steps (no goal mode), each as :func:`build_info` builds it and then SB3's
+    ``VecEnv`` adds ``TimeLimit.truncated``. Element ``i`` of every list is env ``i``'s; ``causes`` maps the envs
+    that collided to the cause. The envs that did not, nearly all, get one dict display each, as calling
+    ``build_info`` for each costs about three times as much; those that did get ``build_info``'s own dict."""
+    infos = [
         {
-            "collision": c,
+            "collision": False,
             "distance": d,
             "position": (r, k),
             "heading": h,
@@ -91,21 +91,12 @@ def build_step_infos(
             "movements": m,
             "TimeLimit.truncated": t,
         }
-        if not c
-        else {
-            "collision": c,
-            "distance": d,
-            "position": (r, k),
-            "heading": h,
-            "speed": s,
-            "movements": m,
-            "collision_cause": "mover" if b else "obstacle",
-            "TimeLimit.truncated": t,
-        }
-        for c, d, r, k, h, s, m, t, b in zip(
-            collision, distance, row, col, heading, speed, movements, truncated, by_mover
-        )
+        for d, r, k, h, s, m, t in zip(distance, row, col, heading, speed, movements, truncated)
     ]
+    for i, cause in causes.items():
+        infos[i] = build_info(True, distance[i], (row[i], col[i]), heading[i], speed[i], movements[i], cause=cause)
+        infos[i]["TimeLimit.truncated"] = truncated[i]
+    return infos
 
 
 @dataclass

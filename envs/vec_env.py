@@ -58,15 +58,16 @@ class StepInfos(Sequence):
     def __len__(self) -> int:
         return len(self._columns[0])
 
-    def _columns_as_lists(self) -> list[list]:
+    def _columns_as_lists(self) -> list:
         """The ``build_step_infos`` arguments, in its order."""
         if self._lists is None:
             collision, (distance, position, heading, speed, steps), truncated = self._columns
             rows, cols = mover_rule.unflatten(position, self._width, self._base)
-            by_mover = np.zeros_like(collision) if self._by_mover is None else self._by_mover
-            flags = np.vstack((collision, truncated, by_mover)).tolist()
+            collided = np.flatnonzero(collision).tolist()
+            by_mover = [False] * len(collided) if self._by_mover is None else self._by_mover[collided].tolist()
+            causes = {i: "mover" if mover else "obstacle" for i, mover in zip(collided, by_mover)}
             counts = np.vstack((distance, rows, cols, heading, speed, steps)).tolist()
-            self._lists = [flags[0], *counts, flags[1], flags[2]]
+            self._lists = [*counts, truncated.tolist(), causes]
         return self._lists
 
     def _all(self) -> list[dict[str, Any]]:
@@ -91,7 +92,9 @@ class StepInfos(Sequence):
         index = range(len(self))[index]
         info = self._read.get(index)
         if info is None:
-            info = build_step_infos(*([column[index]] for column in self._columns_as_lists()))[0]
+            *columns, causes = self._columns_as_lists()
+            one = [[column[index]] for column in columns]
+            info = build_step_infos(*one, {0: causes[index]} if index in causes else {})[0]
             if index in self.terminal:
                 info["terminal_observation"] = self.terminal[index]
             self._read[index] = info
