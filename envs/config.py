@@ -69,8 +69,7 @@ def build_info(
 
 def build_step_infos(
     distance: list[int],
-    row: list[int],
-    col: list[int],
+    position: list[Cell],
     heading: list[int],
     speed: list[int],
     movements: list[int],
@@ -85,16 +84,16 @@ def build_step_infos(
         {
             "collision": False,
             "distance": d,
-            "position": (r, k),
+            "position": p,
             "heading": h,
             "speed": s,
             "movements": m,
             "TimeLimit.truncated": t,
         }
-        for d, r, k, h, s, m, t in zip(distance, row, col, heading, speed, movements, truncated)
+        for d, p, h, s, m, t in zip(distance, position, heading, speed, movements, truncated)
     ]
     for i, cause in causes.items():
-        infos[i] = build_info(True, distance[i], (row[i], col[i]), heading[i], speed[i], movements[i], cause=cause)
+        infos[i] = build_info(True, distance[i], position[i], heading[i], speed[i], movements[i], cause=cause)
         infos[i]["TimeLimit.truncated"] = truncated[i]
     return infos
 

@@ -42,13 +42,13 @@ class StepInfos(Sequence):
     an index builds one.
     """
 
-    __slots__ = ("_columns", "_lists", "_read", "_complete", "terminal", "_by_mover", "_width", "_base")
+    __slots__ = ("_columns", "_lists", "_read", "_complete", "terminal", "_by_mover", "_cells", "_base")
 
     def __init__(
         self, env: UavGridVecEnv, collision: np.ndarray, truncated: np.ndarray, by_mover: np.ndarray | None = None
     ) -> None:
         self._by_mover = by_mover
-        self._width, self._base = env._shape[1], env._base
+        self._cells, self._base = env._cell_tuples, env._base
         self._columns = (collision, env._state[env._info_rows], truncated)  # the fancy index copies the rows
         self._lists: list[list] | None = None
         self._read: dict[int, dict[str, Any]] = {}  # built one by one, by index
@@ -62,12 +62,13 @@ class StepInfos(Sequence):
         """The ``build_step_infos`` arguments, in its order."""
         if self._lists is None:
             collision, (distance, position, heading, speed, steps), truncated = self._columns
-            rows, cols = mover_rule.unflatten(position, self._width, self._base)
+            cells = self._cells
+            positions = [cells[cell] for cell in (position - self._base).tolist()]
             collided = np.flatnonzero(collision).tolist()
             by_mover = [False] * len(collided) if self._by_mover is None else self._by_mover[collided].tolist()
             causes = {i: "mover" if mover else "obstacle" for i, mover in zip(collided, by_mover)}
-            counts = np.vstack((distance, rows, cols, heading, speed, steps)).tolist()
-            self._lists = [*counts, truncated.tolist(), causes]
+            distance, heading, speed, steps = np.vstack((distance, heading, speed, steps)).tolist()
+            self._lists = [distance, positions, heading, speed, steps, truncated.tolist(), causes]
         return self._lists
 
     def _all(self) -> list[dict[str, Any]]:
@@ -157,6 +158,12 @@ class UavGridVecEnv(VecEnv):
         self._base = self._all * padded_cells
         self._padded = np.ones((num_envs, padded_cells), dtype=bool)
         self._flat_moves = mover_rule.flat_moves(shape[1])
+        # Each padded cell's (row, col), one tuple for all envs and steps: infos share them, and as long-lived
+        # tuples of ints they are not tracked by the garbage collector, nor then are the infos holding them.
+        self._cell_tuples: list[tuple[int, int] | None] = [None] * padded_cells
+        for row in range(shape[0]):
+            for col in range(shape[1]):
+                self._cell_tuples[mover_rule.flat_cells(row, col, shape[1])] = (row, col)
         self._ray_steps = mover_rule.ray_steps(*shape, config.max_range)
         # The sensor table over the padded maps, heading-major: a reading is the entry heading * stride + cell.
         self._table = np.zeros((N_HEADINGS, num_envs, padded_cells), dtype=np.int16)
@@ -385,8 +392,7 @@ class UavGridVecEnv(VecEnv):
 
     def _cell(self, i: int) -> tuple[int, int]:
         """The UAV's ``(row, col)`` in env ``i``."""
-        row, col = mover_rule.unflatten(int(self._position[i]), self._shape[1], int(self._base[i]))
-        return int(row), int(col)
+        return self._cell_tuples[int(self._position[i] - self._base[i])]
 
     def _reset_info(self, i: int) -> dict[str, Any]:
         return build_info(
