@@ -42,13 +42,13 @@ class StepInfos(Sequence):
     an index builds one.
     """
 
-    __slots__ = ("_columns", "_lists", "_read", "_complete", "terminal", "_by_mover", "_cells", "_base")
+    __slots__ = ("_columns", "_lists", "_read", "_complete", "terminal", "_by_mover", "_cell_tuples", "_base")
 
     def __init__(
         self, env: UavGridVecEnv, collision: np.ndarray, truncated: np.ndarray, by_mover: np.ndarray | None = None
     ) -> None:
         self._by_mover = by_mover
-        self._cells, self._base = env._cell_tuples, env._base
+        self._cell_tuples, self._base = env._cell_tuples, env._base
         self._columns = (collision, env._state[env._info_rows], truncated)  # the fancy index copies the rows
         self._lists: list[list] | None = None
         self._read: dict[int, dict[str, Any]] = {}  # built one by one, by index
@@ -62,7 +62,7 @@ class StepInfos(Sequence):
         """The ``build_step_infos`` arguments, in its order."""
         if self._lists is None:
             collision, (distance, position, heading, speed, steps), truncated = self._columns
-            cells = self._cells
+            cells = self._cell_tuples
             positions = [cells[cell] for cell in (position - self._base).tolist()]
             collided = np.flatnonzero(collision).tolist()
             by_mover = [False] * len(collided) if self._by_mover is None else self._by_mover[collided].tolist()
@@ -170,10 +170,11 @@ class UavGridVecEnv(VecEnv):
         self._stride = num_envs * padded_cells
         # The state, one row per quantity and one column per env (the rows above, then the movers' cells and
         # headings, then every beam's window, oldest reading first): an auto-reset writes all of it in one go.
-        self._n_rows = MOVERS + 2 * self._n_movers + config.beams * config.window
+        self._first_window_row = MOVERS + 2 * self._n_movers
+        self._n_rows = self._first_window_row + config.beams * config.window
         self._state = np.zeros((self._n_rows, num_envs), dtype=np.int64)
-        window_last = MOVERS + 2 * self._n_movers + config.window - 1
-        self._info_rows = np.array([window_last, POSITION, HEADING, SPEED, STEPS])
+        forward_last = self._first_window_row + config.window - 1  # the forward window's latest reading
+        self._info_rows = np.array([forward_last, POSITION, HEADING, SPEED, STEPS])
         # Each env's state at the start of its map's episodes, one for each row of its block of mover
         # placements (one in all when no mover is placed at random): an auto-reset at the start copies it.
         self._start_states = np.zeros((self._n_rows, num_envs, MOVER_BLOCK if config.movers else 1), dtype=np.int64)
@@ -207,9 +208,9 @@ class UavGridVecEnv(VecEnv):
         self._forward_true, self._forward_map, self._first_reading = state[FORWARD_TRUE : FIRST_READING + 1]
         self._cells = state[MOVERS : MOVERS + k]  # (K, N), mover-major: reductions over movers are over rows
         self._mover_headings = state[MOVERS + k : MOVERS + 2 * k]
-        windows = (config.beams, config.window)
-        self._windows = state[MOVERS + 2 * k :].reshape(*windows, self.num_envs)  # (beams, window, N)
-        self._start_windows = self._start_states[MOVERS + 2 * k :].reshape(*windows, *self._start_states.shape[1:])
+        windows, first = (config.beams, config.window), self._first_window_row
+        self._windows = state[first:].reshape(*windows, self.num_envs)  # (beams, window, N)
+        self._start_windows = self._start_states[first:].reshape(*windows, *self._start_states.shape[1:])
         self._flat_table = self._table.reshape(-1)
 
     def __getstate__(self) -> dict[str, Any]:
@@ -298,7 +299,7 @@ class UavGridVecEnv(VecEnv):
         picks, headings = mover_rule.place(self._placement[i], counts)
         starts, first = self._start_states[:, i], MOVERS + self._n_movers - self.config.movers
         starts[first : MOVERS + self._n_movers] = (self._start_candidates[i][picks] + self._base[i]).T
-        starts[first + self._n_movers : MOVERS + 2 * self._n_movers] = headings.T
+        starts[first + self._n_movers : self._first_window_row] = headings.T
         if not self.config.randomize_map:  # there every reset draws a new map and senses (_reset_env)
             self._start_readings(i)
 
@@ -411,7 +412,7 @@ class UavGridVecEnv(VecEnv):
         rows = self._next_placements(envs) if self.config.movers else 0
         starts = self._start_states[:, envs, rows]  # a copy: the noise goes on it before it is written back
         if with_noise:
-            windows = starts[MOVERS + 2 * self._n_movers :].reshape(self.config.beams, self.config.window, len(envs))
+            windows = starts[self._first_window_row :].reshape(self.config.beams, self.config.window, len(envs))
             readings = self._noisy(envs, windows[:, 0])  # before noise, all of a start window's readings are one
             windows[:] = readings[:, None]
             starts[FIRST_READING] = readings[0]
