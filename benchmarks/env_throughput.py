@@ -7,8 +7,11 @@ Targets: the single env's step within 1.5x of CartPole's and the batched env >= 
 sensor noise 0.1) are timed at N = 256 (``--dynamic-sizes``). Each figure is the best of ``--repeats`` timed runs of
 a pre-drawn random action sequence, so the action sampling is not timed; the batched env is stepped through
 SB3's ``VecEnv.step``, once bare and once reading every info dict, as SB3's algorithms do every step (their
-``_update_info_buffer`` reads each; the infos are built on first read, so a bare step builds none). Results go
-to ``--out`` as JSON, with the machine they were measured on; an existing file is kept unless ``--overwrite``.
+``_update_info_buffer`` reads each; the infos are built on first read, so a bare step builds none). It also
+records the memory the batched env holds (``--memory-sizes``, 4 movers, 7 beams, sensor noise 0.05: the largest
+state per env), as ``tracemalloc`` counts NumPy's and Python's allocations after construction, a reset and 100
+steps, beside the peak. Results go to ``--out`` as JSON, with the machine they were measured on; an existing
+file is kept unless ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import json
 import os
 import platform
 import time
+import tracemalloc
 from pathlib import Path
 
 import gymnasium as gym
@@ -31,6 +35,9 @@ parser.add_argument("--steps", type=int, default=200_000, help="steps per timed 
 parser.add_argument("--batched-steps", type=int, default=2_000_000, help="env steps per batched run (<= 20k calls)")
 parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 256, 4096], help="batch sizes N")
 parser.add_argument("--dynamic-sizes", type=int, nargs="+", default=[256], help="batch sizes of the dynamic rows")
+parser.add_argument(
+    "--memory-sizes", type=int, nargs="+", default=[256, 4096], help="batch sizes whose memory is recorded"
+)
 parser.add_argument("--repeats", type=int, default=3, help="timed runs per figure; the best is kept")
 parser.add_argument("--seed", type=int, default=0)
 parser.add_argument("--cpu", type=int, default=0, help="pin the process to this core (-1: do not pin)")
@@ -80,6 +87,26 @@ def time_batched(n: int, total_steps: int, repeats: int, seed: int, read_infos: 
     return best
 
 
+#: The world whose memory is recorded: every beam, movers and noise, so the most state per env.
+MEMORY_WORLD = {"movers": 4, "beams": 7, "sensor_noise": 0.05}
+
+
+def batched_megabytes(n: int, seed: int, **env_kwargs) -> tuple[float, float]:
+    """Megabytes held by a batched env of ``n`` envs after a reset and 100 steps, and the peak on the way."""
+    tracemalloc.start()
+    try:
+        vec = envs.UavGridVecEnv(n, speed_control=True, **env_kwargs)
+        vec.seed(seed)
+        vec.reset()
+        actions = np.random.default_rng(seed).integers(0, vec.action_space.n, size=(100, n))
+        for batch in actions:
+            vec.step(batch)
+        current, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return current / 1e6, peak / 1e6
+
+
 def main() -> None:
     args = parser.parse_args()
     refuse_earlier_file(args.out, args.overwrite)
@@ -102,6 +129,7 @@ def main() -> None:
         "batched_steps_per_s_reading_infos": {},
         "batched_dynamic_steps_per_s": {},
         "batched_dynamic_steps_per_s_reading_infos": {},
+        "batched_megabytes": {},
     }
     single = results["single_steps_per_s"]
     ratio = single["CartPole-v1"] / single["UavGrid-v0"]
@@ -129,6 +157,12 @@ def main() -> None:
             print(
                 f"  {name:30s} N = {n:5d} {rate:14,.0f} env steps/s{target};  reading every info: {with_infos:12,.0f}"
             )
+    print("memory of the batched env (tracemalloc, after a reset and 100 steps; peak):")
+    world = ", ".join(f"{key}={value}" for key, value in MEMORY_WORLD.items())
+    for n in args.memory_sizes:
+        held, peak = batched_megabytes(n, args.seed, **MEMORY_WORLD)
+        results["batched_megabytes"][f"{world}, N = {n}"] = {"held": held, "peak": peak}
+        print(f"  {world}, N = {n:5d} {held:8.1f} MB held; peak {peak:8.1f} MB")
     write_results_file(args.out, json.dumps(results, indent=2) + "\n", args.overwrite)
     print(f"wrote {args.out}")
 

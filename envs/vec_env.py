@@ -177,13 +177,17 @@ class UavGridVecEnv(VecEnv):
         self._info_rows = np.array([forward_last, POSITION, HEADING, SPEED, STEPS])
         # Each env's state at the start of its map's episodes, one for each row of its block of mover
         # placements (one in all when no mover is placed at random): an auto-reset at the start copies it.
-        self._start_states = np.zeros((self._n_rows, num_envs, MOVER_BLOCK if config.movers else 1), dtype=np.int64)
+        # The largest array of a large batch, so int32 while the last env's flat cells fit (4096 envs with
+        # 7 beams: 38 MB instead of 75); the copy into the state widens it.
+        start_dtype = np.int32 if num_envs * padded_cells < np.iinfo(np.int32).max else np.int64
+        block = MOVER_BLOCK if config.movers else 1
+        self._start_states = np.zeros((self._n_rows, num_envs, block), dtype=start_dtype)
         self._bind_views()
         self._map_movers: list[list[Mover]] = [[] for _ in range(num_envs)]
         n_fixed = self._n_movers - config.movers
         self._fixed_cells = np.zeros((num_envs, n_fixed), dtype=np.int64)  # without the env's base
         self._fixed_headings = np.zeros((num_envs, n_fixed), dtype=np.int64)
-        self._start_candidates = np.zeros((num_envs, shape[0] * shape[1]), dtype=np.int64)
+        self._start_candidates = np.zeros((num_envs, shape[0] * shape[1]), dtype=start_dtype)  # without the base
         self._start_counts = np.zeros(num_envs, dtype=np.int64)
         self._placement = np.zeros((num_envs, MOVER_BLOCK, 2 * config.movers))
         self._placement_row = np.full(num_envs, MOVER_BLOCK, dtype=np.int64)

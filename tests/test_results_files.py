@@ -46,6 +46,7 @@ def test_env_throughput_records_the_dynamic_rows_and_keeps_an_earlier_file(tmp_p
         sys.executable,
         str(BENCHMARKS / "env_throughput.py"),
         *("--steps", "50", "--batched-steps", "40", "--sizes", "1", "--dynamic-sizes", "4", "--repeats", "1"),
+        *("--memory-sizes", "2", "8"),
         *("--cpu", "-1", "--out", str(out)),
     ]
     subprocess.run(command, check=True, capture_output=True)
@@ -53,6 +54,14 @@ def test_env_throughput_records_the_dynamic_rows_and_keeps_an_earlier_file(tmp_p
     assert set(results["batched_dynamic_steps_per_s"]) == {"4 movers, N = 4", "4 movers, 3 beams, noise 0.1, N = 4"}
     assert all(rate > 0 for rate in results["batched_dynamic_steps_per_s"].values())
     assert set(results["batched_dynamic_steps_per_s_reading_infos"]) == set(results["batched_dynamic_steps_per_s"])
+    memory = results["batched_megabytes"]
+    assert list(memory) == [f"movers=4, beams=7, sensor_noise=0.05, N = {n}" for n in (2, 8)]
+    assert (
+        0
+        < memory["movers=4, beams=7, sensor_noise=0.05, N = 2"]["held"]
+        < memory["movers=4, beams=7, sensor_noise=0.05, N = 8"]["held"]
+    )
+    assert all(0 < record["held"] <= record["peak"] for record in memory.values())
     assert results["measured_on"].startswith("Measured on: ")
     before = out.read_text()
     again = subprocess.run(command, capture_output=True, text=True)
