@@ -199,6 +199,7 @@ class UavGridVecEnv(VecEnv):
             for i in range(num_envs):
                 self._set_map(i, config.fixed_grid, config.start, config.fixed_movers)
         self._actions = np.zeros(num_envs, dtype=np.int64)
+        self._started = False  # as UavGridEnv, no step or picture before the first reset
 
     # Views of the state and of the sensor table, bound again in copies (deepcopy, pickle), where a copied view
     # would no longer be a view of the copied state.
@@ -457,6 +458,7 @@ class UavGridVecEnv(VecEnv):
         return super().seed(seed)
 
     def reset(self) -> np.ndarray:
+        self._started = True
         for i in range(self.num_envs):
             self.reset_infos[i] = self._reset_env(i, self._seeds[i], self._options[i])
         self._reset_seeds()
@@ -464,6 +466,8 @@ class UavGridVecEnv(VecEnv):
         return self._obs()
 
     def step_async(self, actions: np.ndarray) -> None:
+        if not self._started:
+            raise RuntimeError("step: no episode has begun; call reset() first")
         actions = np.asarray(actions)
         n_actions = self.config.n_actions
         if actions.size != self.num_envs or actions.dtype.kind not in "iu":
@@ -570,6 +574,8 @@ class UavGridVecEnv(VecEnv):
         if self._render_mode != "rgb_array":
             gym.logger.warn("get_images() needs render_mode='rgb_array'")
             return [None] * self.num_envs
+        if not self._started:
+            raise RuntimeError("call reset() before render()")
         return [
             rendering.rgb(self._grids[i], self._cell(i), int(self._heading[i]), self._trails[i], movers=self.movers(i))
             for i in range(self.num_envs)
@@ -580,7 +586,10 @@ class UavGridVecEnv(VecEnv):
     _PER_ENV = ("grid", "start", "movers")
 
     def movers(self, i: int) -> list[Mover]:
-        """The movers of env ``i`` now, as ``(row, col, heading)`` (``UavGridEnv.movers``)."""
+        """The movers of env ``i`` now, as ``(row, col, heading)`` (``UavGridEnv.movers``: none before the first
+        reset)."""
+        if not self._started:
+            return []
         rows, cols = mover_rule.unflatten(self._cells[:, i], self._shape[1], self._base[i])
         return list(zip(rows.tolist(), cols.tolist(), self._mover_headings[:, i].tolist()))
 
