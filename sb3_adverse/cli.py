@@ -134,11 +134,27 @@ def check_writable(out: Path, overwrite: bool) -> None:
         raise CliError(f"--out: cannot write to {out.parent} ({error.strerror})") from None
 
 
+def check_log_dir(log_dir: str | None) -> None:
+    """Fail before the work, not after: ``--tensorboard-log`` must be a directory this run can write in."""
+    if log_dir is None:
+        return
+    path = Path(log_dir)
+    if path.exists() and not path.is_dir():
+        raise CliError(f"--tensorboard-log: {log_dir} is a file; name a directory, or '' for no TensorBoard log")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as error:
+        raise CliError(f"--tensorboard-log: cannot write to {log_dir} ({error.strerror})") from None
+
+
 def train(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix != ".zip":
         out = out.with_suffix(".zip")
     check_writable(out, args.overwrite)
+    check_log_dir(args.tensorboard_log)
     th.set_num_threads(1)
     grid = load_map(args.map)
     try:
@@ -224,6 +240,8 @@ SEEKERS = ("goal_seeker", "bug_seeker", "map_seeker")
 def load_model(path_text: str, algo: str, name: str = "MODEL") -> Any:
     """Load a saved model by ``algo``; any failure becomes one line that names the argument."""
     path = Path(path_text)
+    if path.is_dir():
+        raise CliError(f"{name}: {path_text} is a directory; name the saved model's zip file")
     if not path.exists() and not path.with_suffix(".zip").exists():
         raise CliError(f"{name}: {path_text} does not exist")
     if algo in LEARNER_AGENTS:
@@ -242,6 +260,8 @@ def load_model(path_text: str, algo: str, name: str = "MODEL") -> Any:
     try:
         return cls.load(path, device="cpu")
     except (ValueError, KeyError, TypeError, AttributeError, RuntimeError, zipfile.BadZipFile) as error:
+        if str(error).startswith("path: "):  # the learner's load names the path and says why already
+            raise CliError(f"{name}: {str(error).removeprefix('path: ')}") from None
         raise CliError(f"{name}: {path_text} is not a {cls.__name__} model ({error})") from None
 
 
@@ -294,7 +314,16 @@ def render(args: argparse.Namespace) -> int:
         kwargs["grid"] = load_map(args.map)
     if args.start:
         kwargs["start"] = tuple(args.start)
-    if args.beams != 1:
+    if isinstance(model, AdverseEventLearner) and args.beams is not None:
+        model_beams = model.policy.beams
+        if model_beams > 1 and args.beams != model_beams:
+            raise CliError(f"--beams: MODEL reads {model_beams} beams; pass --beams {model_beams} or leave it out")
+        if model_beams == 1 and args.beams > 1 and args.algo not in SEEKERS:
+            raise CliError(
+                f"--beams: MODEL reads 1 beam, and only {', '.join(SEEKERS)} fly a one-beam learner with more "
+                f"(got --beams {args.beams} with --algo {args.algo})"
+            )
+    if args.beams is not None and args.beams != 1:
         kwargs["beams"] = args.beams
     if args.movers:
         kwargs["movers"] = args.movers
@@ -316,7 +345,8 @@ def render(args: argparse.Namespace) -> int:
     except ValueError as error:
         raise CliError(f"{render_option(str(error))}: {error}") from None
     side_tie = f" (side_tie={args.side_tie})" if args.side_tie else ""
-    title = f"{args.algo}{side_tie}{', ' + str(args.beams) + ' beams' if args.beams > 1 else ''}"
+    beams = env.config.beams
+    title = f"{args.algo}{side_tie}{', ' + str(beams) + ' beams' if beams > 1 else ''}"
     title += " + shield" if args.shield else ""
     try:
         write_new(
@@ -365,14 +395,20 @@ def evaluate(args: argparse.Namespace) -> int:
     th.set_num_threads(1)
     path = Path(args.model)
     model = load_model(args.model, "adverse")
-    metrics = evaluate_event_classifier(model)
+    beams = model.policy.beams
+    # The cube lists one beam's events; a learner of several beams is judged by its flights alone.
+    audit = (
+        cube_rows(evaluate_event_classifier(model))
+        if beams == 1
+        else [("cube audit", f"none: the cube holds one beam's events, and this model reads {beams} beams")]
+    )
     flights = evaluate_flights(
         model, args.maps, args.map_seed, steps=args.steps, seed=args.seed, env_kwargs=env_kwargs_for(model)
     )
     print(f"{path}: {model.num_collision_events} collision events learned, memory {model.memory}")
     print_table(
         [
-            *cube_rows(metrics),
+            *audit,
             (
                 f"flights on {args.maps} unseen maps",
                 f"{flights.steps} steps from random starts (map seeds from {args.map_seed})",
@@ -471,9 +507,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--beams",
         type=int,
-        default=1,
         choices=(1, 3, 5, 7),
-        help="beams of the env's sensor (bug_seeker and map_seeker use them)",
+        help="beams of the env's sensor (default: the model's; bug_seeker and map_seeker fly a one-beam learner "
+        "with more)",
     )
     p.add_argument(
         "--movers", type=integer(0), default=0, help="moving obstacles placed at random (besides the map's ^ > v <)"

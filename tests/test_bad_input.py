@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecNormalize
 
 import envs
 from envs import UavGridEnv, UavGridVecEnv
@@ -112,6 +113,20 @@ def test_step_before_reset_and_after_the_episode_ended_raises():
         env.step(envs.LEFT)
 
 
+@pytest.mark.parametrize("movers", [0, 4])
+def test_the_batched_env_before_its_first_reset_refuses_as_the_single_env(movers):
+    vec = UavGridVecEnv(2, render_mode="rgb_array", movers=movers)
+    with pytest.raises(RuntimeError, match=r"step: no episode has begun; call reset\(\) first"):
+        vec.step(np.array([envs.FORWARD, envs.LEFT]))
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before render\(\)"):
+        vec.render()
+    assert vec.get_attr("movers") == [[], []] == [UavGridEnv(movers=movers).movers] * 2
+    vec.reset()
+    assert [len(m) for m in vec.get_attr("movers")] == [movers, movers]
+    assert vec.step(np.array([envs.LEFT, envs.LEFT]))[0].shape == (2, 4)
+    assert vec.render().ndim == 3
+
+
 def test_the_batched_env_resets_finished_envs_itself():
     vec = UavGridVecEnv(1, grid="S#")
     vec.reset()
@@ -162,6 +177,10 @@ LEARNER_ARGUMENTS = [
     ({"policy_kwargs": {"optimizer_kwargs": 3}}, "optimizer_kwargs must be a dict or None, got 3"),
     ({"policy": "MlpPolicy"}, r"policy must be one of \['LstmCollisionPolicy'\] .* got 'MlpPolicy'"),
     ({"env": BoxActions()}, "env: The algorithm only supports"),
+    # Observations it would misread without an error: goal entries after the readings, rescaled cells.
+    ({"env": UavGridEnv(goal="random")}, r"env: the learner learns the collision task, .* a goal-mode UavGridEnv"),
+    ({"env": UavGridEnv(goal="random", beams=3)}, "env: the learner learns the collision task"),
+    ({"env": VecNormalize(UavGridVecEnv(2))}, r"env: VecNormalize\(norm_obs=True\) rescales the observations"),
 ]
 
 
@@ -248,6 +267,8 @@ def test_load_names_the_path(model, tmp_path):
 
     with pytest.raises(FileNotFoundError, match=r"path: .*nope.zip does not exist$"):
         AdverseEventLearner.load(tmp_path / "nope.zip")  # not "nope.zip.zip"
+    with pytest.raises(IsADirectoryError, match=r"path: .* is a directory; name the saved model's zip file$"):
+        AdverseEventLearner.load(tmp_path)
     with pytest.raises(ValueError, match="path must be a file path or a binary file object"):
         AdverseEventLearner.load(3)
     PPO("MlpPolicy", UavGridEnv(), n_steps=64, batch_size=32).save(tmp_path / "ppo.zip")
@@ -306,7 +327,10 @@ USAGE_ERRORS = [
     (["train", "--out", "taken.zip"], "--out: taken.zip exists; pass --overwrite"),
     (["train", "--out", "locked.zip", "--overwrite"], "--out: locked.zip is read-only; it is not replaced"),
     (["evaluate", "nope.zip"], "MODEL: nope.zip does not exist"),
-    (["evaluate", "taken.zip"], "MODEL: taken.zip is not a AdverseEventLearner model"),
+    (["evaluate", "taken.zip"], "MODEL: taken.zip is not a saved AdverseEventLearner model (not a zip file)\n"),
+    (["evaluate", "folder.zip"], "MODEL: folder.zip is a directory; name the saved model's zip file"),
+    (["train", "--tensorboard-log", "taken.zip"], "--tensorboard-log: taken.zip is a file; name a directory"),
+    (["train", "--tensorboard-log", "taken.zip/runs"], "--tensorboard-log: cannot write to taken.zip/runs"),
     (["evaluate", "m.zip", "--maps", "0"], "argument --maps: must be an integer >= 1, got '0'"),
     (["evaluate", "m.zip", "--steps", "0"], "argument --steps: must be an integer >= 1, got '0'"),
     (["evaluate", "m.zip", "--map-seed", "-1"], "argument --map-seed: must be an integer >= 0, got '-1'"),

@@ -27,6 +27,24 @@ def test_bad_paths(tmp_path):
         main(["train", "--map", str(tmp_path / "nomap.txt"), "--out", str(tmp_path / "m.zip")])
 
 
+def test_a_learner_of_three_beams_is_evaluated_by_its_flights_and_rendered_on_its_beams(tmp_path, capsys):
+    import envs
+    from sb3_adverse import AdverseEventLearner
+
+    path = tmp_path / "b3.zip"
+    env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, beams=3)
+    AdverseEventLearner("LstmCollisionPolicy", env, seed=0).learn(300).save(path)
+    assert main(["evaluate", str(path), "--maps", "2", "--steps", "20"]) == 0
+    printed = capsys.readouterr().out
+    assert "none: the cube holds one beam's events, and this model reads 3 beams" in printed
+    assert "collisions per 1000 steps" in printed
+    out = tmp_path / "b3.png"
+    assert main(["render", str(path), "--steps", "5", "--out", str(out)]) == 0  # the model's 3 beams
+    assert out.is_file()
+    with pytest.raises(SystemExit, match="--beams: MODEL reads 3 beams; pass --beams 3 or leave it out"):
+        main(["render", str(path), "--beams", "7", "--out", str(tmp_path / "b7.png")])
+
+
 @pytest.fixture(scope="module")
 def saved_models(tmp_path_factory, trained_learner):
     """A saved learner and a (barely trained) PPO on goal reaching, for render."""
@@ -67,6 +85,7 @@ def test_render_goal_seeker_and_shielded_ppo(saved_models, tmp_path, capsys):
     [
         (["--out", "flight.jpg"], "--out must end in one of"),
         (["--algo", "ppo"], "MODEL: .* is not a PPO model"),
+        (["--beams", "3"], "--beams: MODEL reads 1 beam, and only goal_seeker, bug_seeker, map_seeker fly"),
         (["--goal", "2", "12"], "--goal: the learner alone flies the collision task"),
         (["--goal", "30", "1", "--algo", "goal_seeker"], "goal must be inside the 25 x 25 grid"),
         (["--shield", "missing.zip"], "--shield: missing.zip does not exist"),

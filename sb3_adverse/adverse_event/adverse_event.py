@@ -23,7 +23,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import safe_mean
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize, unwrap_vec_wrapper
 from torch.nn import functional as F
 
 from envs.checks import check_bool, check_integer, check_number, check_probabilities, check_seed, is_integer
@@ -273,6 +273,7 @@ class AdverseEventLearner(BaseAlgorithm):
             raise ValueError("policy_kwargs: risky_actions are learned (the actions seen to collide), not given")
         # A copy: the caller's dict may build the next learner, for an env of other beams.
         self.policy_kwargs = dict(self.policy_kwargs)
+        self._check_env_observation(self.env)
         env_beams = self._env_beams()
         beams = env_beams or 1
         if beams > 1 and "beams" not in self.policy_kwargs:
@@ -328,15 +329,41 @@ class AdverseEventLearner(BaseAlgorithm):
         classifier models each one's collision probability from its first collision on."""
         return list(self.policy.risky_actions)
 
-    def _env_beams(self) -> int | None:
-        """The beams of a ``UavGridEnv`` (batched or wrapped; None for any other env, or without one)."""
-        if self.env is None:
-            return None
+    def _env_config(self, env: GymEnv | None = None) -> Any:
+        """The config of a ``UavGridEnv`` (``env``, else the model's; batched or wrapped; None for any other
+        env, or without one)."""
+        env = self.env if env is None else env
         try:
-            beams = getattr(self.env.get_attr("config")[0], "beams", None)
+            if isinstance(env, VecEnv):
+                return env.get_attr("config")[0]
+            return getattr(env.unwrapped, "config", None)
         except (AttributeError, IndexError, TypeError):
             return None
+
+    def _env_beams(self) -> int | None:
+        """The beams of a ``UavGridEnv`` (batched or wrapped; None for any other env, or without one)."""
+        beams = getattr(self._env_config(), "beams", None)
         return None if beams is None else int(beams)
+
+    def _check_env_observation(self, env: GymEnv | None) -> None:
+        """Refuse an env whose observation is not the readings then the speed in raw cells, which the learner
+        would misread without an error: a goal-mode ``UavGridEnv``, or observations normalised by
+        ``VecNormalize``."""
+        if env is None:
+            return
+        if getattr(self._env_config(env), "goal_mode", False):
+            raise ValueError(
+                "env: the learner learns the collision task, whose observation is the readings then the speed; "
+                "a goal-mode UavGridEnv (goal=...) appends the goal's bearing and distance, which it would read as "
+                "readings and speed. Train it on UavGridEnv without goal; GoalSeeker, BugSeeker and MapSeeker "
+                "then fly it in goal mode"
+            )
+        normalize = unwrap_vec_wrapper(env, VecNormalize) if isinstance(env, VecEnv) else None
+        if normalize is not None and normalize.norm_obs:
+            raise ValueError(
+                "env: VecNormalize(norm_obs=True) rescales the observations, and the learner's memory keys "
+                "events by their raw cells; use VecNormalize(norm_obs=False) or no VecNormalize"
+            )
 
     def _excluded_save_params(self) -> list[str]:
         return [
@@ -797,7 +824,9 @@ class AdverseEventLearner(BaseAlgorithm):
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """SB3's ``set_env``, with errors that name the argument: an env of other spaces, or of another number of
-        envs, is a ValueError."""
+        envs, is a ValueError; so is one whose observation the learner would misread (a goal-mode UavGridEnv,
+        ``VecNormalize`` of the observations)."""
+        self._check_env_observation(env)
         try:
             super().set_env(env, force_reset)
         except AssertionError as error:  # SB3 asserts the number of envs
@@ -821,6 +850,8 @@ class AdverseEventLearner(BaseAlgorithm):
         if isinstance(path, (str, os.PathLike)):
             given = pathlib.Path(path)
             if not given.is_file() and not pathlib.Path(f"{given}.zip").is_file():  # SB3 tries "<path>.zip" too
+                if given.is_dir():
+                    raise IsADirectoryError(f"path: {path} is a directory; name the saved model's zip file")
                 raise FileNotFoundError(f"path: {path} does not exist")
         elif not isinstance(path, io.BufferedIOBase):
             raise ValueError(f"path must be a file path or a binary file object, got {path!r}")
