@@ -200,8 +200,15 @@ class UavGridConfig:
                     "walled in on this map"
                 )
         if self.fixed_grid is None:
-            # Random maps are checked at each reset; no map of this size has room for more.
-            self.check_mover_room(np.zeros((self.height, self.width), dtype=bool), self.start or self.centre, [])
+            # Random maps are checked at each reset, with their obstacles; no map of this size has room for more.
+            origin = self.start or self.centre
+            room = len(candidate_cells(np.zeros((self.height, self.width), dtype=bool), origin))
+            if self.movers > room:
+                raise ValueError(
+                    f"movers must be at most {room}, the cells of an empty {self.height} x {self.width} map at least "
+                    f"{MIN_START_DISTANCE} cells from the start {tuple(origin)} (each random map is checked again "
+                    f"with its obstacles at reset), got movers={self.movers}"
+                )
 
     @property
     def centre(self) -> Cell:

@@ -151,8 +151,9 @@ def check_log_dir(log_dir: str | None) -> None:
 
 def train(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    if out.suffix != ".zip":
-        out = out.with_suffix(".zip")
+    if out.suffix not in ("", ".zip"):
+        raise CliError(f"--out must end in .zip (or have no suffix, which gets .zip, as SB3's save), got {args.out}")
+    out = out.with_suffix(".zip")
     check_writable(out, args.overwrite)
     check_log_dir(args.tensorboard_log)
     th.set_num_threads(1)
@@ -402,16 +403,21 @@ def evaluate(args: argparse.Namespace) -> int:
         if beams == 1
         else [("cube audit", f"none: the cube holds one beam's events, and this model reads {beams} beams")]
     )
-    flights = evaluate_flights(
-        model, args.maps, args.map_seed, steps=args.steps, seed=args.seed, env_kwargs=env_kwargs_for(model)
-    )
+    world = {"movers": args.movers, "sensor_noise": args.sensor_noise}
+    try:
+        flights = evaluate_flights(
+            model, args.maps, args.map_seed, steps=args.steps, seed=args.seed, env_kwargs=env_kwargs_for(model) | world
+        )
+    except ValueError as error:
+        raise CliError(f"{render_option(str(error))}: {error}") from None
     print(f"{path}: {model.num_collision_events} collision events learned, memory {model.memory}")
     print_table(
         [
             *audit,
             (
                 f"flights on {args.maps} unseen maps",
-                f"{flights.steps} steps from random starts (map seeds from {args.map_seed})",
+                f"{flights.steps} steps from random starts (map seeds from {args.map_seed}; "
+                f"{args.movers} movers, sensor noise {args.sensor_noise})",
             ),
             ("collisions per 1000 steps", f"{flights.collisions_per_1000_steps:.2f}"),
             ("forward fraction", f"{flights.forward_fraction:.3f}"),
@@ -481,6 +487,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map-seed", type=integer(0), default=10_000, help="seed of the first unseen map")
     p.add_argument("--steps", type=integer(1), default=1000, help="steps per flight")
     p.add_argument("--seed", type=seed, default=0, help="seed of the random starts")
+    p.add_argument("--movers", type=integer(0), default=0, help="moving obstacles placed at random in the flights")
+    p.add_argument(
+        "--sensor-noise", type=float, default=0.0, help="probability that a reading is off by one cell in the flights"
+    )
     p.set_defaults(run=evaluate)
 
     p = commands.add_parser(

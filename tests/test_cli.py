@@ -34,10 +34,10 @@ def test_a_learner_of_three_beams_is_evaluated_by_its_flights_and_rendered_on_it
     path = tmp_path / "b3.zip"
     env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, beams=3)
     AdverseEventLearner("LstmCollisionPolicy", env, seed=0).learn(300).save(path)
-    assert main(["evaluate", str(path), "--maps", "2", "--steps", "20"]) == 0
+    assert main(["evaluate", str(path), "--maps", "2", "--steps", "20", "--movers", "4"]) == 0
     printed = capsys.readouterr().out
     assert "none: the cube holds one beam's events, and this model reads 3 beams" in printed
-    assert "collisions per 1000 steps" in printed
+    assert "collisions per 1000 steps" in printed and "4 movers, sensor noise 0.0" in printed
     out = tmp_path / "b3.png"
     assert main(["render", str(path), "--steps", "5", "--out", str(out)]) == 0  # the model's 3 beams
     assert out.is_file()

@@ -258,7 +258,7 @@ def test_new_configurations_pass_both_env_checkers(kwargs):
     [
         ({"movers": -1}, "movers must be an integer >= 0"),
         ({"movers": 1.5}, "movers must be an integer >= 0"),
-        ({"movers": 601}, "movers must be at most the 600 free cells"),
+        ({"movers": 601}, r"movers must be at most 600, the cells of an empty 25 x 25 map .* \(12, 12\)"),
         ({"grid": "S....\n.....\n.....\n....#", "movers": 11}, "movers must be at most the 10 free cells"),
         ({"mover_speed": 0}, "mover_speed must be an integer >= 1"),
         ({"sensor_noise": 1.5}, "sensor_noise must be a probability in \\[0, 1\\]"),
@@ -280,7 +280,7 @@ def test_bad_values_at_reset_name_the_argument():
     with pytest.raises(ValueError, match="start must not hold a mover"):
         env.reset(options={"start": (0, 5)})
     crowded = UavGridEnv(movers=500, n_obstacles=60, obstacle_size=(4, 4))
-    with pytest.raises(ValueError, match="movers must be at most the"):
+    with pytest.raises(ValueError, match=r"movers must be at most the \d+ free cells at least 3 cells from the"):
         crowded.reset(seed=0)
     vec = UavGridVecEnv(2, grid="S.>")
     vec.set_options({"grid": "S.."})

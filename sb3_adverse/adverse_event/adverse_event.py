@@ -381,7 +381,12 @@ class AdverseEventLearner(BaseAlgorithm):
     def set_random_seed(self, seed: int | None = None) -> None:
         """SB3's ``set_random_seed`` (Python, NumPy, PyTorch, the action space, the env), and the learner's own
         generator of movements, so that ``set_random_seed(s)`` then ``learn`` repeats a model built with
-        ``seed=s`` from the same weights. ``None`` changes nothing, as in SB3."""
+        ``seed=s`` from the same weights. ``None`` changes nothing, as in SB3.
+
+        That holds while no action but forward has collided (the static world). Among movers the two part at the
+        first rotation or speed change that is hit: the head that then models it (``add_risky_action``) draws its
+        initial weights from PyTorch's global generator, which building the first model had advanced and
+        ``set_random_seed`` has not."""
         super().set_random_seed(seed)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
