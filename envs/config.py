@@ -359,7 +359,8 @@ class UavGridConfig:
     def check_action(self, action: Any) -> int:
         """The action as an int: an integer, an integral float or a 0-d array in ``0..n_actions - 1``."""
         value = -1
-        if not isinstance(action, str) and np.ndim(action) == 0:  # an array of actions is no action
+        # An array of actions is no action, and a bool no action number (the batched env refuses bool arrays too).
+        if not isinstance(action, str) and np.ndim(action) == 0 and np.asarray(action).dtype != bool:
             try:
                 value = int(action) if action == int(action) else -1
             except (TypeError, ValueError, OverflowError):

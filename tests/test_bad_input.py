@@ -84,7 +84,7 @@ def test_the_batched_env_names_num_envs(num_envs, value):
         UavGridVecEnv(num_envs)
 
 
-@pytest.mark.parametrize("action", [np.array([0, 1]), np.array([0]), [0], "0", None, 1.5])
+@pytest.mark.parametrize("action", [np.array([0, 1]), np.array([0]), [0], "0", None, 1.5, True, np.bool_(False)])
 def test_step_refuses_what_is_no_action(action):
     env = UavGridEnv()
     env.reset(seed=0)

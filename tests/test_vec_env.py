@@ -174,6 +174,10 @@ def test_bad_actions_and_sizes():
         vec.step(np.array([0, 3]))
     with pytest.raises(ValueError, match="actions must be 2 integers"):
         vec.step(np.array([0, 1, 2]))
+    for bad in (np.array([True, False]), np.array([0.0, 1.5])):  # as the single env refuses them one by one
+        with pytest.raises(ValueError, match=r"actions must be 2 integers in 0\.\.2, got array"):
+            vec.step(bad)
+    assert vec.step(np.array([0.0, 1.0]))[0].shape == (2, 4)  # integral floats are actions in both
     with pytest.raises(ValueError, match="num_envs"):
         UavGridVecEnv(0)
     with pytest.raises(AttributeError, match="no per-env attribute"):
