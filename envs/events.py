@@ -4,10 +4,15 @@ oracle of audits, which actions collide now (``action_outcomes``)."""
 from __future__ import annotations
 
 import copy
+from typing import TYPE_CHECKING
 
+import gymnasium as gym
 import numpy as np
 
 from envs.physics import collides
+
+if TYPE_CHECKING:
+    from envs.vec_env import UavGridVecEnv
 
 
 def event_space(max_range: int = 20, max_speed: int = 3, window: int = 3) -> tuple[np.ndarray, np.ndarray]:
@@ -28,7 +33,7 @@ def event_space(max_range: int = 20, max_speed: int = 3, window: int = 3) -> tup
     return events, labels
 
 
-def action_outcomes(env) -> np.ndarray:
+def action_outcomes(env: gym.Env | UavGridVecEnv) -> np.ndarray:
     """Which actions would collide now: for audits and baselines only, never for a learner (it sees the truth).
 
     Each action is taken in a ``copy.deepcopy`` of the env, so the answer is what stepping does, movers and

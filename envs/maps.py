@@ -266,7 +266,8 @@ def parse_grid(grid: GridLike) -> tuple[np.ndarray, Cell | None]:
     """Turn an ASCII map or a 2D bool/int array (0 free, 1 obstacle) into a bool grid and its ``S`` cell.
 
     :raises ValueError: naming ``grid`` when it is empty, ragged, not 2D, has characters other than
-        ``#``, ``.``, ``S`` (or values other than 0/1), more than one start, or no free cell.
+        ``#``, ``.``, ``S``, ``G`` (a goal) and ``^ > v <`` (movers) (or values other than 0/1), more than one
+        start, or no free cell.
     """
     start = None
     if isinstance(grid, str):

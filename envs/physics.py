@@ -7,6 +7,7 @@ call these functions, so the rule the UAV flies by is the rule the classifier is
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 #: Unit moves (d_row, d_col) for the 8 headings, clockwise from north in 45 degree steps (0 = north = row - 1).
 HEADINGS = np.array(
@@ -18,7 +19,7 @@ N_HEADINGS = len(HEADINGS)
 ARROWS = ("↑", "↗", "→", "↘", "↓", "↙", "←", "↖")
 
 
-def collides(distance, speed):
+def collides(distance: npt.ArrayLike, speed: npt.ArrayLike) -> np.ndarray | bool:
     """Whether a forward move at ``speed`` cells hits something ``distance`` cells ahead.
 
     The sensor returns the distance to the first blocked cell, so a move of ``speed`` cells reaches it exactly

@@ -1,4 +1,5 @@
-"""``UavGrid-v0``: the 2D grid world of the thesis, with one forward range sensor."""
+"""``UavGrid-v0``: the 2D grid world of the thesis, with its forward range sensor (and, beyond it, more beams,
+sensor noise and moving obstacles)."""
 
 from __future__ import annotations
 
@@ -29,8 +30,8 @@ class UavGridEnv(gym.Env):
     The flight environment of "Learning Through Experience: A Self-Learning Collision Avoidance System"
     (Han, GIST, 2018), sections 4.1, 5.2 and 5.3. A UAV flies on an ``height x width`` grid (25 x 25) of free
     and obstacle cells; everything outside the grid is a wall. It faces one of 8 headings (45 degree steps)
-    and moves ``speed`` cells per forward move. Its only sensor measures the distance to the first blocked
-    cell straight ahead, up to ``max_range`` cells.
+    and moves ``speed`` cells per forward move. Its sensor measures the distance to the first blocked cell
+    straight ahead, up to ``max_range`` cells (the thesis's only sensor; ``beams=`` below adds more).
 
     The map is either given (``grid=``: a 2D bool/int array or an ASCII string with ``#`` obstacle, ``.`` free,
     ``S`` start, ``^ > v <`` movers) or random: ``n_obstacles`` rectangles of ``obstacle_size`` cells a side,
@@ -79,7 +80,8 @@ class UavGridEnv(gym.Env):
     | 3   | faster: speed + 1 (clamped at max_speed)   |
     | 4   | slower: speed - 1 (clamped at 1)           |
 
-    Rotations and speed changes never collide. Any other action raises ``ValueError``.
+    Only a forward move can run into something; among movers any action collides when a mover enters the UAV's
+    cell in that step. Any other action (a bool included) raises ``ValueError``.
 
     ## Observation Space
 
@@ -133,9 +135,10 @@ class UavGridEnv(gym.Env):
 
     ## Starting State
 
-    The UAV is on the start cell (``start``, the map's ``S``, or the centre) facing ``start_heading`` at
-    ``start_speed``. ``reset(options=...)`` accepts ``grid`` (a new map, kept from then on), ``start``,
-    ``heading``, ``speed`` and, in goal mode, ``goal`` (a cell or ``"random"``, for this episode); any other
+    The UAV is on the start cell (``start``, the map's ``S``, or else the free cell nearest the centre, the
+    centre itself on a random map) facing ``start_heading`` at ``start_speed``. ``reset(options=...)`` accepts
+    ``grid`` (a new map, kept from then on), ``start``, ``heading``, ``speed`` and, in goal mode, ``goal`` (a
+    cell or ``"random"``, for this episode); any other
     key is a ``ValueError``. ``goal="random"`` draws the goal at every reset from the env's RNG: a free cell
     the UAV can fly to from its start, at least ``goal_min_distance`` cells away.
 
@@ -143,7 +146,7 @@ class UavGridEnv(gym.Env):
 
     | Kind        | When                                                                                  |
     |-------------|---------------------------------------------------------------------------------------|
-    | Termination | a forward move with ``reading <= speed``: the UAV stays put, ``info["collision"]``     |
+    | Termination | a forward move with the true reading ``<= speed``: the UAV stays put, ``info["collision"]`` |
     | Termination | a mover enters the UAV's cell (after the UAV's action): ``info["collision"]``         |
     | Termination | goal mode: a forward move passes over the goal; it stops there, ``info["is_success"]`` |
     | Truncation  | ``max_episode_steps`` steps (1000; ``None`` for never)                                 |

@@ -113,6 +113,10 @@ class UavGridVecEnv(VecEnv):
     It behaves exactly as ``DummyVecEnv`` of ``num_envs`` ``UavGridEnv(**env_kwargs)``: for the same seeds
     (``seed()``), options (``set_options()``) and actions it returns the same observations, rewards, dones and
     infos, including SB3's ``terminal_observation`` and ``TimeLimit.truncated``, and auto-resets finished envs.
+    Spaces, rewards, start states and episode ends are :class:`envs.UavGridEnv`'s (see its tables), but for goal
+    mode, which it refuses (``goal=``, or a ``G`` in the map: batch goal envs with ``make_vec_env``). As one set
+    of arrays it has no per-env objects: ``set_attr`` and ``env_method`` raise, and ``get_attr`` gives the shared
+    ``render_mode``, ``config``, spaces and ``metadata`` and the per-env ``grid``, ``start`` and ``movers``.
     Each env keeps its own RNG, seeded as ``gymnasium.Env.reset(seed=...)`` seeds it, so maps are drawn
     identically, and so are the movers and the sensor noise (each env draws its noise in blocks from its own
     RNG, as ``UavGridEnv`` does). Finished envs are reset at once (SB3's auto-reset), so stepping never meets a finished
@@ -122,7 +126,7 @@ class UavGridVecEnv(VecEnv):
 
     :param num_envs: number of envs.
     :param render_mode: ``"rgb_array"`` or ``None``; ``get_images()`` then draws every env.
-    :param env_kwargs: the constructor arguments of :class:`envs.UavGridEnv`.
+    :param env_kwargs: the constructor arguments of :class:`envs.UavGridEnv`, goal mode's excepted.
     """
 
     def __init__(self, num_envs: int, render_mode: str | None = None, **env_kwargs: Any) -> None:

@@ -89,7 +89,17 @@ def fly(
 
 @dataclass
 class NavigationStats:
-    """Goal-reaching episodes of one agent: how many arrived, crashed, or ran out of steps, and how far it flew."""
+    """Goal-reaching episodes of one agent: how many arrived, crashed, or ran out of steps, and how far it flew.
+
+    :param episodes: episodes flown.
+    :param successes: episodes that reached the goal.
+    :param crashes: collisions over all episodes (a collision ends its episode).
+    :param steps: each episode's steps, in order.
+    :param arrivals: whether each episode reached the goal, in order.
+    :param path_lengths: the path length in cells of each successful episode (only those), in order.
+    :param interventions: shield interventions over all episodes.
+    :param flights: each episode's :class:`Flight` when ``fly_to_goals(keep_flights=True)``, else empty.
+    """
 
     episodes: int
     successes: int

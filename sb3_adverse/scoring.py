@@ -3,17 +3,27 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from envs.config import FORWARD
 from envs.events import event_space
 
+if TYPE_CHECKING:
+    from sb3_adverse.adverse_event.adverse_event import AdverseEventLearner
+    from sb3_adverse.adverse_event.policies import LstmCollisionPolicy
+
 
 @dataclass(frozen=True)
 class ClassifierMetrics:
-    """Confusion counts on the cube (positive = collision) and the thesis's precision, recall and accuracy."""
+    """Confusion counts on the cube (positive = collision) and the thesis's precision, recall and accuracy.
+
+    :param tp: collision events the classifier calls collisions.
+    :param fp: safe events it calls collisions (over-caution).
+    :param fn: collision events it calls safe (the unsafe errors).
+    :param tn: safe events it calls safe.
+    """
 
     tp: int
     fp: int
@@ -75,7 +85,7 @@ def cube_for(model) -> tuple[np.ndarray, np.ndarray]:
 
 
 def evaluate_event_classifier(
-    model, events: np.ndarray | None = None, labels: np.ndarray | None = None
+    model: AdverseEventLearner | LstmCollisionPolicy, events: np.ndarray | None = None, labels: np.ndarray | None = None
 ) -> ClassifierMetrics:
     """
     Score a collision classifier on every possible event (the thesis's test set, section 5.5).

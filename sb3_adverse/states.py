@@ -11,12 +11,15 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from envs.checks import check_integer, check_probabilities, check_seed
 from envs.config import FORWARD
+
+if TYPE_CHECKING:
+    from sb3_adverse.adverse_event.adverse_event import AdverseEventLearner
 
 #: A behaviour policy for :func:`sample_states` with speed control (5 actions) that flies like the learner
 #: explores among movers (``random_action_probs=(0.8, 0.1, 0.1)``): forward 0.8, each other action 0.05.
@@ -176,7 +179,7 @@ def sample_states(
 
 
 def evaluate_on_states(
-    model,
+    model: AdverseEventLearner,
     n_states: int,
     seed: int = 0,
     n_maps: int = 10,
