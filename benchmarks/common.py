@@ -11,6 +11,7 @@ import json
 import multiprocessing
 import os
 import shutil
+import stat
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -226,11 +227,19 @@ class RandomFlight:
 CLAIM = ".run-in-progress"
 
 
+#: With ``--overwrite`` the earlier run's entries wait here until this run has finished: one that fails or is
+#: stopped leaves them there (and says so), so that no result is lost to a run that did not end.
+EARLIER_RUN = ".earlier-run"
+
+
 def claim_results_dir(out: Path, overwrite: bool, earlier: Iterable[str] = ("summary.md", "tensorboard")) -> None:
     """Make ``out`` this run's own: refuse (``SystemExit`` naming ``--out``) when it holds an earlier run's
-    ``earlier`` entries and ``overwrite`` is False, or when another run holds it now; with ``overwrite`` the
-    earlier entries are removed. The claim is an exclusive create, so two runs started together cannot both
-    get it. :func:`release_results_dir` ends it."""
+    ``earlier`` entries and ``overwrite`` is False, or when another run holds it now. With ``overwrite`` the
+    earlier entries are moved aside (to :data:`EARLIER_RUN`) and removed only when the run finishes
+    (:func:`release_results_dir`); a read-only file anywhere in ``out`` refuses the run before anything moves,
+    as a read-only file is never replaced. Files outside ``earlier`` that the run writes again are rewritten in
+    place and keep their modes. The claim is an exclusive create, so two runs started together cannot both get
+    it."""
     out.mkdir(parents=True, exist_ok=True)
     try:
         fd = os.open(out / CLAIM, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
@@ -241,15 +250,46 @@ def claim_results_dir(out: Path, overwrite: bool, earlier: Iterable[str] = ("sum
     with os.fdopen(fd, "w") as file:
         file.write(f"pid {os.getpid()}\n")
     found = [name for name in earlier if (out / name).exists()]
+    refusal = None
     if found and not overwrite:
+        refusal = f"--out: {out} holds an earlier run ({', '.join(found)}); pass --overwrite to replace it"
+    elif (out / EARLIER_RUN).exists():
+        refusal = (
+            f"--out: {out / EARLIER_RUN} holds the results a run that did not finish was to replace; move them back "
+            "into place (or remove them) first"
+        )
+    elif found:
+        locked = [path for path in sorted(out.rglob("*")) if path.is_file() and _read_only(path)]
+        if locked:
+            refusal = f"--out: {locked[0]} is read-only; the earlier run is not replaced, even with --overwrite"
+    if refusal:
         (out / CLAIM).unlink()
-        raise SystemExit(f"--out: {out} holds an earlier run ({', '.join(found)}); pass --overwrite to replace it")
-    for name in found:
-        path = out / name
-        shutil.rmtree(path) if path.is_dir() else path.unlink()
+        raise SystemExit(refusal)
+    if found:
+        aside = out / EARLIER_RUN
+        aside.mkdir()
+        for name in found:
+            (out / name).rename(aside / name)
+
+
+def _read_only(path: Path) -> bool:
+    return not os.access(path, os.W_OK) or not path.stat().st_mode & 0o222
 
 
 def release_results_dir(out: Path) -> None:
+    """End the claim. Called in a ``finally``: when the run finished, the earlier run's entries moved aside are
+    removed, a file of the same name keeping its mode; when it did not (an exception is on its way), they stay
+    aside, and the message says where."""
+    aside = out / EARLIER_RUN
+    if aside.exists():
+        if sys.exc_info()[0] is None:
+            for entry in aside.iterdir():
+                new = out / entry.name
+                if entry.is_file() and new.is_file():
+                    os.chmod(new, stat.S_IMODE(entry.stat().st_mode))
+            shutil.rmtree(aside)
+        else:
+            print(f"--out: the run did not finish; the earlier run's results are in {aside}", file=sys.stderr)
     (out / CLAIM).unlink(missing_ok=True)
 
 

@@ -57,7 +57,48 @@ def test_a_results_folder_is_claimed_exclusively(tmp_path):
         claim_results_dir(out, overwrite=False)
     assert (out / "summary.md").read_text() == "earlier" and not (out / ".run-in-progress").exists()
     claim_results_dir(out, overwrite=True)
-    assert not (out / "summary.md").exists()
+    assert not (out / "summary.md").exists() and (out / ".earlier-run" / "summary.md").read_text() == "earlier"
+
+
+def test_overwrite_keeps_the_earlier_run_until_the_new_one_finishes_and_never_replaces_a_read_only_file(tmp_path):
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        from common import EARLIER_RUN, claim_results_dir, release_results_dir
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.md").write_text("first")
+    (out / "summary.md").chmod(0o640)
+    (out / "PLAN.md").write_text("the user's")  # not a result: never moved
+    # A run that fails (or is stopped) leaves the earlier results aside, and the next run asks for them back.
+    with pytest.raises(RuntimeError, match="failed"):
+        claim_results_dir(out, overwrite=True)
+        try:
+            (out / "summary.md").write_text("half")
+            raise RuntimeError("failed")
+        finally:
+            release_results_dir(out)
+    assert (out / EARLIER_RUN / "summary.md").read_text() == "first"
+    with pytest.raises(SystemExit, match="holds the results a run that did not finish was to replace"):
+        claim_results_dir(out, overwrite=True)
+    (out / EARLIER_RUN / "summary.md").replace(out / "summary.md")
+    (out / EARLIER_RUN).rmdir()
+    # A run that finishes replaces them, and the file keeps the user's mode.
+    claim_results_dir(out, overwrite=True)
+    try:
+        (out / "summary.md").write_text("second")
+    finally:
+        release_results_dir(out)
+    assert (out / "summary.md").read_text() == "second" and (out / "summary.md").stat().st_mode & 0o777 == 0o640
+    assert sorted(p.name for p in out.iterdir()) == ["PLAN.md", "summary.md"]
+    # A read-only file is never replaced, even with --overwrite: refused before anything moves.
+    (out / "PLAN.md").chmod(0o444)
+    with pytest.raises(
+        SystemExit, match=r"PLAN.md is read-only; the earlier run is not replaced, even with --overwrite"
+    ):
+        claim_results_dir(out, overwrite=True)
+    assert sorted(p.name for p in out.iterdir()) == ["PLAN.md", "summary.md"]
 
 
 def test_the_tables_are_written_with_their_header_and_the_summary_is_printed(tmp_path, capsys):
