@@ -1,7 +1,7 @@
 """Reproduce the thesis's results: Table IV and Figs 15-18, for the thesis's settings and the project's defaults.
 
     python benchmarks/reproduce_thesis.py [--seeds 0 1 2] [--events 100] [--out results/thesis] [--overwrite]
-    python benchmarks/reproduce_thesis.py --from-csv     # redraw table and figures from --out's per_event.csv
+    python benchmarks/reproduce_thesis.py --from-csv --overwrite   # redraw table and figures from --out's per_event.csv
 
 Each trial learns on the embedded default map with a cube audit (all 24,000 events) after every collision
 event. The thesis's settings learn ``--events`` collision events (its s_max_iter of 100), the thesis's protocol.
@@ -170,26 +170,33 @@ def main() -> None:
     if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {args.cpu})
     th.set_num_threads(1)
-    if args.from_csv:
-        with open(args.out / "per_event.csv") as file:
-            rows = [
-                {k: v if k == "settings" else float(v) if "." in v else int(v) for k, v in row.items()}
-                for row in csv.DictReader(file)
-            ]
-        args.settings = list(dict.fromkeys(r["settings"] for r in rows))
-        args.seeds = list(dict.fromkeys(r["seed"] for r in rows))
-    else:
-        from common import claim_results_dir, release_results_dir, write_csv
+    from common import claim_results_dir, release_results_dir, write_csv
 
-        claim_results_dir(args.out, args.overwrite, earlier=("per_event.csv", "table4.md", "tensorboard"))
-        try:  # the claim lasts until the tables are written, so that no run started meanwhile writes them too
-            rows = [row for settings in args.settings for seed in args.seeds for row in trial(settings, seed, args)]
-            write_csv(args.out / "per_event.csv", rows)
+    if args.from_csv:
+        source = args.out / "per_event.csv"
+        if not source.is_file():
+            raise SystemExit(f"--from-csv: {source} does not exist; run without --from-csv to measure it first")
+        # A redraw replaces the table and the figures: as any rerun, only with --overwrite, never a read-only file.
+        claim_results_dir(args.out, args.overwrite, earlier=("table4.md",))
+        try:
+            with open(source) as file:
+                rows = [
+                    {k: v if k == "settings" else float(v) if "." in v else int(v) for k, v in row.items()}
+                    for row in csv.DictReader(file)
+                ]
+            args.settings = list(dict.fromkeys(r["settings"] for r in rows))
+            args.seeds = list(dict.fromkeys(r["seed"] for r in rows))
             report(rows, args)
         finally:
             release_results_dir(args.out)
         return
-    report(rows, args)
+    claim_results_dir(args.out, args.overwrite, earlier=("per_event.csv", "table4.md", "tensorboard"))
+    try:  # the claim lasts until the tables are written, so that no run started meanwhile writes them too
+        rows = [row for settings in args.settings for seed in args.seeds for row in trial(settings, seed, args)]
+        write_csv(args.out / "per_event.csv", rows)
+        report(rows, args)
+    finally:
+        release_results_dir(args.out)
 
 
 def report(rows: list[dict], args: argparse.Namespace) -> None:

@@ -66,3 +66,24 @@ def test_env_throughput_records_the_dynamic_rows_and_keeps_an_earlier_file(tmp_p
     before = out.read_text()
     again = subprocess.run(command, capture_output=True, text=True)
     assert again.returncode != 0 and "pass --overwrite" in again.stderr and out.read_text() == before
+
+
+def test_reproduce_thesis_redraws_from_its_csv_only_with_overwrite(tmp_path):
+    committed = BENCHMARKS.parent / "results" / "thesis"
+    out = tmp_path / "thesis"
+    out.mkdir()
+    for name in ("per_event.csv", "table4.md"):
+        (out / name).write_bytes((committed / name).read_bytes())
+    command = [sys.executable, str(BENCHMARKS / "reproduce_thesis.py"), "--from-csv", "--cpu", "-1", "--out", str(out)]
+    refused = subprocess.run(command, capture_output=True, text=True)
+    assert refused.returncode != 0 and "holds an earlier run (table4.md); pass --overwrite" in refused.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["per_event.csv", "table4.md"]
+    subprocess.run([*command, "--overwrite"], check=True, capture_output=True)
+    assert (out / "table4.md").read_text() == (committed / "table4.md").read_text()  # the redraw is the table
+    assert len(list(out.glob("fig1*.png"))) == 4
+    (out / "table4.md").chmod(0o444)
+    locked = subprocess.run([*command, "--overwrite"], capture_output=True, text=True)
+    assert locked.returncode != 0 and "table4.md is read-only" in locked.stderr
+    (out / "per_event.csv").unlink()
+    missing = subprocess.run([*command, "--overwrite"], capture_output=True, text=True)
+    assert missing.returncode != 0 and "--from-csv: " in missing.stderr and "does not exist" in missing.stderr
