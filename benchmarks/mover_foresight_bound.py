@@ -83,6 +83,10 @@ EARLIER = ("summary.md", "flights.csv", "classifier.csv", "reference.pt", "tenso
 FIT_SEED, TEST_SEED, TEST_MAP_SEED = 1, 2, 10_000
 #: Maps flown at once while sampling.
 SAMPLE_MAPS = 50
+#: Each sample is flown in this many parts, each from its own seed and maps, however many jobs fly them, so the
+#: samples do not depend on --jobs (the recorded runs used 2 jobs, one part each). The fit runs on --jobs torch
+#: threads, whose sums can differ in the last bits from another count's.
+SAMPLE_PARTS = 2
 
 
 def encode(events: np.ndarray) -> np.ndarray:
@@ -217,17 +221,19 @@ def world(settings: dict[str, Any]) -> dict[str, Any]:
 
 
 def sample(kind: str, part: int, settings: dict[str, Any]) -> dict[str, Any]:
-    """One worker's share of the fitting (``"fit"``) or held-out (``"test"``) sample."""
+    """Part ``part`` of :data:`SAMPLE_PARTS` of the fitting (``"fit"``) or held-out (``"test"``) sample."""
     from sb3_adverse import sample_states
     from sb3_adverse.states import FORWARD_BIASED
 
-    n = settings[f"{kind}_states"] // settings["jobs"]
+    total = settings[f"{kind}_states"]
+    n = total // SAMPLE_PARTS + (part < total % SAMPLE_PARTS)  # the parts add up to the states asked for
     seed, map_seed = (FIT_SEED, settings["map_seed"]) if kind == "fit" else (TEST_SEED, TEST_MAP_SEED)
     maps = settings["sample_maps"]
     events, outcomes = sample_states(
         n, 1_000 * part + seed, maps, map_seed + maps * part, action_probs=FORWARD_BIASED, **world(settings)
     )
-    return {"kind": kind, "part": part, "events": events, "outcomes": outcomes}
+    # sample_states rounds up to a multiple of the maps; the first n are this part's share.
+    return {"kind": kind, "part": part, "events": events[:n], "outcomes": outcomes[:n]}
 
 
 def fly_with(threshold: float, mode: str, lookahead: int, settings: dict[str, Any]) -> dict[str, Any]:
@@ -418,7 +424,7 @@ def main() -> None:
             reference=str(args.out / "reference.pt"),
         )
         kinds = ("fit", "test") if fitted is None else ("test",)
-        parts = run_grid(sample, [(kind, j) for kind in kinds for j in range(jobs)], settings, jobs, None)
+        parts = run_grid(sample, [(kind, j) for kind in kinds for j in range(SAMPLE_PARTS)], settings, jobs, None)
         data = {
             kind: [np.concatenate([p[key] for p in parts if p["kind"] == kind]) for key in ("events", "outcomes")]
             for kind in kinds

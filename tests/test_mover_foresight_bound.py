@@ -144,3 +144,15 @@ def test_quick_run_writes_its_tables(tmp_path):
     with open(tmp_path / "flights.csv") as file:
         assert [r["lookahead"] for r in csv.DictReader(file)] == ["0", "0", "3"]
     assert "an earlier run's sample" in (tmp_path / "summary.md").read_text()
+
+
+def test_the_samples_hold_the_states_asked_for_whatever_the_jobs():
+    from mover_foresight_bound import SAMPLE_PARTS, sample
+
+    settings = {"movers": 4, "beams": 3, "fit_states": 11, "test_states": 7, "map_seed": 20_000, "sample_maps": 2}
+    for kind, total in (("fit", 11), ("test", 7)):
+        by_jobs = [[sample(kind, j, settings | {"jobs": jobs}) for j in range(SAMPLE_PARTS)] for jobs in (1, 3)]
+        assert sum(len(part["events"]) for part in by_jobs[0]) == total  # 11 = 6 + 5: no state lost to rounding
+        for one, three in zip(*by_jobs):
+            np.testing.assert_array_equal(one["events"], three["events"])
+            np.testing.assert_array_equal(one["outcomes"], three["outcomes"])
