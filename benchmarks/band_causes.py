@@ -57,6 +57,20 @@ parser.add_argument("--out", type=Path, default=Path("results/band_causes"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
 EARLIER = ("summary.md", "collisions.csv", "tensorboard")
+#: collisions.csv's columns, one row per band collision.
+COLUMNS = (
+    "behaviour",
+    "seed",
+    "step",
+    "map",
+    "speed",
+    "cause",
+    "hitters",
+    "ahead",
+    "forward_beam_in_window",
+    "any_beam_now",
+    "any_beam_in_window",
+)
 BEAMS = 3
 
 
@@ -203,7 +217,7 @@ def main() -> None:
             )
             rows += mine
         writer.close()
-        write_csv(args.out / "collisions.csv", rows)
+        write_csv(args.out / "collisions.csv", rows, COLUMNS)  # the header alone when no band state collided
         lines = [
             "# Where the band's collisions come from, and what three beams see of them",
             "",

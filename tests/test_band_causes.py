@@ -69,3 +69,8 @@ def test_quick_run(tmp_path):
     assert any((tmp_path / "tensorboard").iterdir())
     again = subprocess.run(command, capture_output=True, text=True)
     assert again.returncode != 0 and "holds an earlier run" in again.stderr
+    # Without movers nothing collides in the band: the table is its header alone.
+    still = tmp_path / "still"
+    subprocess.run([*command[:-1], str(still), "--movers", "0"], check=True, capture_output=True)
+    with open(still / "collisions.csv") as file:
+        assert next(csv.reader(file))[:2] == ["behaviour", "seed"] and not list(file)
