@@ -404,7 +404,7 @@ def main() -> None:
         raise SystemExit(f"--lookahead: steps must be >= 1, got {args.lookahead}")
     if args.quick:
         args.states, args.test_states, args.epochs, args.episodes, args.thresholds = 2_000, 1_000, 1, 4, [0.5]
-    # Read before the claim: with --overwrite the claim removes this folder's own reference.pt.
+    # Read before the claim: with --overwrite the claim moves this folder's own reference.pt aside.
     fitted = read_reference(args.reference, args.beams) if args.reference is not None else None
     claim_results_dir(args.out, args.overwrite, EARLIER)
     start = time.perf_counter()
