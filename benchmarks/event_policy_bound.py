@@ -41,19 +41,32 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, mean_std, release_results_dir, run_grid, write_csv, write_summary
+from common import (
+    at_least,
+    claim_results_dir,
+    mean_std,
+    release_results_dir,
+    run_grid,
+    write_csv,
+    write_summary,
+)
+from dynamic import CONFIGS
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument(
-    "--configs", nargs="+", default=["b1", "b1_noise"], help="dynamic.py's worlds (b3, b3_noise: the reference)"
+    "--configs",
+    nargs="+",
+    choices=tuple(CONFIGS),
+    default=["b1", "b1_noise"],
+    help="dynamic.py's worlds (b3, b3_noise: the reference)",
 )
 parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="dynamic.py's reporting seeds")
-parser.add_argument("--states", type=int, default=300_000, help="oracle-labelled states per world and seed")
+parser.add_argument("--states", type=at_least(1), default=300_000, help="oracle-labelled states per world and seed")
 parser.add_argument("--thresholds", type=float, nargs="+", default=[0.5, 0.2, 0.1, 0.05, 0.02])
 parser.add_argument("--epochs", type=int, default=6, help="passes of the 3-beam worlds' reference over the states")
 parser.add_argument("--movers", type=int, default=4, help="dynamic.py's --movers")
-parser.add_argument("--eval-maps", type=int, default=10, help="dynamic.py's --eval-maps")
-parser.add_argument("--eval-steps", type=int, default=1_000, help="dynamic.py's --eval-steps")
+parser.add_argument("--eval-maps", type=at_least(1), default=10, help="dynamic.py's --eval-maps")
+parser.add_argument("--eval-steps", type=at_least(1), default=1_000, help="dynamic.py's --eval-steps")
 parser.add_argument("--runs", type=Path, default=Path("results/dynamic/runs.csv"), help="dynamic.py's runs.csv")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument(
@@ -149,7 +162,6 @@ def fitted_decision(
 
 def run(config: str, seed: int, settings: dict[str, Any]) -> list[dict[str, Any]]:
     """The table of one world and seed, flown at every threshold; one record per threshold."""
-    from dynamic import CONFIGS
     from torch.utils.tensorboard import SummaryWriter
 
     from sb3_adverse.flights import evaluate_flights

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 from common import (
     PATH_TARGET,
+    at_least,
     claim_results_dir,
     learn_goal_learner,
     path_ratios,
@@ -59,8 +60,10 @@ parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4], help="lea
 parser.add_argument("--episode-seed", type=int, default=200_000, help="first episode seed (tuning used 100000)")
 parser.add_argument("--map-starts", type=int, default=50, help="random starts per map (goal_seeker.py's)")
 parser.add_argument("--maps", nargs="+", choices=sorted(envs.GOAL_MAPS), default=list(envs.CONCAVE_GOAL_MAPS))
-parser.add_argument("--beams", type=int, nargs="+", default=[1, 3], help="beams of the flying env")
-parser.add_argument("--max-steps", type=int, default=300, help="steps per episode")
+parser.add_argument(
+    "--beams", type=int, choices=(1, 3, 5, 7), nargs="+", default=[1, 3], help="beams of the flying env"
+)
+parser.add_argument("--max-steps", type=at_least(1), default=300, help="steps per episode")
 parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
 parser.add_argument("--reverse-after", type=int, default=120, help="BugSeeker: forward moves before turning back")
 parser.add_argument("--leave-margin", type=float, default=1.0, help="BugSeeker: progress needed to leave")

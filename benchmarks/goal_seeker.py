@@ -71,6 +71,7 @@ from common import (
     MAP_SEEKER_AMONG_MOVERS,
     SIGHTINGS,
     add_learner_hyperparams,
+    at_least,
     claim_results_dir,
     describe_goal_learner,
     hitter,
@@ -87,10 +88,12 @@ parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.R
 parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
 parser.add_argument("--episode-seed", type=int, default=200_000, help="first episode seed (tuning used 100000)")
 parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
-parser.add_argument("--episodes", type=int, default=200, help="random-map episodes per agent")
+parser.add_argument("--episodes", type=at_least(1), default=200, help="random-map episodes per agent")
 parser.add_argument("--map-starts", type=int, default=50, help="random starts per GOAL_MAPS map")
-parser.add_argument("--max-steps", type=int, default=300, help="steps per episode")
-parser.add_argument("--beams", type=int, nargs="+", default=[1, 3], help="beams of the flying env")
+parser.add_argument("--max-steps", type=at_least(1), default=300, help="steps per episode")
+parser.add_argument(
+    "--beams", type=int, choices=(1, 3, 5, 7), nargs="+", default=[1, 3], help="beams of the flying env"
+)
 parser.add_argument("--reverse-after", type=int, default=120, help="BugSeeker: forward moves before turning back")
 parser.add_argument("--leave-margin", type=float, default=1.0, help="BugSeeker: progress needed to leave")
 parser.add_argument("--presume-gap", type=int, default=0, help="MapSeeker: cells of a wall gap presumed closed")

@@ -65,6 +65,7 @@ from common import (
     FEW_BEAMS,
     GUESS_MIN_BEAMS,
     add_learner_hyperparams,
+    at_least,
     claim_results_dir,
     describe_goal_learner,
     learn_goal_learner,
@@ -83,8 +84,8 @@ parser.add_argument("--eval-seed", type=int, default=200_000, help="first held-o
 parser.add_argument("--ppo-steps", type=int, default=100_000, help="env steps of PPO training per seed")
 parser.add_argument("--n-envs", type=int, default=8, help="PPO's parallel training envs")
 parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
-parser.add_argument("--max-steps", type=int, default=300, help="steps per goal-reaching episode")
-parser.add_argument("--eval-episodes", type=int, default=200, help="held-out goal-reaching episodes per agent")
+parser.add_argument("--max-steps", type=at_least(1), default=300, help="steps per goal-reaching episode")
+parser.add_argument("--eval-episodes", type=at_least(1), default=200, help="held-out goal-reaching episodes per agent")
 parser.add_argument("--simple-starts", type=int, default=50, help="seekers' random starts on each goal map")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes (seeds)")
 parser.add_argument("--movers", type=int, default=0, help="moving obstacles in every env")
