@@ -26,8 +26,9 @@ the summary gives its median. Tune on learner seeds 0-1 and episode seeds 100_00
 
 MapSeeker flies with ``presume_gap=--presume-gap`` and, among movers, ``forget_after=--forget-after`` and
 ``mover_cost=--mover-cost`` (30 and 10 were chosen on the tuning set, learner seeds 0-1 among 4 movers: forget
-after 3, 10, 30 steps, then a mover cost of 0, 3, 10, 30) and ``mover_clearance=--mover-clearance`` (4, chosen
-on the same set after those: 0, 2, 4, 8 steps of following what it saw move; 8 since tracks turn back at walls) and
+after 3, 10, 30 steps, then a mover cost of 0, 3, 10, 30) and ``mover_clearance=--mover-clearance`` (8: 4 was
+chosen on the same set after those, from 0, 2, 4, 8 steps of following what it saw move; 8 since tracks turn back at
+walls) and
 ``mover_lookahead=--mover-lookahead`` (2, chosen on the same learners with 7 beams, episodes 100,000-104,999:
 keeping clear of the tracks for one step or two) and ``mover_suspect=--mover-suspect`` (2 with 3 beams or more, 0
 with one: the same learners, 2,000 episodes each from 101,000, 103,000, 105,000 and 107,000 with 7 beams, among 0,

@@ -181,6 +181,9 @@ def summarise(settings: str, rows: list[dict], args: argparse.Namespace) -> str:
 
 def main() -> None:
     args = parser.parse_args()
+    unknown = [name for name in args.settings if name not in SETTINGS]
+    if unknown:  # before any seed runs, not after the first settings' seeds
+        parser.error(f"argument --settings: {unknown[0]!r} is not one of {sorted(SETTINGS)}")
     refuse_earlier_file(args.out, args.overwrite)
     if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {args.cpu})

@@ -47,7 +47,7 @@ dynamic.py's forward-biased random movements, ``common.MOVING_LEARNER``), PPO's 
 those defaults; the summary names them.
 
 Writes to ``--out``: ``summary.md`` (mean +- std over seeds), ``runs.csv`` (one row per method and seed),
-``paths_*.png`` (flown paths like Fig. 20) and TensorBoard runs (``tensorboard --logdir <out>/tensorboard``).
+``paths.png`` (flown paths like Fig. 20) and TensorBoard runs (``tensorboard --logdir <out>/tensorboard``).
 """
 
 from __future__ import annotations

@@ -216,7 +216,6 @@ def main() -> None:
         write_results(records, args, settings)
     finally:
         release_results_dir(args.out)
-    print((args.out / "summary.md").read_text())
     print(f"{len(records)} runs in {time.perf_counter() - start:.0f} s; results in {args.out}")
 
 

@@ -87,3 +87,11 @@ def test_reproduce_thesis_redraws_from_its_csv_only_with_overwrite(tmp_path):
     (out / "per_event.csv").unlink()
     missing = subprocess.run([*command, "--overwrite"], capture_output=True, text=True)
     assert missing.returncode != 0 and "--from-csv: " in missing.stderr and "does not exist" in missing.stderr
+
+
+def test_learner_accuracy_refuses_an_unknown_setting_before_any_seed_runs(tmp_path):
+    out = tmp_path / "accuracy.json"
+    command = [sys.executable, str(BENCHMARKS / "learner_accuracy.py"), "--settings", "default", "bogus"]
+    refused = subprocess.run([*command, "--seeds", "0", "--out", str(out)], capture_output=True, text=True)
+    assert refused.returncode == 2 and "argument --settings: 'bogus' is not one of ['default'," in refused.stderr
+    assert refused.stdout == "" and not out.exists()  # no seed was flown
