@@ -361,7 +361,9 @@ def target_check(runs: list[dict[str, Any]], configs: list[str]) -> list[str]:
     training crashes)."""
 
     def mean(method: str, config: str, key: str) -> float | None:
-        values = [r[key] for r in runs if r["method"] == method and r["config"] == config and r.get(key) is not None]
+        """The mean over seeds; None when no run measured it (a sample without band states has NaN there)."""
+        values = [r.get(key) for r in runs if r["method"] == method and r["config"] == config]
+        values = [v for v in values if v is not None and not (isinstance(v, float) and np.isnan(v))]
         return float(np.mean(values)) if values else None
 
     def against_rl(config: str, key: str, text: str, digits: int) -> str | None:

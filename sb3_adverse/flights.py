@@ -16,19 +16,31 @@ from envs.physics import N_HEADINGS
 
 @dataclass
 class Flight:
-    """One episode of one agent, step by step: what ``sb3-adverse render`` draws."""
+    """One episode of one agent, step by step: what ``sb3-adverse render`` draws.
+
+    :param grid: the episode's map, True where blocked.
+    :param positions: the UAV's ``(row, col)`` at reset, then after every step.
+    :param headings: its heading (0 north, clockwise in 45 degree steps) at the same times.
+    :param goal: the goal's cell in goal mode, else None.
+    :param interventions: the steps at which a shield replaced the agent's action (at ``positions[step]``).
+    :param collisions: the steps that ended in a collision (the UAV stays at ``positions[step]``).
+    :param success: whether the UAV reached the goal.
+    :param truncated: whether the episode ran out of steps.
+    :param movers: the movers ``(row, col, heading)`` at reset, then after every step; empty lists in a static
+        world.
+    :param causes: what each collision of ``collisions`` hit: ``"obstacle"`` or ``"mover"`` (the env's
+        ``info["collision_cause"]``).
+    """
 
     grid: np.ndarray
-    positions: list[tuple[int, int]]  # at reset, then after every step
+    positions: list[tuple[int, int]]
     headings: list[int]
     goal: tuple[int, int] | None
-    interventions: list[int]  # steps at which a shield replaced a forward move (at positions[step])
-    collisions: list[int]  # steps that ended in a collision (the UAV stays at positions[step])
+    interventions: list[int]
+    collisions: list[int]
     success: bool
     truncated: bool
-    # The movers (row, col, heading) at reset, then after every step; empty lists in a static world.
     movers: list[list[tuple[int, int, int]]] = field(default_factory=list)
-    # What each collision of ``collisions`` hit: "obstacle" or "mover" (the env's info["collision_cause"]).
     causes: list[str] = field(default_factory=list)
 
     @property
@@ -169,7 +181,13 @@ def fly_to_goals(
 
 @dataclass(frozen=True)
 class FlightStats:
-    """What flights on some maps did: steps, collisions and forward moves, summed over the flights."""
+    """What flights on some maps did: steps, collisions and forward moves, summed over the flights.
+
+    :param flights: the flights (one per map).
+    :param steps: their steps, summed.
+    :param collisions: their collisions, summed (a flight goes on after one).
+    :param forward: their forward moves, summed.
+    """
 
     flights: int
     steps: int

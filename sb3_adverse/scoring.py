@@ -107,10 +107,16 @@ def evaluate_event_classifier(
 
 @dataclass(frozen=True)
 class PolicyAudit:
-    """What a policy's greedy action does on every event of the cube."""
+    """What a policy's greedy action does on every event of the cube.
 
-    unsafe_forward: int  # collision events it would fly into
-    over_cautious: int  # safe events it refuses to fly
+    :param unsafe_forward: collision events it would fly into.
+    :param over_cautious: safe events it refuses to fly.
+    :param collision_events: the cube's collision events.
+    :param safe_events: the cube's safe events.
+    """
+
+    unsafe_forward: int
+    over_cautious: int
     collision_events: int
     safe_events: int
 

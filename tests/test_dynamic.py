@@ -225,3 +225,7 @@ def test_a_summary_of_runs_without_their_references_says_so():
         "**b3**: excess collisions per 1000 steps 1.00 vs PPO's 2.00 (target <= 1/5); training crashes 15.0 vs "
         "PPO's 100.0 (target <= 1/5)."
     ]
+    # A sample without band states (a --quick run's) has no band error: no "nan vs nan" line about it.
+    no_band = {"band_balanced_error": float("nan"), "band_best_balanced_error": float("nan")}
+    both = [{**r, **no_band} for r in learner] + [{**r, **no_band} for r in window1]
+    assert target_check(both + ppo, ["b3"]) == target_check(learner + ppo, ["b3"])
