@@ -159,9 +159,10 @@ def train(args: argparse.Namespace) -> int:
     th.set_num_threads(1)
     grid = load_map(args.map)
     try:
-        env = envs.UavGridEnv(grid=grid, speed_control=True)
+        env = envs.UavGridEnv(grid=grid, speed_control=True, movers=args.movers, sensor_noise=args.sensor_noise)
     except ValueError as error:
-        raise CliError(f"--map: {args.map}: {error}") from None
+        option = render_option(str(error))
+        raise CliError(f"--map: {args.map}: {error}" if option == "--map" else f"{option}: {error}") from None
     hyperparams = dict(THESIS_HYPERPARAMS) if args.thesis else {}
     if args.events is not None:
         hyperparams["max_collision_events"] = args.events
@@ -179,7 +180,8 @@ def train(args: argparse.Namespace) -> int:
         )
         goal = f"{timesteps:,} env steps"
     name = "AdverseEventLearner_thesis" if args.thesis else "AdverseEventLearner"
-    print(f"Learning {goal} on the {args.map} map (seed {args.seed}, {name} settings)", flush=True)
+    world = f"; {args.movers} movers, sensor noise {args.sensor_noise}" if args.movers or args.sensor_noise else ""
+    print(f"Learning {goal} on the {args.map} map (seed {args.seed}, {name} settings{world})", flush=True)
     start = time.perf_counter()
     model.learn(timesteps, callback=[audit, LearningProgressBar(audit, events)], tb_log_name=name)
     wall = time.perf_counter() - start
@@ -471,6 +473,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="an oracle, for evaluation only: stop once the cube's true labels say nothing is misclassified",
     )
+    p.add_argument(
+        "--movers",
+        type=integer(0),
+        default=0,
+        help="moving obstacles placed at random at each reset (the cube audits still score the static rule)",
+    )
+    p.add_argument("--sensor-noise", type=float, default=0.0, help="probability that a reading is off by one cell")
     p.add_argument("--out", default="models/adverse_event.zip", help="where to save the model (.zip)")
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists (never a read-only file)")
     p.add_argument("--tensorboard-log", default="runs", help="TensorBoard log directory ('' for none)")

@@ -328,6 +328,8 @@ USAGE_ERRORS = [
     (["train", "--out", "locked.zip", "--overwrite"], "--out: locked.zip is read-only; it is not replaced"),
     (["evaluate", "nope.zip"], "MODEL: nope.zip does not exist"),
     (["evaluate", "taken.zip"], "MODEL: taken.zip is not a saved AdverseEventLearner model (not a zip file)\n"),
+    (["train", "--sensor-noise", "2"], "--sensor-noise: sensor_noise must be a probability in [0, 1], got 2.0"),
+    (["train", "--movers", "700"], "--movers: movers must be at most the 507 free cells at least 3 cells from"),
     (["train", "--out", "model.txt"], "--out must end in .zip (or have no suffix, which gets .zip, as SB3's save)"),
     (["evaluate", "m.zip", "--sensor-noise", "1.5"], "--sensor-noise: sensor_noise must be a probability in [0, 1]"),
     (["evaluate", "folder.zip"], "MODEL: folder.zip is a directory; name the saved model's zip file"),

@@ -16,6 +16,18 @@ def test_train_then_evaluate(tmp_path, capsys):
     assert "collisions per 1000 steps" in printed and "100 steps from random starts" in printed
 
 
+def test_train_among_movers_and_behind_noise(tmp_path, capsys):
+    out = tmp_path / "movers.zip"
+    argv = ["train", "--timesteps", "600", "--movers", "2", "--sensor-noise", "0.05", "--tensorboard-log", ""]
+    assert main([*argv, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "settings; 2 movers, sensor noise 0.05)" in printed and "crashes while learning" in printed
+    from sb3_adverse import AdverseEventLearner
+
+    model = AdverseEventLearner.load(out)
+    assert model.get_env() is None and model.num_timesteps == 600
+
+
 def test_bad_paths(tmp_path):
     with pytest.raises(SystemExit, match="MODEL: .* does not exist"):
         main(["evaluate", str(tmp_path / "missing.zip")])
