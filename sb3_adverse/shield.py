@@ -75,6 +75,14 @@ class CollisionModel:
                 f"(low {event.low.tolist()}, high {event.high.tolist()}), as UavGridEnv(observation='window') "
                 f"gives; got {observation_space}"
             )
+        # A learner of several beams reads the windows that follow the speed: they must be its beams, not the first
+        # of more beams (beams=7's begin with the quarter turns, not the diagonals). Goal entries may follow.
+        extra = observation_space.shape[0] - size
+        if self.beams > 1 and extra not in (0, 2):
+            raise ValueError(
+                f"{name} must have the learner's {self.beams} beams (observations of {size} entries, or {size + 2} "
+                f"in goal mode); got {observation_space.shape[0]} entries, another number of beams"
+            )
 
     def danger(self, observations: np.ndarray, speed: np.ndarray | None = None) -> np.ndarray:
         """Whether flying forward is predicted to collide, for observations ``(n, obs_size)``.

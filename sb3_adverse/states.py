@@ -208,10 +208,17 @@ def evaluate_on_states(
 
     if not isinstance(model, AdverseEventLearner):
         raise ValueError(f"model must be an AdverseEventLearner, got {type(model).__name__}")
-    shape = UavGridVecEnv(1, **env_kwargs).observation_space.shape
-    if shape != model.observation_space.shape:
+    probe = UavGridVecEnv(1, **env_kwargs)
+    # The spaces whole, bounds included: a window of 9 readings and one of 3 with 3 beams are both 10 entries.
+    if probe.observation_space != model.observation_space:
         raise ValueError(
-            f"env_kwargs give observations of shape {shape}, the model was trained on {model.observation_space.shape}"
+            f"env_kwargs give observations {probe.observation_space}, the model was trained on "
+            f"{model.observation_space} (another beams, window, max_range or max_speed)"
+        )
+    if probe.action_space != model.action_space:
+        raise ValueError(
+            f"env_kwargs give actions {probe.action_space}, the model was trained on {model.action_space} "
+            "(another speed_control)"
         )
     policy = model.policy
     events, outcomes = sample_states(

@@ -210,6 +210,22 @@ def test_stop_callback_and_cube_audit():
     assert audit.history[-1]["misclassified"] == metrics.misclassified
 
 
+def test_a_callback_that_stops_learning_leaves_the_learner_in_step_with_the_env():
+    class StopAtTheFirstCrash(BaseCallback):
+        def _on_step(self) -> bool:
+            self.seen = self.locals["new_obs"].copy()
+            return not any(info["collision"] for info in self.locals["infos"])
+
+    stop = StopAtTheFirstCrash()
+    model = learner().learn(5_000, callback=stop)
+    assert model.num_crashes == 1 and model.num_collision_events == 0  # the stopping step is not learned from
+    flown = int(model.memory.pairs()[2].sum())
+    assert flown == model.num_timesteps - 1  # as SB3's buffers, the memory drops the step the callback stopped
+    assert np.array_equal(model._last_obs, stop.seen) and model._last_episode_starts.tolist() == [True]
+    model.learn(500, reset_num_timesteps=False)  # goes on from the env's observation after the crash
+    assert int(model.memory.pairs()[2].sum()) == flown + 500
+
+
 def test_thesis_hyperparams_build_the_thesis_model():
     model = AdverseEventLearner("LstmCollisionPolicy", make_env(), **THESIS_HYPERPARAMS)
     assert model.policy.input_encoding == "thesis" and model.policy.hidden_size == 10

@@ -371,8 +371,11 @@ def test_sample_states_bad_action_probs_names_the_argument(probs):
     ("call", "message"),
     [
         (lambda m: evaluate_on_states(object(), 10), "model must be an AdverseEventLearner"),
-        (lambda m: evaluate_on_states(m, 0), "n_states must be an integer >= 1"),
-        (lambda m: evaluate_on_states(m, 10, beams=3), "env_kwargs give observations of shape"),
+        (lambda m: evaluate_on_states(m, 0, speed_control=True), "n_states must be an integer >= 1"),
+        (lambda m: evaluate_on_states(m, 10, beams=3), r"env_kwargs give observations Box\(.*\(10,\)"),
+        # As many entries as the model's 3 beams would give, but a window of 9 readings of one beam:
+        (lambda m: evaluate_on_states(m, 10, window=9), r"env_kwargs give observations .*another beams, window"),
+        (lambda m: evaluate_on_states(m, 10, speed_control=False), r"env_kwargs give actions Discrete\(3\), the model"),
     ],
 )
 def test_evaluate_on_states_bad_input_names_the_argument(trained_learner, call, message):

@@ -70,6 +70,26 @@ def test_bad_policy_arguments(kwargs, message):
         LstmCollisionPolicy(env.observation_space, env.action_space, lambda _: 1e-3, **kwargs)
 
 
+def test_a_stochastic_movement_predicted_to_be_hit_gives_way_as_the_learner_explores():
+    env = envs.UavGridEnv()
+    p = LstmCollisionPolicy(env.observation_space, env.action_space, lambda _: 1e-3, random_action_probs=(0, 0.5, 0.5))
+    risks = th.tensor([[0.0, 0.9, 0.9]] * 200 + [[0.0, 0.9, 0.1]] * 200)  # forward safe; both or one rotation hit
+    actions = p.actions_for(risks, deterministic=False).numpy()
+    assert set(actions[:200].tolist()) == {envs.FORWARD}  # both rotations hit: the safest action, forward
+    assert set(actions[200:].tolist()) == {envs.RIGHT}  # the left drawn half the time gives way to the safe right
+    no_model = th.tensor([[0.0, 0.0, 0.0]] * 200)  # actions never seen hit: the drawn movement, as in the thesis
+    assert set(p.actions_for(no_model, deterministic=False).numpy().tolist()) == {envs.LEFT, envs.RIGHT}
+
+
+def test_a_policy_keeping_its_window_refuses_observations_of_another_shape():
+    env = envs.UavGridEnv(observation="reading")
+    p = LstmCollisionPolicy(env.observation_space, env.action_space, lambda _: 1e-3, event_window=3)
+    for bad in (np.full((3, 4), 3.0), np.full(4, 3.0), np.zeros(5), np.zeros((1, 1, 2))):
+        with pytest.raises(ValueError, match=r"observation must have shape \(2,\) or \(n_envs, 2\), got"):
+            p.predict(bad)
+    assert p.predict(np.array([[3.0, 1.0], [4.0, 2.0]]))[0].shape == (2,)
+
+
 def test_predict_collision_checks_the_shape():
     with pytest.raises(ValueError, match=r"events must have shape \(N, 4\)"):
         policy().predict_collision(np.zeros((3, 5)))

@@ -144,3 +144,17 @@ def test_a_recorded_flight_marks_where_the_shield_intervened(trained_learner):
     for step in flight.interventions:
         assert flight.positions[step + 1] == flight.positions[step]
         assert flight.headings[step + 1] == (flight.headings[step] + 1) % 8
+
+
+def test_a_learner_of_three_beams_shields_only_envs_of_its_beams():
+    from sb3_adverse import AdverseEventLearner
+
+    learner = AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv(beams=3, speed_control=True), seed=0)
+    for goal in (None, "random"):  # its own beams, with and without goal entries after them
+        AdverseEventShieldWrapper(envs.UavGridEnv(beams=3, speed_control=True, goal=goal), learner)
+    for beams, size in ((5, 16), (7, 22)):  # the first 10 entries fit, but they are the wrong beams' windows
+        env = envs.UavGridEnv(beams=beams, speed_control=True)
+        with pytest.raises(ValueError, match=f"env must have the learner's 3 beams .* got {size} entries"):
+            AdverseEventShieldWrapper(env, learner)
+        with pytest.raises(ValueError, match=f"agent must have the learner's 3 beams .* got {size} entries"):
+            AdverseEventShield(PPO("MlpPolicy", env, n_steps=64, batch_size=32), learner)

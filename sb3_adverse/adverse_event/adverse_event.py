@@ -594,6 +594,10 @@ class AdverseEventLearner(BaseAlgorithm):
             self.num_crashes += sum(collided)
             callback.update_locals(locals())
             if not callback.on_step():
+                # As SB3's algorithms drop the step from their buffers, its outcome does not reach the memory (so a
+                # stop on collision events stays exact); the learner keeps in step with the env, so that learning
+                # again goes on from the env's current observation.
+                self._end_step(new_obs, dones, infos)
                 return None
             tested_now = set()
             for i, event, tested in flown:
@@ -609,15 +613,19 @@ class AdverseEventLearner(BaseAlgorithm):
                     self.collision_event_timesteps.append(self.num_timesteps)
                     if action != FORWARD:
                         self.policy.add_risky_action(action)
-            done = np.flatnonzero(dones)
-            if len(done):
-                self._update_info_buffer([infos[i] for i in done], dones[done])
-                self._episode_num += len(done)
-                self._begin_episodes(done)
-            self._last_obs = new_obs
-            self._last_episode_starts = dones
+            self._end_step(new_obs, dones, infos)
         callback.on_rollout_end()
         return new_collisions
+
+    def _end_step(self, new_obs: np.ndarray, dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        """Finished episodes begin again (warm-up, speed schedule), and the next step starts from ``new_obs``."""
+        done = np.flatnonzero(dones)
+        if len(done):
+            self._update_info_buffer([infos[i] for i in done], dones[done])
+            self._episode_num += len(done)
+            self._begin_episodes(done)
+        self._last_obs = new_obs
+        self._last_episode_starts = dones
 
     # -- training -----------------------------------------------------------------------------------------
     def train(self) -> None:
@@ -740,7 +748,11 @@ class AdverseEventLearner(BaseAlgorithm):
             is ``learn(a + b)`` exactly (with a constant learning rate, and ``a`` a multiple of the number of
             envs), also across ``save`` and ``load(path, env=the same env, force_reset=False)``, since the zip
             holds the episode state of the learner; the env's own state is not in the zip, so a new env (or
-            ``force_reset``) starts new episodes. A schedule's progress is measured over each call, as in SB3.
+            ``force_reset``) starts new episodes. "The same env" is the VecEnv ``model.get_env()`` gave (or one
+            wrapped in ``Monitor`` already): a bare Gymnasium env is wrapped anew in SB3's ``Monitor``, which must
+            be reset before it steps, as with any SB3 algorithm. A callback that stops learning stops it before
+            that step's outcome reaches the memory, as SB3's algorithms drop it from their buffers; the learner
+            stays in step with the env. A schedule's progress is measured over each call, as in SB3.
         :param progress_bar: display a progress bar using tqdm and rich.
         """
         integral = isinstance(total_timesteps, (float, np.floating)) and np.isfinite(total_timesteps)

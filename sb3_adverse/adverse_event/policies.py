@@ -543,7 +543,8 @@ class LstmCollisionPolicy(BasePolicy):
         """Actions for collision probabilities ``(batch, n_actions)``: forward while its probability is below
         ``threshold``, else the action of lowest risk (:func:`escape_actions`: a rotation in the thesis's
         world). Unless deterministic, as the thesis flies: a random rotation wins ties, and a safe event gets a
-        random movement drawn with ``random_action_probs``."""
+        random movement drawn with ``random_action_probs``, or, where that movement is predicted to be hit (a
+        rotation, among movers), the action of lowest risk, as the learner explores."""
         if deterministic:
             return th.as_tensor(deterministic_actions(risks.cpu().numpy(), self.threshold), device=risks.device)
         danger = risks[:, FORWARD] >= self.threshold
@@ -553,7 +554,9 @@ class LstmCollisionPolicy(BasePolicy):
         probs = th.tensor(self.random_action_probs, device=danger.device)
         choice = th.multinomial(probs, danger.numel(), replacement=True).reshape(danger.shape)
         movement = th.tensor((FORWARD, LEFT, RIGHT), device=danger.device)[choice]
-        return th.where(danger, escape, movement)
+        # As the learner explores: a drawn movement predicted to be hit (a rotation, among movers) gives way.
+        hit = risks.gather(1, movement[:, None])[:, 0] >= self.threshold
+        return th.where(danger | hit, escape, movement)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self.actions_for(th.sigmoid(self.action_logits(observation)), deterministic)
@@ -588,6 +591,12 @@ class LstmCollisionPolicy(BasePolicy):
         if self.event_window is None:
             return super().predict(observation, state, episode_start, deterministic)
         observation = np.asarray(observation, dtype=np.float32)
+        shape = self.observation_space.shape
+        if observation.shape[-1:] != shape or observation.ndim > 2:
+            raise ValueError(
+                f"observation must have shape {shape} or (n_envs, {', '.join(map(str, shape))}), got "
+                f"{observation.shape}"
+            )
         vectorized = observation.ndim == 2
         events, state = self.events_from_observations(observation.reshape(-1, 2), state, episode_start)
         self.set_training_mode(False)
