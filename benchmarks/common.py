@@ -227,6 +227,17 @@ class RandomFlight:
 CLAIM = ".run-in-progress"
 
 
+def pin_to_cpu(cpu: int) -> None:
+    """Run this process on core ``cpu`` alone (``-1``: anywhere); a core it may not run on is a ``SystemExit``
+    naming ``--cpu`` and the cores it may, before any work."""
+    if cpu < 0 or not hasattr(os, "sched_setaffinity"):
+        return
+    allowed = sorted(os.sched_getaffinity(0))
+    if cpu not in allowed:
+        raise SystemExit(f"--cpu: core {cpu} is not one this process may run on ({allowed}); -1 does not pin")
+    os.sched_setaffinity(0, {cpu})
+
+
 def at_least(minimum: int) -> Callable[[str], int]:
     """An argparse ``type``: an integer >= ``minimum``, else argparse's usage error naming the option, before any
     work (a count of 0 would otherwise fail, or report nothing, after it)."""

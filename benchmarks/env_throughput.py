@@ -26,7 +26,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from common import measured_on, refuse_earlier_file, write_results_file
+from common import measured_on, pin_to_cpu, refuse_earlier_file, write_results_file
 
 import envs
 
@@ -110,8 +110,7 @@ def batched_megabytes(n: int, seed: int, **env_kwargs) -> tuple[float, float]:
 def main() -> None:
     args = parser.parse_args()
     refuse_earlier_file(args.out, args.overwrite)
-    if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {args.cpu})
+    pin_to_cpu(args.cpu)
     rng = np.random.default_rng(args.seed)
     uav = gym.make("UavGrid-v0", speed_control=True)
     cartpole = gym.make("CartPole-v1")

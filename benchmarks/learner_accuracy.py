@@ -24,13 +24,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 import torch as th
-from common import refuse_earlier_file, write_results_file
+from common import pin_to_cpu, refuse_earlier_file, write_results_file
 from stable_baselines3.common.vec_env import VecMonitor
 
 import envs
@@ -185,8 +184,7 @@ def main() -> None:
     if unknown:  # before any seed runs, not after the first settings' seeds
         parser.error(f"argument --settings: {unknown[0]!r} is not one of {sorted(SETTINGS)}")
     refuse_earlier_file(args.out, args.overwrite)
-    if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {args.cpu})
+    pin_to_cpu(args.cpu)
     th.set_num_threads(1)
     results = []
     print(f"{'settings':26s} {'seed':>4s} protocol  result | memory    steps wall s train s gather st/s")

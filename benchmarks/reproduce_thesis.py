@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import os
 import time
 from pathlib import Path
 
@@ -166,11 +165,11 @@ def figures(rows: list[dict], args: argparse.Namespace) -> None:
 
 
 def main() -> None:
+    from common import claim_results_dir, pin_to_cpu, release_results_dir, write_csv
+
     args = parser.parse_args()
-    if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {args.cpu})
+    pin_to_cpu(args.cpu)
     th.set_num_threads(1)
-    from common import claim_results_dir, release_results_dir, write_csv
 
     if args.from_csv:
         source = args.out / "per_event.csv"

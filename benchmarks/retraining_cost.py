@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -36,7 +35,15 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from common import at_least, claim_results_dir, learn_goal_learner, release_results_dir, write_csv, write_summary
+from common import (
+    at_least,
+    claim_results_dir,
+    learn_goal_learner,
+    pin_to_cpu,
+    release_results_dir,
+    write_csv,
+    write_summary,
+)
 from dynamic import CONFIGS
 
 from envs.config import FORWARD
@@ -148,8 +155,7 @@ def measure(world: str, args: argparse.Namespace) -> dict[str, Any]:
 
 def main() -> None:
     args = parser.parse_args()
-    if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {args.cpu})
+    pin_to_cpu(args.cpu)
     th.set_num_threads(1)
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "runs.csv", "tensorboard"))
     try:

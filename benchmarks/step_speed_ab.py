@@ -68,12 +68,14 @@ def time_runs(args: argparse.Namespace) -> list[float]:
 
 def main() -> None:
     args = parser.parse_args()
-    if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {args.cpu})
     if args.worker is not None:
+        if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
+            os.sched_setaffinity(0, {args.cpu})  # a core the parent checked
         print(json.dumps(time_runs(args)))
         return
-    from common import measured_on, refuse_earlier_file, write_results_file
+    from common import measured_on, pin_to_cpu, refuse_earlier_file, write_results_file
+
+    pin_to_cpu(args.cpu)
 
     refuse_earlier_file(args.out, args.overwrite)
     for root in args.roots:
@@ -86,7 +88,10 @@ def main() -> None:
     for round_ in range(args.rounds):
         for root in args.roots:
             command = [sys.executable, __file__, *passed, "--worker", str(root)]
-            result = subprocess.run(command, check=True, capture_output=True, text=True)
+            result = subprocess.run(command, capture_output=True, text=True)
+            if result.returncode != 0:  # the worker's own error, not a CalledProcessError that hides it
+                lines = result.stderr.strip().splitlines() or [f"exit status {result.returncode}"]
+                raise SystemExit(f"the timing of {root} failed: {lines[-1]}")
             runs = sorted(json.loads(result.stdout))
             rates[str(root)].append(runs)
             print(

@@ -35,3 +35,15 @@ def test_reading_every_info_is_timed_and_recorded(tmp_path):
     record = json.loads(out.read_text())
     assert record["settings"]["read_infos"] is True and "reading every info" in printed
     assert len(record["rates"][str(REPO)][0]) == 2
+
+
+def test_a_worker_that_fails_says_why_and_a_core_out_of_reach_is_refused(tmp_path):
+    out = tmp_path / "ab.json"
+    command = [sys.executable, str(SCRIPT), "--roots", str(REPO), "--steps", "5", "--runs", "2", "--rounds", "1"]
+    failed = subprocess.run(
+        [*command, "--num-envs", "0", "--cpu", "-1", "--out", str(out)], capture_output=True, text=True
+    )
+    assert failed.returncode != 0 and not out.exists()
+    assert f"the timing of {REPO} failed: ValueError: num_envs must be an integer >= 1, got 0" in failed.stderr
+    far = subprocess.run([*command, "--cpu", "4096", "--out", str(out)], capture_output=True, text=True)
+    assert far.returncode != 0 and "--cpu: core 4096 is not one this process may run on" in far.stderr
