@@ -287,7 +287,9 @@ def claim_results_dir(out: Path, overwrite: bool, earlier: Iterable[str] = ("sum
             "into place (or remove them) first"
         )
     elif found:
-        locked = [path for path in sorted(out.rglob("*")) if path.is_file() and _read_only(path)]
+        from sb3_adverse.files import read_only
+
+        locked = [path for path in sorted(out.rglob("*")) if path.is_file() and read_only(path)]
         if locked:
             refusal = f"--out: {locked[0]} is read-only; the earlier run is not replaced, even with --overwrite"
     if refusal:
@@ -298,10 +300,6 @@ def claim_results_dir(out: Path, overwrite: bool, earlier: Iterable[str] = ("sum
         aside.mkdir()
         for name in found:
             (out / name).rename(aside / name)
-
-
-def _read_only(path: Path) -> bool:
-    return not os.access(path, os.W_OK) or not path.stat().st_mode & 0o222
 
 
 def release_results_dir(out: Path) -> None:

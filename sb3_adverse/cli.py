@@ -8,7 +8,6 @@ file created by someone else meanwhile, a budget spent before the requested coll
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import tempfile
 import time
@@ -24,7 +23,7 @@ from envs.config import has_speed_actions
 from sb3_adverse.adverse_event import THESIS_HYPERPARAMS, AdverseEventLearner
 from sb3_adverse.agents import SIDE_TIES
 from sb3_adverse.callbacks import EventClassifierEvalCallback, LearningProgressBar
-from sb3_adverse.files import write_new
+from sb3_adverse.files import read_only, write_new
 from sb3_adverse.flights import evaluate_flights
 from sb3_adverse.scoring import ClassifierMetrics, evaluate_event_classifier
 
@@ -124,7 +123,7 @@ def check_writable(out: Path, overwrite: bool) -> None:
         raise CliError(f"--out: {out} is a directory; name the file to write")
     if out.exists() and not overwrite:
         raise CliError(f"--out: {out} exists; pass --overwrite to replace it, or another --out")
-    if out.exists() and (not os.access(out, os.W_OK) or not out.stat().st_mode & 0o222):
+    if out.exists() and read_only(out):
         raise CliError(f"--out: {out} is read-only; it is not replaced, even with --overwrite")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -24,6 +24,12 @@ def write_new(path: Path, write: Callable[[str], None], overwrite: bool, suffix:
     publish(tmp, path, overwrite)
 
 
+def read_only(path: Path) -> bool:
+    """Whether ``path`` says "do not replace": no write permission for this user, or no write bit at all, which
+    holds root back too."""
+    return not os.access(path, os.W_OK) or not path.stat().st_mode & 0o222
+
+
 def publish(tmp: str | os.PathLike, path: Path, overwrite: bool) -> None:
     """Move the finished file ``tmp`` onto ``path``, and remove ``tmp`` in any case.
 
@@ -43,7 +49,7 @@ def publish(tmp: str | os.PathLike, path: Path, overwrite: bool) -> None:
         os.chmod(tmp, mode)
         if not overwrite:
             os.link(tmp, path)  # creates path only if it does not exist, atomically
-        elif path.exists() and (not os.access(path, os.W_OK) or not mode & 0o222):
+        elif path.exists() and read_only(path):
             raise PermissionError(str(path))
         else:
             os.replace(tmp, path)
