@@ -9,6 +9,12 @@ import numpy as np
 import pytest
 
 SCRIPT = Path(__file__).parent.parent / "benchmarks" / "compare.py"
+# The benchmarks' helpers, imported once from their folder; each test then imports the names it uses.
+sys.path.insert(0, str(SCRIPT.parent))
+try:
+    import common  # noqa: F401
+finally:
+    sys.path.remove(str(SCRIPT.parent))
 METHODS = [
     "AdverseEventLearner",
     "AdverseEventLearner-thesis",
@@ -42,11 +48,8 @@ def test_quick_run_of_every_method(tmp_path):
 
 
 def test_a_results_folder_is_claimed_exclusively(tmp_path):
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        from common import claim_results_dir, release_results_dir
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
+    from common import claim_results_dir, release_results_dir
+
     out = tmp_path / "out"
     claim_results_dir(out, overwrite=False)
     with pytest.raises(SystemExit, match="being written by another run"):
@@ -61,11 +64,8 @@ def test_a_results_folder_is_claimed_exclusively(tmp_path):
 
 
 def test_overwrite_keeps_the_earlier_run_until_the_new_one_finishes_and_never_replaces_a_read_only_file(tmp_path):
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        from common import EARLIER_RUN, claim_results_dir, release_results_dir
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
+    from common import EARLIER_RUN, claim_results_dir, release_results_dir
+
     out = tmp_path / "out"
     out.mkdir()
     (out / "summary.md").write_text("first")
@@ -102,11 +102,8 @@ def test_overwrite_keeps_the_earlier_run_until_the_new_one_finishes_and_never_re
 
 
 def test_the_tables_are_written_with_their_header_and_the_summary_is_printed(tmp_path, capsys):
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        from common import write_csv, write_summary
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
+    from common import write_csv, write_summary
+
     write_csv(tmp_path / "a.csv", [{"seed": 1, "x": 0.5}, {"seed": 2, "x": 1.5}])
     with open(tmp_path / "a.csv") as file:
         assert list(csv.DictReader(file)) == [{"seed": "1", "x": "0.5"}, {"seed": "2", "x": "1.5"}]
@@ -127,13 +124,10 @@ def test_the_tables_are_written_with_their_header_and_the_summary_is_printed(tmp
 
 
 def test_a_quick_run_shrinks_every_method_and_a_full_one_keeps_its_settings():
+    from common import BASELINE_HYPERPARAMS, QUICK_TRAIN_EPOCHS, learn_goal_learner, make_model
+
     import envs
 
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        from common import BASELINE_HYPERPARAMS, QUICK_TRAIN_EPOCHS, learn_goal_learner, make_model
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
     env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True)
     quick = make_model("recurrent_ppo", env, 0, BASELINE_HYPERPARAMS["recurrent_ppo"], quick=True)
     full = make_model("recurrent_ppo", env, 0, BASELINE_HYPERPARAMS["recurrent_ppo"], quick=False)
@@ -183,11 +177,8 @@ def test_the_grid_runs_as_ray_tasks(tmp_path):
 def test_counts_below_their_minimum_are_refused_by_argparse_before_any_work():
     import argparse
 
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        from common import at_least
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
+    from common import at_least
+
     assert at_least(1)("3") == 3 and at_least(0)("0") == 0
     for text in ("0", "-5", "1.5", "x"):
         with pytest.raises(argparse.ArgumentTypeError, match=f"must be an integer >= 1, got '{text}'"):
