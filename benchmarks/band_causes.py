@@ -39,12 +39,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import at_least, claim_results_dir, first_seen, release_results_dir, write_csv, write_summary
+from common import claim_results_dir, first_seen, release_results_dir, write_csv, write_summary
+
+from envs.checks import integer
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="dynamic.py's reporting seeds")
-parser.add_argument("--states", type=at_least(1), default=50_000, help="states per sample (dynamic.py's --states)")
-parser.add_argument("--eval-maps", type=at_least(1), default=10, help="held-out maps (dynamic.py's --eval-maps)")
+parser.add_argument("--states", type=integer(1), default=50_000, help="states per sample (dynamic.py's --states)")
+parser.add_argument("--eval-maps", type=integer(1), default=10, help="held-out maps (dynamic.py's --eval-maps)")
 parser.add_argument("--movers", type=int, default=4, help="movers (dynamic.py's --movers)")
 parser.add_argument(
     "--runs",

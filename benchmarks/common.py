@@ -238,23 +238,6 @@ def pin_to_cpu(cpu: int) -> None:
     os.sched_setaffinity(0, {cpu})
 
 
-def at_least(minimum: int) -> Callable[[str], int]:
-    """An argparse ``type``: an integer >= ``minimum``, else argparse's usage error naming the option, before any
-    work (a count of 0 would otherwise fail, or report nothing, after it)."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = None
-        if value is None or value < minimum:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {text!r}")
-        return value
-
-    parse.__name__ = f"integer >= {minimum}"
-    return parse
-
-
 #: With ``--overwrite`` the earlier run's entries wait here until this run has finished: one that fails or is
 #: stopped leaves them there (and says so), so that no result is lost to a run that did not end.
 EARLIER_RUN = ".earlier-run"

@@ -35,7 +35,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import BASELINE_HYPERPARAMS, RandomFlight, at_least, make_model
+from common import BASELINE_HYPERPARAMS, RandomFlight, make_model
+
+from envs.checks import integer
 
 #: Methods by the names their users know them by (also the TensorBoard run names).
 LABELS = {
@@ -68,10 +70,10 @@ parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.R
 parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
 parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
 parser.add_argument("--train-map", choices=("default", "seed"), default="default", help="the map methods train on")
-parser.add_argument("--steps", type=at_least(1), default=50_000, help="env-step budget per method and seed")
-parser.add_argument("--eval-every", type=at_least(1), default=2_000, help="env steps between evaluations")
-parser.add_argument("--eval-maps", type=at_least(1), default=10, help="held-out maps per evaluation")
-parser.add_argument("--eval-steps", type=at_least(1), default=1_000, help="steps per evaluation flight")
+parser.add_argument("--steps", type=integer(1), default=50_000, help="env-step budget per method and seed")
+parser.add_argument("--eval-every", type=integer(1), default=2_000, help="env steps between evaluations")
+parser.add_argument("--eval-maps", type=integer(1), default=10, help="held-out maps per evaluation")
+parser.add_argument("--eval-steps", type=integer(1), default=1_000, help="steps per evaluation flight")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument("--ray", metavar="ADDRESS", help="run the grid as Ray tasks on this cluster (extra [ray])")
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budget, every method")

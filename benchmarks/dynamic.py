@@ -60,10 +60,11 @@ from common import (
     MOVING_LEARNER,
     RandomFlight,
     add_learner_hyperparams,
-    at_least,
     describe_hyperparams,
     make_model,
 )
+
+from envs.checks import integer
 
 #: Methods by the names their users know them by (also the TensorBoard run names).
 LABELS = {
@@ -98,10 +99,10 @@ parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHOD
 parser.add_argument("--configs", nargs="+", choices=tuple(CONFIGS), default=list(CONFIGS))
 parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
 parser.add_argument("--movers", type=int, default=4, help="moving obstacles in every world")
-parser.add_argument("--steps", type=at_least(1), default=50_000, help="env-step budget per run")
-parser.add_argument("--eval-maps", type=at_least(1), default=10, help="held-out maps flown at the end")
-parser.add_argument("--eval-steps", type=at_least(1), default=1_000, help="steps per held-out flight")
-parser.add_argument("--states", type=at_least(1), default=50_000, help="sampled states the learners are scored on")
+parser.add_argument("--steps", type=integer(1), default=50_000, help="env-step budget per run")
+parser.add_argument("--eval-maps", type=integer(1), default=10, help="held-out maps flown at the end")
+parser.add_argument("--eval-steps", type=integer(1), default=1_000, help="steps per held-out flight")
+parser.add_argument("--states", type=integer(1), default=50_000, help="sampled states the learners are scored on")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument("--ray", metavar="ADDRESS", help="run the grid as Ray tasks on this cluster (extra [ray])")
 add_learner_hyperparams(parser)

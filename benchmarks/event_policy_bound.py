@@ -42,7 +42,6 @@ from typing import Any
 
 import numpy as np
 from common import (
-    at_least,
     claim_results_dir,
     mean_std,
     release_results_dir,
@@ -51,6 +50,8 @@ from common import (
     write_summary,
 )
 from dynamic import CONFIGS
+
+from envs.checks import integer
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument(
@@ -61,12 +62,12 @@ parser.add_argument(
     help="dynamic.py's worlds (b3, b3_noise: the reference)",
 )
 parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="dynamic.py's reporting seeds")
-parser.add_argument("--states", type=at_least(1), default=300_000, help="oracle-labelled states per world and seed")
+parser.add_argument("--states", type=integer(1), default=300_000, help="oracle-labelled states per world and seed")
 parser.add_argument("--thresholds", type=float, nargs="+", default=[0.5, 0.2, 0.1, 0.05, 0.02])
 parser.add_argument("--epochs", type=int, default=6, help="passes of the 3-beam worlds' reference over the states")
 parser.add_argument("--movers", type=int, default=4, help="dynamic.py's --movers")
-parser.add_argument("--eval-maps", type=at_least(1), default=10, help="dynamic.py's --eval-maps")
-parser.add_argument("--eval-steps", type=at_least(1), default=1_000, help="dynamic.py's --eval-steps")
+parser.add_argument("--eval-maps", type=integer(1), default=10, help="dynamic.py's --eval-maps")
+parser.add_argument("--eval-steps", type=integer(1), default=1_000, help="dynamic.py's --eval-steps")
 parser.add_argument("--runs", type=Path, default=Path("results/dynamic/runs.csv"), help="dynamic.py's runs.csv")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument(

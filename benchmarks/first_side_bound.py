@@ -43,7 +43,6 @@ from typing import Any
 import numpy as np
 from common import (
     PATH_TARGET,
-    at_least,
     claim_results_dir,
     learn_goal_learner,
     path_ratios,
@@ -54,6 +53,7 @@ from common import (
 )
 
 import envs
+from envs.checks import integer
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
@@ -63,7 +63,7 @@ parser.add_argument("--maps", nargs="+", choices=sorted(envs.GOAL_MAPS), default
 parser.add_argument(
     "--beams", type=int, choices=(1, 3, 5, 7), nargs="+", default=[1, 3], help="beams of the flying env"
 )
-parser.add_argument("--max-steps", type=at_least(1), default=300, help="steps per episode")
+parser.add_argument("--max-steps", type=integer(1), default=300, help="steps per episode")
 parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
 parser.add_argument("--reverse-after", type=int, default=120, help="BugSeeker: forward moves before turning back")
 parser.add_argument("--leave-margin", type=float, default=1.0, help="BugSeeker: progress needed to leave")

@@ -72,7 +72,6 @@ from common import (
     MAP_SEEKER_AMONG_MOVERS,
     SIGHTINGS,
     add_learner_hyperparams,
-    at_least,
     claim_results_dir,
     describe_goal_learner,
     hitter,
@@ -85,13 +84,15 @@ from common import (
     write_summary,
 )
 
+from envs.checks import integer
+
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
 parser.add_argument("--episode-seed", type=int, default=200_000, help="first episode seed (tuning used 100000)")
 parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
-parser.add_argument("--episodes", type=at_least(1), default=200, help="random-map episodes per agent")
+parser.add_argument("--episodes", type=integer(1), default=200, help="random-map episodes per agent")
 parser.add_argument("--map-starts", type=int, default=50, help="random starts per GOAL_MAPS map")
-parser.add_argument("--max-steps", type=at_least(1), default=300, help="steps per episode")
+parser.add_argument("--max-steps", type=integer(1), default=300, help="steps per episode")
 parser.add_argument(
     "--beams", type=int, choices=(1, 3, 5, 7), nargs="+", default=[1, 3], help="beams of the flying env"
 )

@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 import torch as th
 from common import (
-    at_least,
     claim_results_dir,
     learn_goal_learner,
     pin_to_cpu,
@@ -46,6 +45,7 @@ from common import (
 )
 from dynamic import CONFIGS
 
+from envs.checks import integer
 from envs.config import FORWARD
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -53,9 +53,9 @@ parser.add_argument(
     "--worlds", nargs="+", choices=tuple(CONFIGS), default=["b1", "b3", "b3_noise"], help="dynamic.py's worlds"
 )
 parser.add_argument("--seed", type=int, default=0, help="the learner's seed")
-parser.add_argument("--steps", type=at_least(1), default=20_000, help="env steps the learner learns before the timing")
+parser.add_argument("--steps", type=integer(1), default=20_000, help="env steps the learner learns before the timing")
 parser.add_argument("--movers", type=int, default=4, help="moving obstacles")
-parser.add_argument("--repeats", type=at_least(1), default=2, help="timed retrainings per way; the best is kept")
+parser.add_argument("--repeats", type=integer(1), default=2, help="timed retrainings per way; the best is kept")
 parser.add_argument("--cpu", type=int, default=0, help="pin the process to this core (-1: do not pin)")
 parser.add_argument("--quick", action="store_true", help="smoke run: 2,000 steps, the quick epochs")
 parser.add_argument("--out", type=Path, default=Path("results/retraining_cost"))

@@ -65,7 +65,6 @@ from common import (
     FEW_BEAMS,
     GUESS_MIN_BEAMS,
     add_learner_hyperparams,
-    at_least,
     claim_results_dir,
     describe_goal_learner,
     learn_goal_learner,
@@ -76,6 +75,8 @@ from common import (
     write_summary,
 )
 
+from envs.checks import integer
+
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument(
     "--seeds", type=int, nargs="+", default=[2, 3, 4, 6, 7], help="seeds of every method (seekers tuned on 0 1 5)"
@@ -84,8 +85,8 @@ parser.add_argument("--eval-seed", type=int, default=200_000, help="first held-o
 parser.add_argument("--ppo-steps", type=int, default=100_000, help="env steps of PPO training per seed")
 parser.add_argument("--n-envs", type=int, default=8, help="PPO's parallel training envs")
 parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
-parser.add_argument("--max-steps", type=at_least(1), default=300, help="steps per goal-reaching episode")
-parser.add_argument("--eval-episodes", type=at_least(1), default=200, help="held-out goal-reaching episodes per agent")
+parser.add_argument("--max-steps", type=integer(1), default=300, help="steps per goal-reaching episode")
+parser.add_argument("--eval-episodes", type=integer(1), default=200, help="held-out goal-reaching episodes per agent")
 parser.add_argument("--simple-starts", type=int, default=50, help="seekers' random starts on each goal map")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes (seeds)")
 parser.add_argument("--movers", type=int, default=0, help="moving obstacles in every env")

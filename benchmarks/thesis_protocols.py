@@ -41,9 +41,10 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
-from common import at_least, claim_results_dir, release_results_dir, write_csv
+from common import claim_results_dir, release_results_dir, write_csv
 
 import envs
+from envs.checks import integer
 from sb3_adverse import THESIS_HYPERPARAMS, AdverseEventLearner, EventClassifierEvalCallback
 
 
@@ -74,7 +75,7 @@ MILESTONES = (50, 100, 150, 300)
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
 parser.add_argument("--protocols", nargs="+", choices=list(PROTOCOLS), default=list(PROTOCOLS))
-parser.add_argument("--events", type=at_least(1), help="collision events per run instead of each protocol's own")
+parser.add_argument("--events", type=integer(1), help="collision events per run instead of each protocol's own")
 parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 6 events, runs of 2, 3 epochs")
 parser.add_argument("--out", type=Path, default=Path("results/thesis_protocols"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")

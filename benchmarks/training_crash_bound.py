@@ -36,7 +36,6 @@ from typing import Any
 
 import numpy as np
 from common import (
-    at_least,
     claim_results_dir,
     mean_std,
     release_results_dir,
@@ -47,14 +46,16 @@ from common import (
 from dynamic import CONFIGS
 from event_policy_bound import EventTablePolicy, dynamic_figures, fitted_decision, rl_labels
 
+from envs.checks import integer
+
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--configs", nargs="+", choices=tuple(CONFIGS), default=["b1", "b3"], help="dynamic.py's worlds")
 parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="dynamic.py's reporting seeds")
-parser.add_argument("--states", type=at_least(1), default=100_000, help="oracle-labelled states per world and seed")
+parser.add_argument("--states", type=integer(1), default=100_000, help="oracle-labelled states per world and seed")
 parser.add_argument("--thresholds", type=float, nargs="+", default=[0.5, 0.2, 0.1, 0.05, 0.02])
 parser.add_argument("--epochs", type=int, default=6, help="passes of the 3-beam worlds' reference over the states")
 parser.add_argument("--movers", type=int, default=4, help="dynamic.py's --movers")
-parser.add_argument("--steps", type=at_least(1), default=50_000, help="dynamic.py's --steps: the training budget")
+parser.add_argument("--steps", type=integer(1), default=50_000, help="dynamic.py's --steps: the training budget")
 parser.add_argument("--runs", type=Path, default=Path("results/dynamic/runs.csv"), help="dynamic.py's runs.csv")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument("--quick", action="store_true", help="smoke run: the first world, 1 seed, a few thousand states")

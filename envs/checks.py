@@ -3,6 +3,8 @@ other with one line naming the argument, the value and what is allowed (``"<name
 
 from __future__ import annotations
 
+import argparse
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -58,3 +60,21 @@ def check_probabilities(values: Any, name: str, n: int, what: str) -> np.ndarray
     if probs.shape != (n,) or not np.isfinite(probs).all() or (probs < 0).any() or not np.isclose(probs.sum(), 1.0):
         raise ValueError(f"{name} must be {n} probabilities ({what}) summing to 1, got {values!r}")
     return probs
+
+
+def integer(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
+    """An argparse type: an integer in ``minimum..maximum``; anything else is a usage error naming the option
+    (the CLI's options and the benchmarks' counts)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum or (maximum is not None and value > maximum):
+            allowed = f">= {minimum}" if maximum is None else f"in {minimum}..{maximum}"
+            raise argparse.ArgumentTypeError(f"must be an integer {allowed}, got {text!r}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse

@@ -19,6 +19,7 @@ from typing import Any
 import torch as th
 
 import envs
+from envs.checks import integer
 from envs.config import has_speed_actions
 from sb3_adverse.adverse_event import THESIS_HYPERPARAMS, AdverseEventLearner
 from sb3_adverse.agents import SIDE_TIES
@@ -41,23 +42,6 @@ class CliError(SystemExit):
 
     def __str__(self) -> str:
         return self.message
-
-
-def integer(minimum: int, maximum: int | None = None):
-    """An argparse type: an integer in ``minimum..maximum``; anything else is a usage error naming the option."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = None
-        if value is None or value < minimum or (maximum is not None and value > maximum):
-            allowed = f">= {minimum}" if maximum is None else f"in {minimum}..{maximum}"
-            raise argparse.ArgumentTypeError(f"must be an integer {allowed}, got {text!r}")
-        return value
-
-    parse.__name__ = "integer"
-    return parse
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):

@@ -177,11 +177,11 @@ def test_the_grid_runs_as_ray_tasks(tmp_path):
 def test_counts_below_their_minimum_are_refused_by_argparse_before_any_work():
     import argparse
 
-    from common import at_least
+    from envs.checks import integer
 
-    assert at_least(1)("3") == 3 and at_least(0)("0") == 0
+    assert integer(1)("3") == 3 and integer(0)("0") == 0
     for text in ("0", "-5", "1.5", "x"):
         with pytest.raises(argparse.ArgumentTypeError, match=f"must be an integer >= 1, got '{text}'"):
-            at_least(1)(text)
+            integer(1)(text)
     bad = subprocess.run([sys.executable, str(SCRIPT), "--eval-every", "0"], capture_output=True, text=True)
     assert bad.returncode == 2 and "argument --eval-every: must be an integer >= 1, got '0'" in bad.stderr
