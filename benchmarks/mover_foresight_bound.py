@@ -84,9 +84,11 @@ FIT_SEED, TEST_SEED, TEST_MAP_SEED = 1, 2, 10_000
 #: Maps flown at once while sampling.
 SAMPLE_MAPS = 50
 #: Each sample is flown in this many parts, each from its own seed and maps, however many jobs fly them, so the
-#: samples do not depend on --jobs (the recorded runs used 2 jobs, one part each). The fit runs on --jobs torch
-#: threads, whose sums can differ in the last bits from another count's.
+#: samples do not depend on --jobs (the recorded runs used 2 jobs, one part each).
 SAMPLE_PARTS = 2
+#: The fit's torch threads, however many jobs: sums over another count of threads can differ in the last bits,
+#: and the fit's weights with them. The recorded runs fitted on 2.
+FIT_THREADS = 2
 
 
 def encode(events: np.ndarray) -> np.ndarray:
@@ -107,22 +109,28 @@ def network(event_size: int, outputs: int):
 
 def fit(events: np.ndarray, labels: np.ndarray, epochs: int, seed: int = 0):
     """A :func:`network` fitted by Adam (0.001, batches of 512) to the binary cross-entropy of ``labels``
-    ``(n, outputs)``: each output a collision probability."""
+    ``(n, outputs)``: each output a collision probability. It runs on :data:`FIT_THREADS` torch threads whatever
+    the caller's count, which it restores."""
     import torch as th
     from torch.nn import functional as F
 
-    th.manual_seed(seed)
-    x, y = th.as_tensor(encode(events)), th.as_tensor(np.asarray(labels, dtype=np.float32))
-    net = network(events.shape[1], y.shape[1])
-    optimizer = th.optim.Adam(net.parameters(), lr=1e-3)
-    for _ in range(epochs):
-        order = th.randperm(len(x))
-        for start in range(0, len(x), 512):
-            batch = order[start : start + 512]
-            loss = F.binary_cross_entropy_with_logits(net(x[batch]), y[batch])
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
+    callers_threads = th.get_num_threads()
+    th.set_num_threads(FIT_THREADS)
+    try:
+        th.manual_seed(seed)
+        x, y = th.as_tensor(encode(events)), th.as_tensor(np.asarray(labels, dtype=np.float32))
+        net = network(events.shape[1], y.shape[1])
+        optimizer = th.optim.Adam(net.parameters(), lr=1e-3)
+        for _ in range(epochs):
+            order = th.randperm(len(x))
+            for start in range(0, len(x), 512):
+                batch = order[start : start + 512]
+                loss = F.binary_cross_entropy_with_logits(net(x[batch]), y[batch])
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+    finally:
+        th.set_num_threads(callers_threads)
     return net
 
 
@@ -429,7 +437,6 @@ def main() -> None:
             kind: [np.concatenate([p[key] for p in parts if p["kind"] == kind]) for key in ("events", "outcomes")]
             for kind in kinds
         }
-        th.set_num_threads(jobs)
         if fitted is None:
             events, outcomes = data["fit"]
             nets = {

@@ -156,3 +156,25 @@ def test_the_samples_hold_the_states_asked_for_whatever_the_jobs():
         for one, three in zip(*by_jobs):
             np.testing.assert_array_equal(one["events"], three["events"])
             np.testing.assert_array_equal(one["outcomes"], three["outcomes"])
+
+
+def test_the_fit_runs_on_its_own_thread_count_whatever_the_jobs_and_restores_the_callers():
+    import torch as th
+    from mover_foresight_bound import FIT_THREADS, fit
+
+    rng = np.random.default_rng(0)
+    events = rng.integers(1, 11, size=(2_000, 10))
+    labels = rng.random((2_000, 5)) < 0.2
+    callers = th.get_num_threads()
+    weights = []
+    try:
+        for threads in (1, 3):
+            th.set_num_threads(threads)
+            net = fit(events, labels, epochs=1)
+            assert th.get_num_threads() == threads
+            weights.append([p.detach().clone() for p in net.parameters()])
+    finally:
+        th.set_num_threads(callers)
+    assert FIT_THREADS == 2  # the recorded runs' count: another would not reproduce their reference.pt
+    for one, three in zip(*weights):
+        assert th.equal(one, three)
