@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, first_seen, release_results_dir, write_csv, write_summary
+from common import claim_results_dir, first_seen, parse_args, release_results_dir, write_csv, write_summary
 
 from envs.checks import integer
 
@@ -54,7 +54,13 @@ parser.add_argument(
     default=Path("results/dynamic/runs.csv"),
     help="dynamic.py's runs.csv: each seed's band states and collisions must equal its learners' (skipped if absent)",
 )
-parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 2,000 states")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: 1 seed, 2,000 states; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {"seeds": lambda seeds: seeds[:1], "states": 2_000}
 parser.add_argument("--out", type=Path, default=Path("results/band_causes"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -169,9 +175,7 @@ def share(rows: list[dict[str, Any]], key: str) -> str:
 def main() -> None:
     from torch.utils.tensorboard import SummaryWriter
 
-    args = parser.parse_args()
-    if args.quick:
-        args.seeds, args.states = args.seeds[:1], 2_000
+    args = parse_args(parser, QUICK)
     recorded = {} if args.quick else recorded_band(args.runs)
     claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     start = time.perf_counter()

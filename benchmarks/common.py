@@ -227,6 +227,32 @@ class RandomFlight:
 CLAIM = ".run-in-progress"
 
 
+def given_options(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> set[str]:
+    """The destinations of the options the command line ``argv`` (``sys.argv[1:]`` if None) gives."""
+    # argparse sets a default only where the namespace lacks the attribute, so an option whose marker survives
+    # the parse was not given.
+    unset = object()
+    probe = argparse.Namespace(**dict.fromkeys(vars(parser.parse_args(argv)), unset))
+    return {dest for dest, value in vars(parser.parse_args(argv, namespace=probe)).items() if value is not unset}
+
+
+def parse_args(
+    parser: argparse.ArgumentParser, quick: dict[str, Any], argv: Sequence[str] | None = None
+) -> argparse.Namespace:
+    """``parser.parse_args(argv)``, where ``--quick`` is a smoke run's set of defaults: each option named in
+    ``quick`` takes its value there (a callable is given the option's value, as ``seeds[:1]``), unless the
+    command line gives that option, which keeps what it was given."""
+    args = parser.parse_args(argv)
+    if args.quick:
+        given = given_options(parser, argv)
+        for dest, value in quick.items():
+            if dest not in vars(args):
+                raise ValueError(f"quick: {dest!r} is not an option of this parser")
+            if dest not in given:
+                setattr(args, dest, value(getattr(args, dest)) if callable(value) else value)
+    return args
+
+
 def pin_to_cpu(cpu: int) -> None:
     """Run this process on core ``cpu`` alone (``-1``: anywhere); a core it may not run on is a ``SystemExit``
     naming ``--cpu`` and the cores it may, before any work."""

@@ -76,7 +76,13 @@ parser.add_argument("--eval-maps", type=integer(1), default=10, help="held-out m
 parser.add_argument("--eval-steps", type=integer(1), default=1_000, help="steps per evaluation flight")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument("--ray", metavar="ADDRESS", help="run the grid as Ray tasks on this cluster (extra [ray])")
-parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budget, every method")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: 1 seed, tiny budget, every method; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {"seeds": lambda seeds: seeds[:1], "steps": 600, "eval_every": 300, "eval_maps": 2, "eval_steps": 50}
 parser.add_argument("--out", type=Path, default=Path("results/compare"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -377,9 +383,9 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, config: 
 
 
 def main() -> None:
-    from common import claim_results_dir, release_results_dir, run_grid
+    from common import claim_results_dir, parse_args, release_results_dir, run_grid
 
-    args = parser.parse_args()
+    args = parse_args(parser, QUICK)
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "tensorboard", "tensorboard_seeds"))
     config = {
         "steps": args.steps,
@@ -390,9 +396,6 @@ def main() -> None:
         "train_map": args.train_map,
         "out": str(args.out),
     }
-    if args.quick:
-        args.seeds = args.seeds[:1]
-        config.update(steps=600, eval_every=300, eval_maps=2, eval_steps=50)
     start = time.perf_counter()
     try:
         grid = [(method, seed) for method in args.methods for seed in args.seeds]

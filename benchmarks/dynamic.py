@@ -106,7 +106,13 @@ parser.add_argument("--states", type=integer(1), default=50_000, help="sampled s
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument("--ray", metavar="ADDRESS", help="run the grid as Ray tasks on this cluster (extra [ray])")
 add_learner_hyperparams(parser)
-parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budget, every method and config")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: 1 seed, tiny budget, every method and config; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {"seeds": lambda seeds: seeds[:1], "steps": 600, "eval_maps": 2, "eval_steps": 50, "states": 200}
 parser.add_argument("--out", type=Path, default=Path("results/dynamic"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 parser.add_argument(
@@ -504,9 +510,9 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, settings
 
 
 def main() -> None:
-    from common import claim_results_dir, release_results_dir, run_grid
+    from common import claim_results_dir, parse_args, release_results_dir, run_grid
 
-    args = parser.parse_args()
+    args = parse_args(parser, QUICK)
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "tensorboard", PARTIAL))
     settings = {
         "steps": args.steps,
@@ -518,9 +524,6 @@ def main() -> None:
         "out": str(args.out),
         "learner_hyperparams": args.learner_hyperparams,
     }
-    if args.quick:
-        args.seeds = args.seeds[:1]
-        settings.update(steps=600, eval_maps=2, eval_steps=50, states=200)
     start = time.perf_counter()
     try:
         earlier = merge_runs([read_runs(directory) for directory in args.runs_from])

@@ -44,6 +44,7 @@ import numpy as np
 from common import (
     claim_results_dir,
     mean_std,
+    parse_args,
     release_results_dir,
     run_grid,
     write_csv,
@@ -71,8 +72,18 @@ parser.add_argument("--eval-steps", type=integer(1), default=1_000, help="dynami
 parser.add_argument("--runs", type=Path, default=Path("results/dynamic/runs.csv"), help="dynamic.py's runs.csv")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument(
-    "--quick", action="store_true", help="smoke run: the first world, 1 seed, 2 maps, a few thousand states"
+    "--quick",
+    action="store_true",
+    help="smoke run: the first world, 1 seed, 2 maps, a few thousand states; options given keep theirs",
 )
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {
+    "seeds": lambda seeds: seeds[:1],
+    "configs": lambda configs: configs[:1],
+    "states": 3_000,
+    "eval_maps": 2,
+    "eval_steps": 200,
+}
 parser.add_argument("--out", type=Path, default=Path("results/event_policy_bound"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -279,10 +290,7 @@ def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespac
 
 
 def main() -> None:
-    args = parser.parse_args()
-    if args.quick:
-        args.seeds, args.configs = args.seeds[:1], args.configs[:1]
-        args.states, args.eval_maps, args.eval_steps = 3_000, 2, 200
+    args = parse_args(parser, QUICK)
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "bounds.csv", "tensorboard"))
     start = time.perf_counter()
     try:

@@ -45,6 +45,7 @@ from common import (
     PATH_TARGET,
     claim_results_dir,
     learn_goal_learner,
+    parse_args,
     path_ratios,
     release_results_dir,
     run_grid,
@@ -68,7 +69,13 @@ parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps
 parser.add_argument("--reverse-after", type=int, default=120, help="BugSeeker: forward moves before turning back")
 parser.add_argument("--leave-margin", type=float, default=1.0, help="BugSeeker: progress needed to leave")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes (one per seed)")
-parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 2,000 learner steps, 3 starts")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: 1 seed, 2,000 learner steps, 3 starts; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {"seeds": lambda seeds: seeds[:1], "map_starts": 3, "learner_steps": 2_000}
 parser.add_argument("--out", type=Path, default=Path("results/first_side_bound"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -181,11 +188,9 @@ def summarise(by_part: dict[tuple, dict[str, np.ndarray]], args: argparse.Namesp
 
 
 def main() -> None:
-    args = parser.parse_args()
+    args = parse_args(parser, QUICK)
     if args.map_starts < 1:
         raise SystemExit(f"--map-starts must be >= 1, got {args.map_starts}")
-    if args.quick:
-        args.seeds, args.map_starts, args.learner_steps = args.seeds[:1], 3, 2_000
     claim_results_dir(args.out, args.overwrite, EARLIER)
     start = time.perf_counter()
     try:

@@ -77,6 +77,7 @@ from common import (
     hitter,
     learn_goal_learner,
     map_seeker_settings,
+    parse_args,
     release_results_dir,
     run_grid,
     sighting,
@@ -140,7 +141,13 @@ parser.add_argument(
 )
 add_learner_hyperparams(parser)
 parser.add_argument("--jobs", type=int, default=1, help="learner seeds run at once, in worker processes")
-parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 2,000 learner steps, few episodes")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: 1 seed, 2,000 learner steps, few episodes; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {"seeds": lambda seeds: seeds[:1], "learner_steps": 2_000, "episodes": 4, "map_starts": 2}
 parser.add_argument("--out", type=Path, default=Path("results/goal_seeker"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -329,7 +336,7 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
 
 
 def main() -> None:
-    args = parser.parse_args()
+    args = parse_args(parser, QUICK)
     claim_results_dir(args.out, args.overwrite, EARLIER)
     config = {
         "learner_steps": args.learner_steps,
@@ -352,9 +359,6 @@ def main() -> None:
         "learner_hyperparams": args.learner_hyperparams,
         "quick": args.quick,
     }
-    if args.quick:
-        args.seeds = args.seeds[:1]
-        config.update(learner_steps=2_000, episodes=4, map_starts=2)
     start = time.perf_counter()
     try:
         from sb3_adverse.plotting import save_flights

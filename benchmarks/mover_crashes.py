@@ -44,6 +44,7 @@ from common import (
     hitter,
     learn_goal_learner,
     map_seeker_settings,
+    parse_args,
     release_results_dir,
     sighting,
     write_csv,
@@ -67,7 +68,13 @@ parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps
 parser.add_argument("--episodes", type=int, default=200, help="random-map episodes per learner")
 parser.add_argument("--max-steps", type=int, default=300, help="steps per episode")
 parser.add_argument("--movers", type=int, default=4, help="moving obstacles, while learning and while flying")
-parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 2,000 learner steps, 3 episodes")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: 1 seed, 2,000 learner steps, 3 episodes; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {"seeds": lambda seeds: seeds[:1], "learner_steps": 2_000, "episodes": 3}
 parser.add_argument("--out", type=Path, default=Path("results/mover_crashes"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -205,7 +212,7 @@ def hazard_rows(hazards: Counter) -> list[dict[str, Any]]:
 
 
 def main() -> None:
-    args = parser.parse_args()
+    args = parse_args(parser, QUICK)
     claim_results_dir(args.out, args.overwrite, EARLIER)
     learner_beams = args.learner_beams or (3 if args.agent == "bug_seeker" else 1)
     config = {
@@ -219,9 +226,6 @@ def main() -> None:
         "movers": args.movers,
         "quick": args.quick,
     }
-    if args.quick:
-        args.seeds = args.seeds[:1]
-        config.update(learner_steps=2_000, episodes=3)
     start = time.perf_counter()
     try:
         crashes, hazards, successes, episodes = [], Counter(), 0, 0

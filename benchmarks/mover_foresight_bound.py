@@ -50,7 +50,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, release_results_dir, run_grid, write_csv, write_summary
+from common import claim_results_dir, parse_args, release_results_dir, run_grid, write_csv, write_summary
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--beams", type=int, default=3, help="beams of the env (odd, >= 3)")
@@ -74,7 +74,13 @@ parser.add_argument(
     help="shielded_navigation.py's runs.csv among the same movers (PPO behind the shield: the target's figure)",
 )
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
-parser.add_argument("--quick", action="store_true", help="smoke run: a few thousand states, 1 epoch, 4 episodes")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: a few thousand states, 1 epoch, 4 episodes; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {"states": 2_000, "test_states": 1_000, "epochs": 1, "episodes": 4, "thresholds": [0.5]}
 parser.add_argument("--out", type=Path, default=Path("results/mover_foresight_bound"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -405,13 +411,11 @@ def summarise(flights: list[dict], scores: list[dict], target: float | None, arg
 
 
 def main() -> None:
-    args = parser.parse_args()
+    args = parse_args(parser, QUICK)
     if args.beams < 3 or args.beams % 2 == 0:
         raise SystemExit(f"--beams must be odd and >= 3 (BugSeeker judges the diagonals), got {args.beams}")
     if min(args.lookahead) < 1:
         raise SystemExit(f"--lookahead: steps must be >= 1, got {args.lookahead}")
-    if args.quick:
-        args.states, args.test_states, args.epochs, args.episodes, args.thresholds = 2_000, 1_000, 1, 4, [0.5]
     # Read before the claim: with --overwrite the claim moves this folder's own reference.pt aside.
     fitted = read_reference(args.reference, args.beams) if args.reference is not None else None
     claim_results_dir(args.out, args.overwrite, EARLIER)

@@ -38,6 +38,7 @@ import torch as th
 from common import (
     claim_results_dir,
     learn_goal_learner,
+    parse_args,
     pin_to_cpu,
     release_results_dir,
     write_csv,
@@ -57,7 +58,13 @@ parser.add_argument("--steps", type=integer(1), default=20_000, help="env steps 
 parser.add_argument("--movers", type=int, default=4, help="moving obstacles")
 parser.add_argument("--repeats", type=integer(1), default=2, help="timed retrainings per way; the best is kept")
 parser.add_argument("--cpu", type=int, default=0, help="pin the process to this core (-1: do not pin)")
-parser.add_argument("--quick", action="store_true", help="smoke run: 2,000 steps, the quick epochs")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: 2,000 steps, the quick epochs; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {"steps": 2_000}
 parser.add_argument("--out", type=Path, default=Path("results/retraining_cost"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -116,7 +123,7 @@ def differences(model, rows: th.Tensor, a: dict[str, th.Tensor], b: dict[str, th
 
 
 def measure(world: str, args: argparse.Namespace) -> dict[str, Any]:
-    steps = 2_000 if args.quick else args.steps
+    steps = args.steps
     start = time.perf_counter()
     model = learn_goal_learner(args.seed, steps, movers=args.movers, quick=args.quick, **CONFIGS[world])
     learn_s = time.perf_counter() - start
@@ -154,7 +161,7 @@ def measure(world: str, args: argparse.Namespace) -> dict[str, Any]:
 
 
 def main() -> None:
-    args = parser.parse_args()
+    args = parse_args(parser, QUICK)
     pin_to_cpu(args.cpu)
     th.set_num_threads(1)
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "runs.csv", "tensorboard"))

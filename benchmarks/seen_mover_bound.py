@@ -50,6 +50,7 @@ from common import (
     learn_goal_learner,
     map_seeker_settings,
     mean_std,
+    parse_args,
     release_results_dir,
     run_grid,
     write_csv,
@@ -75,7 +76,13 @@ parser.add_argument(
     help="shielded_navigation.py's runs.csv among the same movers (PPO behind the shield: the target's figure)",
 )
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes (one per seed)")
-parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 2,000 learner steps, 3 episodes")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: 1 seed, 2,000 learner steps, 3 episodes; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {"seeds": lambda seeds: seeds[:1], "episodes": 3, "learner_steps": 2_000}
 parser.add_argument("--out", type=Path, default=Path("results/seen_mover_bound"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -233,15 +240,13 @@ def summarise(rows: list[dict[str, Any]], target: float | None, args: argparse.N
 
 
 def main() -> None:
-    args = parser.parse_args()
+    args = parse_args(parser, QUICK)
     if args.depth < 1:
         raise SystemExit(f"--depth must be >= 1 (steps the veto looks ahead), got {args.depth}")
     if args.episodes < 1:
         raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
     if min(args.within) < 1:
         raise SystemExit(f"--within: observations must be >= 1, got {args.within}")
-    if args.quick:
-        args.seeds, args.episodes, args.learner_steps = args.seeds[:1], 3, 2_000
     claim_results_dir(args.out, args.overwrite, EARLIER)
     start = time.perf_counter()
     try:

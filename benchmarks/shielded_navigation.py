@@ -70,6 +70,7 @@ from common import (
     learn_goal_learner,
     map_seeker_settings,
     mean_std,
+    parse_args,
     release_results_dir,
     write_csv,
     write_summary,
@@ -105,7 +106,20 @@ parser.add_argument(
     help="also train PPO and shielded PPO seeing B beams (3, 5 or 7): ppo_Bbeams, shielded_ppo_Bbeams; 0: not",
 )
 add_learner_hyperparams(parser)
-parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, tiny budgets")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: 1 seed, tiny budgets; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {
+    "seeds": lambda seeds: seeds[:1],
+    "ppo_steps": 1024,
+    "n_envs": 2,
+    "learner_steps": 2_000,
+    "eval_episodes": 5,
+    "simple_starts": 2,
+}
 parser.add_argument("--out", type=Path, default=Path("results/shielded_navigation"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -394,7 +408,7 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
 
 
 def main() -> None:
-    args = parser.parse_args()
+    args = parse_args(parser, QUICK)
     claim_results_dir(args.out, args.overwrite)
     config = {
         "ppo_steps": args.ppo_steps,
@@ -414,9 +428,6 @@ def main() -> None:
         "wide_ppo": args.wide_ppo,
         "learner_hyperparams": args.learner_hyperparams,
     }
-    if args.quick:
-        args.seeds = args.seeds[:1]
-        config.update(ppo_steps=1024, n_envs=2, n_steps=256, learner_steps=2_000, eval_episodes=5, simple_starts=2)
     start = time.perf_counter()
     try:
         if args.jobs <= 1 or len(args.seeds) == 1:

@@ -40,6 +40,7 @@ from common import (
     PATH_TARGET,
     claim_results_dir,
     learn_goal_learner,
+    parse_args,
     path_ratios,
     release_results_dir,
     run_grid,
@@ -61,7 +62,13 @@ parser.add_argument("--beams", type=int, choices=(1, 3, 5, 7), nargs="+", defaul
 parser.add_argument("--max-steps", type=integer(1), default=300, help="steps per episode")
 parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes (one per seed)")
-parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 2,000 learner steps, 3 episodes")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: 1 seed, 2,000 learner steps, 3 episodes; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {"seeds": lambda seeds: seeds[:1], "learner_steps": 2_000, "episodes": 3, "map_starts": 3, "held_out_starts": 3}
 parser.add_argument("--out", type=Path, default=Path("results/side_tie"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -178,13 +185,10 @@ def summarise(rows: list[dict[str, Any]], args: argparse.Namespace, wall: float)
 
 
 def main() -> None:
-    args = parser.parse_args()
+    args = parse_args(parser, QUICK)
     for name in ("episodes", "map_starts", "held_out_starts"):
         if getattr(args, name) < 1:
             raise SystemExit(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
-    if args.quick:
-        args.seeds, args.learner_steps = args.seeds[:1], 2_000
-        args.episodes, args.map_starts, args.held_out_starts = 3, 3, 3
     claim_results_dir(args.out, args.overwrite, EARLIER)
     start = time.perf_counter()
     try:

@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
-from common import claim_results_dir, release_results_dir, write_csv
+from common import claim_results_dir, parse_args, release_results_dir, write_csv
 
 import envs
 from envs.checks import integer
@@ -76,7 +76,13 @@ parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.R
 parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
 parser.add_argument("--protocols", nargs="+", choices=list(PROTOCOLS), default=list(PROTOCOLS))
 parser.add_argument("--events", type=integer(1), help="collision events per run instead of each protocol's own")
-parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 6 events, runs of 2, 3 epochs")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: 1 seed, 6 events, runs of 2, 3 epochs; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {"seeds": lambda seeds: seeds[:1], "events": 6}
 parser.add_argument("--out", type=Path, default=Path("results/thesis_protocols"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -209,7 +215,7 @@ def summary(rows: list[dict[str, Any]], args: argparse.Namespace, command: str) 
 
 
 def main() -> None:
-    args = parser.parse_args()
+    args = parse_args(parser, QUICK)
     # Claimed before the runs, so that a run started at the same time cannot write the same folder.
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "summary.csv", "per_event.csv", "runs.json"))
     try:
@@ -220,11 +226,9 @@ def main() -> None:
 
 def run_protocols(args: argparse.Namespace) -> None:
     th.set_num_threads(1)
-    if args.quick:
-        args.seeds, args.events = args.seeds[:1], 6
     command = "python benchmarks/thesis_protocols.py " + " ".join(
         [f"--seeds {' '.join(map(str, args.seeds))}", f"--protocols {' '.join(args.protocols)}"]
-        + ([f"--events {args.events}"] if args.events and not args.quick else [])
+        + ([f"--events {args.events}"] if args.events else [])
         + (["--quick"] if args.quick else [])
     )
     print(f"{command}\nthesis preset, default map, cube audit after every collision event; one torch thread\n")

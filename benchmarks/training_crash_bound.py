@@ -38,6 +38,7 @@ import numpy as np
 from common import (
     claim_results_dir,
     mean_std,
+    parse_args,
     release_results_dir,
     run_grid,
     write_csv,
@@ -58,7 +59,13 @@ parser.add_argument("--movers", type=int, default=4, help="dynamic.py's --movers
 parser.add_argument("--steps", type=integer(1), default=50_000, help="dynamic.py's --steps: the training budget")
 parser.add_argument("--runs", type=Path, default=Path("results/dynamic/runs.csv"), help="dynamic.py's runs.csv")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
-parser.add_argument("--quick", action="store_true", help="smoke run: the first world, 1 seed, a few thousand states")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: the first world, 1 seed, a few thousand states; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {"seeds": lambda seeds: seeds[:1], "configs": lambda configs: configs[:1], "states": 3_000, "steps": 300}
 parser.add_argument("--out", type=Path, default=Path("results/training_crash_bound"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -163,10 +170,7 @@ def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespac
 
 
 def main() -> None:
-    args = parser.parse_args()
-    if args.quick:
-        args.seeds, args.configs = args.seeds[:1], args.configs[:1]
-        args.states, args.steps = 3_000, 300
+    args = parse_args(parser, QUICK)
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "bounds.csv", "tensorboard"))
     start = time.perf_counter()
     try:

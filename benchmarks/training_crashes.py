@@ -43,6 +43,7 @@ from common import (
     describe_hyperparams,
     make_model,
     mean_std,
+    parse_args,
     release_results_dir,
     run_grid,
     write_csv,
@@ -57,7 +58,13 @@ parser.add_argument("--movers", type=int, default=4, help="moving obstacles")
 parser.add_argument("--steps", type=int, default=50_000, help="env steps the learner learns for")
 parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
 add_learner_hyperparams(parser)
-parser.add_argument("--quick", action="store_true", help="smoke run: 1 seed, 1 world, 3,000 steps")
+parser.add_argument(
+    "--quick",
+    action="store_true",
+    help="smoke run: 1 seed, 1 world, 3,000 steps; options given keep theirs",
+)
+#: --quick's smoke-run values (options given on the command line keep theirs).
+QUICK = {"seeds": lambda seeds: seeds[:1], "configs": lambda configs: configs[:1], "steps": 3_000}
 parser.add_argument("--out", type=Path, default=Path("results/training_crashes"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -197,7 +204,7 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, setti
 
 
 def main() -> None:
-    args = parser.parse_args()
+    args = parse_args(parser, QUICK)
     claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     settings = {
         "steps": args.steps,
@@ -206,9 +213,6 @@ def main() -> None:
         "out": str(args.out),
         "learner_hyperparams": args.learner_hyperparams,
     }
-    if args.quick:
-        args.seeds, args.configs = args.seeds[:1], args.configs[:1]
-        settings["steps"] = 3_000
     start = time.perf_counter()
     try:
         grid = [(config, seed) for config in args.configs for seed in args.seeds]

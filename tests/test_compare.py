@@ -185,3 +185,66 @@ def test_counts_below_their_minimum_are_refused_by_argparse_before_any_work():
             integer(1)(text)
     bad = subprocess.run([sys.executable, str(SCRIPT), "--eval-every", "0"], capture_output=True, text=True)
     assert bad.returncode == 2 and "argument --eval-every: must be an integer >= 1, got '0'" in bad.stderr
+
+
+def test_quick_shrinks_only_the_options_the_command_line_does_not_give():
+    import argparse
+
+    from common import given_options, parse_args
+
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    parser.add_argument("--steps", type=int, default=50_000)
+    parser.add_argument("--states", type=int, default=9)
+    parser.add_argument("--quick", action="store_true")
+    quick = {"seeds": lambda seeds: seeds[:1], "steps": 600, "states": 200}
+    full = {"seeds": [1, 2, 3], "steps": 7, "states": 9, "quick": False}
+    assert vars(parse_args(parser, quick, ["--steps", "7"])) == full
+    assert vars(parse_args(parser, quick, ["--quick"])) == {"seeds": [1], "steps": 600, "states": 200, "quick": True}
+    # Given, even at its default value, an option keeps what it was given.
+    given = parse_args(parser, quick, ["--quick", "--steps=50000", "--seeds", "4", "5"])
+    assert vars(given) == {"seeds": [4, 5], "steps": 50_000, "states": 200, "quick": True}
+    assert given_options(parser, ["--quick", "--steps=3"]) == {"quick", "steps"}
+    with pytest.raises(ValueError, match="quick: 'stepz' is not an option of this parser"):
+        parse_args(parser, {"stepz": 1}, ["--quick"])
+
+
+@pytest.mark.parametrize(
+    "script",
+    [
+        "band_causes",
+        "compare",
+        "dynamic",
+        "event_policy_bound",
+        "first_side_bound",
+        "goal_seeker",
+        "mover_crashes",
+        "mover_foresight_bound",
+        "retraining_cost",
+        "seen_mover_bound",
+        "shielded_navigation",
+        "side_tie",
+        "thesis_protocols",
+        "training_crash_bound",
+        "training_crashes",
+    ],
+)
+def test_every_scripts_quick_names_its_own_options_and_keeps_a_given_one(script):
+    import importlib
+
+    from common import parse_args
+
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        module = importlib.import_module(script)
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    defaults = vars(module.parser.parse_args([]))
+    quick = vars(parse_args(module.parser, module.QUICK, ["--quick"]))
+    for dest, value in module.QUICK.items():
+        assert quick[dest] == (value(defaults[dest]) if callable(value) else value)
+        assert quick[dest] != defaults[dest] or dest == "seeds" and len(defaults[dest]) == 1, dest
+    dest = next(d for d in module.QUICK if d not in ("seeds", "configs", "thresholds"))
+    option = "--" + dest.replace("_", "-")
+    value = 7 if defaults[dest] is None else defaults[dest]  # thesis_protocols' --events: None, each its own
+    assert vars(parse_args(module.parser, module.QUICK, ["--quick", option, str(value)]))[dest] == value
