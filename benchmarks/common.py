@@ -414,12 +414,13 @@ def write_summary(out: Path, lines: Sequence[str]) -> None:
     print(text)
 
 
-def mean_std(values: Sequence[float | None], digits: int = 1) -> str:
-    """``"mean +- std"`` over the seeds that have a value, with ``digits`` decimals, ``"never"`` when none has one,
-    and ``"(k of n seeds)"`` when only some have."""
+def mean_std(values: Sequence[float | None], digits: int = 1, missing: str = "-") -> str:
+    """``"mean +- std"`` over the seeds that have a value, with ``digits`` decimals, ``missing`` when none has one
+    (``"never"`` suits a time to reach something; ``"-"``, the default, a figure a run did not measure), and
+    ``"(k of n seeds)"`` when only some have."""
     known = [v for v in values if v is not None and not np.isnan(v)]
     if not known:
-        return "never"
+        return missing
     text = f"{np.mean(known):,.{digits}f} +- {np.std(known):,.{digits}f}"
     return text if len(known) == len(values) else f"{text} ({len(known)} of {len(values)} seeds)"
 

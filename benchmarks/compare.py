@@ -341,7 +341,10 @@ def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, config: 
     per_run = [{k: v for k, v in r.items() if k != "evaluations"} | {"method": LABELS[r["method"]]} for r in runs]
     write_csv(out / "runs.csv", per_run)
     table = {
-        m: {c: mean_std([r[c] for r in runs if r["method"] == m], digits) for c, digits in SUMMARY_COLUMNS.items()}
+        m: {
+            c: mean_std([r[c] for r in runs if r["method"] == m], digits, "never" if c.endswith("_to_safety") else "-")
+            for c, digits in SUMMARY_COLUMNS.items()
+        }
         for m in methods
     }
     with open(out / "summary.csv", "w", newline="") as file:

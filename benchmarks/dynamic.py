@@ -433,10 +433,7 @@ def summary_cells(runs: list[dict[str, Any]]) -> dict[str, str]:
     run has a value (band errors for RL; the excess when the oracle's runs are not among them)."""
     from common import mean_std
 
-    return {
-        c: mean_std([r.get(c) for r in runs], d) if any(r.get(c) is not None for r in runs) else "-"
-        for c, d in SUMMARY_COLUMNS.items()
-    }
+    return {c: mean_std([r.get(c) for r in runs], d) for c, d in SUMMARY_COLUMNS.items()}
 
 
 def write_results(runs: list[dict[str, Any]], args: argparse.Namespace, settings: dict[str, Any]) -> None:

@@ -105,11 +105,6 @@ def run(config: str, seed: int, settings: dict[str, Any]) -> list[dict[str, Any]
     return records
 
 
-def measured(values: list[float | None]) -> str:
-    """A table cell of dynamic.py's figures: mean +- std, or "-" where its runs.csv has none (a quick run)."""
-    return mean_std(values, 1) if any(v is not None for v in values) else "-"
-
-
 def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespace, wall: float) -> list[str]:
     lines = [
         "# A bound on the training crashes of one-step decisions from the learner's event",
@@ -142,7 +137,8 @@ def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespac
             movers = [r["mover_crashes"] for r in mine]
             lines.append(
                 f"| {config} | {threshold} | {mean_std(count, 1)} | {mean_std(movers, 1)} | {mean_std(forward, 3)} | "
-                f"{mean_std([r['fallback_fraction'] for r in mine], 3)} | {measured(learner)} | {measured(oracle)} |"
+                f"{mean_std([r['fallback_fraction'] for r in mine], 3)} | {mean_std(learner, 1)} | "
+                f"{mean_std(oracle, 1)} |"
             )
             if np.mean(forward) >= 0.5 and (best is None or np.mean(count) < best[1]):
                 best = (threshold, float(np.mean(count)))

@@ -248,3 +248,12 @@ def test_every_scripts_quick_names_its_own_options_and_keeps_a_given_one(script)
     option = "--" + dest.replace("_", "-")
     value = 7 if defaults[dest] is None else defaults[dest]  # thesis_protocols' --events: None, each its own
     assert vars(parse_args(module.parser, module.QUICK, ["--quick", option, str(value)]))[dest] == value
+
+
+def test_a_table_cell_without_a_value_is_a_dash_and_a_time_to_safety_never_reached_is_never():
+    from common import mean_std
+
+    assert mean_std([1.0, 3.0]) == "2.0 +- 1.0"
+    assert mean_std([1.0, None, float("nan")], 2) == "1.00 +- 0.00 (1 of 3 seeds)"
+    assert mean_std([None, float("nan")]) == "-"  # not measured: dynamic.py's excess without the oracle's runs
+    assert mean_std([None], missing="never") == "never"
