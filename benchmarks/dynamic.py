@@ -41,7 +41,10 @@ world and method, its final figures; ``tensorboard --logdir results/dynamic/tens
 ``--runs-from`` the runs an earlier invocation measured (its ``runs.csv``) are summarised with this one's, and
 a method, world and seed found there is not run again (found in two of them, the later directory's run counts:
 a rerun of some runs after a change replaces them); each run's record is also appended to
-``runs.partial.jsonl`` as it ends, and ``--runs-from`` reads that file from a run stopped before the end.
+``runs.partial.jsonl`` as it ends, and ``--runs-from`` reads that file from a run stopped before the end. Each
+run records its ``--movers``, ``--steps``, ``--eval-maps``, ``--eval-steps`` and ``--states``, and runs made with
+others than this invocation's are refused by the option that differs (for runs recorded before, the summary.md
+beside them gives them).
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ import argparse
 import csv
 import json
 import os
+import re
 import time
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -243,6 +247,7 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
         "method": method,
         "config": config,
         "seed": seed,
+        **{key: settings[key] for key in RUN_SETTINGS},
         "train_crashes": crashes,
         "collisions_per_1000_steps": flights.collisions_per_1000_steps,
         "forward_fraction": flights.forward_fraction,
@@ -267,13 +272,44 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
     record["wall_s"] = time.perf_counter() - start
     with SummaryWriter(str(Path(settings["out"]) / "tensorboard" / f"{config}_{LABELS[method]}_seed{seed}")) as w:
         for key, value in record.items():
-            if isinstance(value, (int, float)) and key != "seed":
+            if isinstance(value, (int, float)) and key != "seed" and key not in RUN_SETTINGS:
                 w.add_scalar(f"eval/{key}", value, settings["steps"])
     return record
 
 
 #: Each run's record, one JSON line, written as soon as the run ends: a grid stopped half-way keeps it.
 PARTIAL = "runs.partial.jsonl"
+#: The options each run records, which runs summarised together must share (their rows would average them).
+RUN_SETTINGS = ("movers", "steps", "eval_maps", "eval_steps", "states")
+
+
+def recorded_settings(directory: Path) -> dict[str, int]:
+    """The :data:`RUN_SETTINGS` that ``directory/summary.md``'s heading gives (runs recorded before each run kept
+    them have them there alone); empty where it has none."""
+    path = directory / "summary.md"
+    text = path.read_text() if path.is_file() else ""
+    title = re.search(r"^# A world where history matters: (\d+) movers, ([\d,]+) env steps", text, re.M)
+    flights = re.search(r"^Held-out flights: (\d+) maps x (\d+) steps; learners scored on ([\d,]+) sampled", text, re.M)
+    found = {}
+    if title:
+        found.update(movers=int(title[1]), steps=int(title[2].replace(",", "")))
+    if flights:
+        found.update(eval_maps=int(flights[1]), eval_steps=int(flights[2]), states=int(flights[3].replace(",", "")))
+    return found
+
+
+def check_same_settings(runs: list[dict[str, Any]], settings: dict[str, Any], source: str, keys=RUN_SETTINGS) -> None:
+    """Refuse ``runs`` (read from ``source``) made with other ``keys`` than ``settings``: a summary or a bound set
+    beside them would take them for runs of this setting. A run that records none of a key is not checked."""
+    for key in keys:
+        other = sorted({r[key] for r in runs if r.get(key) is not None and r[key] != settings[key]})
+        if other:
+            option = "--" + key.replace("_", "-")
+            shown = ", ".join(f"{v:,.0f}" for v in other)
+            raise SystemExit(
+                f"{option}: {source} holds runs made with {option} {shown}, this run has {settings[key]:,}; "
+                f"give the same {option}"
+            )
 
 
 def read_runs(directory: Path) -> list[dict[str, Any]]:
@@ -286,32 +322,35 @@ def read_runs(directory: Path) -> list[dict[str, Any]]:
     elif not path.is_file():
         raise SystemExit(f"--runs-from: {path} does not exist (give a directory this script wrote)")
     else:
-        methods = {label: method for method, label in LABELS.items()}
-        runs = []
-        with open(path, newline="") as file:
-            for row in csv.DictReader(file):
-                if row.get("method") not in methods:
-                    raise SystemExit(
-                        f"--runs-from: {path} has method {row.get('method')!r}, not one of {sorted(methods)}"
-                    )
-                run: dict[str, Any] = {
-                    "method": methods[row["method"]],
-                    "config": row["config"],
-                    "seed": int(row["seed"]),
-                }
-                for key, value in row.items():
-                    if key in run or value == "":
-                        continue
-                    if key in ("risky_actions", "learner_hyperparams"):
-                        run[key] = value
-                        continue
-                    try:
-                        run[key] = float(value)
-                    except ValueError:
-                        run[key] = value
-                runs.append(run)
+        runs = runs_in_csv(path, "--runs-from")
     for run in runs:
         run.pop("excess_collisions_per_1000_steps", None)
+    return runs
+
+
+def runs_in_csv(path: Path, option: str) -> list[dict[str, Any]]:
+    """The runs of a ``runs.csv`` this script wrote, as ``run`` returns them (excess included); a run recorded
+    before runs kept their :data:`RUN_SETTINGS` takes them from the summary beside it. ``option`` names the
+    argument that gave ``path`` in an error."""
+    methods = {label: method for method, label in LABELS.items()}
+    fallback = recorded_settings(path.parent)
+    runs = []
+    with open(path, newline="") as file:
+        for row in csv.DictReader(file):
+            if row.get("method") not in methods:
+                raise SystemExit(f"{option}: {path} has method {row.get('method')!r}, not one of {sorted(methods)}")
+            run: dict[str, Any] = {"method": methods[row["method"]], "config": row["config"], "seed": int(row["seed"])}
+            for key, value in row.items():
+                if key in run or value == "":
+                    continue
+                if key in ("risky_actions", "learner_hyperparams"):
+                    run[key] = value
+                    continue
+                try:
+                    run[key] = float(value)
+                except ValueError:
+                    run[key] = value
+            runs.append(fallback | run)
     return runs
 
 
@@ -523,7 +562,10 @@ def main() -> None:
     }
     start = time.perf_counter()
     try:
-        earlier = merge_runs([read_runs(directory) for directory in args.runs_from])
+        from_each = [read_runs(directory) for directory in args.runs_from]
+        for directory, runs_there in zip(args.runs_from, from_each):
+            check_same_settings(runs_there, settings, f"--runs-from {directory}")
+        earlier = merge_runs(from_each)
         done = {(r["method"], r["config"], r["seed"]) for r in earlier}
         grid = [(m, c, s) for c in args.configs for m in args.methods for s in args.seeds if (m, c, s) not in done]
 

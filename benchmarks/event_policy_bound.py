@@ -24,7 +24,8 @@ probabilities (``ReferencePolicy``): what a learner of the 3-beam event with ``-
 test maps could do.
 
 The learner's, the RL baselines' and the oracle's figures are read from dynamic.py's ``--runs`` (runs.csv, of a
-run with the same ``--movers``, ``--eval-maps`` and ``--eval-steps``).
+run with the same ``--movers``, ``--eval-maps`` and ``--eval-steps``: a run of others is refused by the option
+that differs, before any work).
 
 Writes to ``--out``: ``summary.md``, ``bounds.csv`` (one row per world, seed and threshold) and TensorBoard
 scalars (``tensorboard --logdir <out>/tensorboard``).
@@ -50,7 +51,7 @@ from common import (
     write_csv,
     write_summary,
 )
-from dynamic import CONFIGS
+from dynamic import CONFIGS, check_same_settings, runs_in_csv
 
 from envs.checks import integer
 
@@ -291,6 +292,13 @@ def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespac
 
 def main() -> None:
     args = parse_args(parser, QUICK)
+    if not args.quick and args.runs.is_file():  # a quick run sets no figures of dynamic.py's beside its own
+        check_same_settings(
+            runs_in_csv(args.runs, "--runs"),
+            vars(args),
+            f"--runs {args.runs}",
+            keys=("movers", "eval_maps", "eval_steps"),
+        )
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "bounds.csv", "tensorboard"))
     start = time.perf_counter()
     try:

@@ -20,7 +20,8 @@ where a learner's random movements would not (in the first run the learner of on
 it is a bound on the mean over seeds rather than on each seed.
 
 The learner's, the RL baselines' and the oracle's training crashes are read from dynamic.py's ``--runs``
-(runs.csv, of a run with the same ``--movers`` and ``--steps``).
+(runs.csv, of a run with the same ``--movers`` and ``--steps``: a run of others is refused by the option that
+differs, before any work).
 
 Writes to ``--out``: ``summary.md``, ``bounds.csv`` (one row per world, seed and threshold) and TensorBoard
 scalars (``tensorboard --logdir <out>/tensorboard``).
@@ -44,7 +45,7 @@ from common import (
     write_csv,
     write_summary,
 )
-from dynamic import CONFIGS
+from dynamic import CONFIGS, check_same_settings, runs_in_csv
 from event_policy_bound import EventTablePolicy, dynamic_figures, fitted_decision, rl_labels
 
 from envs.checks import integer
@@ -167,6 +168,10 @@ def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespac
 
 def main() -> None:
     args = parse_args(parser, QUICK)
+    if not args.quick and args.runs.is_file():  # a quick run sets no figures of dynamic.py's beside its own
+        check_same_settings(
+            runs_in_csv(args.runs, "--runs"), vars(args), f"--runs {args.runs}", keys=("movers", "steps")
+        )
     claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "bounds.csv", "tensorboard"))
     start = time.perf_counter()
     try:

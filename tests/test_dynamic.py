@@ -229,3 +229,29 @@ def test_a_summary_of_runs_without_their_references_says_so():
     no_band = {"band_balanced_error": float("nan"), "band_best_balanced_error": float("nan")}
     both = [{**r, **no_band} for r in learner] + [{**r, **no_band} for r in window1]
     assert target_check(both + ppo, ["b3"]) == target_check(learner + ppo, ["b3"])
+
+
+def test_runs_of_another_budget_or_world_are_refused_by_the_option_that_differs(tmp_path):
+    sys.path.insert(0, str(SCRIPT.parent))
+    from dynamic import RUN_SETTINGS, check_same_settings, read_runs, recorded_settings, runs_in_csv
+
+    # The reporting runs were recorded before each run kept its settings: their summary.md's heading gives them.
+    recorded = SCRIPT.parent.parent / "results" / "dynamic"
+    ours = {"movers": 4, "steps": 50_000, "eval_maps": 10, "eval_steps": 1000, "states": 50_000}
+    assert recorded_settings(recorded) == ours
+    runs = runs_in_csv(recorded / "runs.csv", "--runs")
+    assert len(runs) == 140 and all({key: r[key] for key in RUN_SETTINGS} == ours for r in runs)
+    check_same_settings(runs, ours, "--runs-from x")
+    with pytest.raises(SystemExit, match=r"--eval-steps: --runs x holds runs made with --eval-steps 1,000, this run "):
+        check_same_settings(runs, {**ours, "eval_steps": 50}, "--runs x")
+    check_same_settings(runs, {**ours, "steps": 600}, "--runs x", keys=("movers", "eval_steps"))  # steps unchecked
+    # A run that records its settings is checked by them; one that records none (a stopped run's old lines) is not.
+    partial = tmp_path / "stopped"
+    partial.mkdir()
+    (partial / "runs.partial.jsonl").write_text('{"method": "random", "config": "b1", "seed": 1, "steps": 600}\n')
+    assert recorded_settings(partial) == {}
+    with pytest.raises(
+        SystemExit, match="--steps: --runs-from .* holds runs made with --steps 600, this run has 50,000"
+    ):
+        check_same_settings(read_runs(partial), ours, f"--runs-from {partial}")
+    check_same_settings([{"method": "random", "config": "b1", "seed": 1}], ours, "--runs-from y")

@@ -89,3 +89,23 @@ def test_quick_run_writes_its_bounds(tmp_path):
     assert len(list((tmp_path / "tensorboard").iterdir())) == 1 and not (tmp_path / ".run-in-progress").exists()
     again = subprocess.run(command, capture_output=True, text=True)
     assert again.returncode != 0 and "holds an earlier run" in again.stderr
+
+
+@pytest.mark.parametrize(
+    "script, option, value",
+    [
+        ("training_crash_bound.py", "--movers", "2"),
+        ("training_crash_bound.py", "--steps", "600"),
+        ("event_policy_bound.py", "--movers", "2"),
+        ("event_policy_bound.py", "--eval-maps", "3"),
+    ],
+)
+def test_a_bound_beside_dynamic_runs_of_another_setting_is_refused_before_any_work(tmp_path, script, option, value):
+    runs = SCRIPT.parent.parent / "results" / "dynamic" / "runs.csv"  # 4 movers, 50,000 steps, 10 maps x 1000
+    out = tmp_path / "out"
+    command = [sys.executable, str(SCRIPT.parent / script), "--runs", str(runs), option, value, "--out", str(out)]
+    refused = subprocess.run(command, capture_output=True, text=True)
+    assert refused.returncode != 0
+    assert f"{option}: --runs {runs} holds runs made with {option} " in refused.stderr
+    assert f"this run has {value}; give the same {option}" in refused.stderr
+    assert not out.exists()
