@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
-from common import pin_to_cpu, refuse_earlier_file, write_results_file
+from common import measured_on, pin_to_cpu, refuse_earlier_file, write_results_file
 from stable_baselines3.common.vec_env import VecMonitor
 
 import envs
@@ -172,9 +172,9 @@ def summarise(settings: str, rows: list[dict], args: argparse.Namespace) -> str:
     return (
         f"{settings} ({args.map} map): crashes in {args.timesteps:,} env steps {crashes.mean():.1f} +- "
         f"{crashes.std():.1f}, median {np.median(crashes):.1f} (min {crashes.min()}, max {crashes.max()}); "
-        f"0 misclassified reached on {len(to_perfect)} of {len(rows)} seeds, after "
-        f"{np.mean(to_perfect) if to_perfect else float('nan'):.1f} crashes on the mean; 0 misclassified at the end "
-        f"on {perfect_end} of {len(rows)}; {tail}"
+        f"0 misclassified reached on {len(to_perfect)} of {len(rows)} seeds"
+        + (f", after {np.mean(to_perfect):.1f} crashes on the mean" if to_perfect else "")
+        + f"; 0 misclassified at the end on {perfect_end} of {len(rows)}; {tail}"
     )
 
 
@@ -195,7 +195,9 @@ def main() -> None:
     print()
     for settings in args.settings:
         print(summarise(settings, [r for r in results if r["settings"] == settings], args))
-    text = json.dumps({"args": {**vars(args), "out": str(args.out)}, "runs": results}, indent=2)
+    text = json.dumps(
+        {"args": {**vars(args), "out": str(args.out)}, "measured_on": measured_on(), "runs": results}, indent=2
+    )
     write_results_file(args.out, text, args.overwrite)
     print(f"wrote {args.out}")
 

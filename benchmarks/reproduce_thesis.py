@@ -11,8 +11,9 @@ their rows are the events they found in that budget. Writes to ``--out``: ``tabl
 recall and accuracy within 50 events and the event where each was first reached, beside the thesis's Table
 IV), ``fig15_movements_per_event.png`` (mean movements per event over intervals of 10 events),
 ``fig16_total_movements.png``, ``fig17_precision_recall_accuracy.png``, ``fig18_misclassified.png``,
-``per_event.csv`` (every audit of every trial) and TensorBoard runs under
-``--out``/tensorboard. An earlier run in ``--out`` is kept unless ``--overwrite``.
+``per_event.csv`` (every audit of every trial), ``measured_on.txt`` (the machine and libraries, also at the foot
+of the table, and of a redraw's) and TensorBoard runs under ``--out``/tensorboard. An earlier run in ``--out`` is
+kept unless ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -77,6 +78,10 @@ def best_within(rows: list[dict], metric: str) -> tuple[float, int]:
     rows = [r for r in rows if r["collision_events"] <= HORIZON]
     best = max(r[metric] for r in rows)
     return best, next(r["collision_events"] for r in rows if r[metric] == best)
+
+
+#: Where the machine that measured per_event.csv is named (``common.measured_on``), for the table and its redraws.
+MEASURED_ON = "measured_on.txt"
 
 
 def table(rows: list[dict], args: argparse.Namespace) -> str:
@@ -165,7 +170,7 @@ def figures(rows: list[dict], args: argparse.Namespace) -> None:
 
 
 def main() -> None:
-    from common import claim_results_dir, pin_to_cpu, release_results_dir, write_csv
+    from common import claim_results_dir, measured_on, pin_to_cpu, release_results_dir, write_csv
 
     args = parser.parse_args()
     pin_to_cpu(args.cpu)
@@ -189,17 +194,20 @@ def main() -> None:
         finally:
             release_results_dir(args.out)
         return
-    claim_results_dir(args.out, args.overwrite, earlier=("per_event.csv", "table4.md", "tensorboard"))
+    claim_results_dir(args.out, args.overwrite, earlier=("per_event.csv", MEASURED_ON, "table4.md", "tensorboard"))
     try:  # the claim lasts until the tables are written, so that no run started meanwhile writes them too
         rows = [row for settings in args.settings for seed in args.seeds for row in trial(settings, seed, args)]
         write_csv(args.out / "per_event.csv", rows)
+        (args.out / MEASURED_ON).write_text(measured_on() + "\n")
         report(rows, args)
     finally:
         release_results_dir(args.out)
 
 
 def report(rows: list[dict], args: argparse.Namespace) -> None:
-    text = table(rows, args)
+    # A redraw (--from-csv) names the machine per_event.csv was measured on, not its own.
+    machine = args.out / MEASURED_ON
+    text = table(rows, args) + (f"\n{machine.read_text()}" if machine.is_file() else "")
     (args.out / "table4.md").write_text(text)
     figures(rows, args)
     print(text)

@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
-from common import claim_results_dir, parse_args, release_results_dir, write_csv
+from common import claim_results_dir, measured_on, parse_args, release_results_dir, write_csv
 
 import envs
 from envs.checks import integer
@@ -249,12 +249,15 @@ def run_protocols(args: argparse.Namespace) -> None:
                 f"[{time.perf_counter() - start:.0f} s]",
                 flush=True,
             )
-    (args.out / "runs.json").write_text(json.dumps({"command": command, "runs": results}, indent=1))
+    machine = measured_on()
+    (args.out / "runs.json").write_text(
+        json.dumps({"command": command, "measured_on": machine, "runs": results}, indent=1)
+    )
     audits = [{"protocol": r["protocol"], "seed": r["seed"], **row} for r in results for row in r["history"]]
     write_csv(args.out / "per_event.csv", audits)
     fields = list(dict.fromkeys(key for row in rows for key in row))
     write_csv(args.out / "summary.csv", rows, fields)
-    text = summary(rows, args, command)
+    text = summary(rows, args, command) + f"\n{machine}\n"
     (args.out / "summary.md").write_text(text)
     print("\n" + text + f"\nwrote {args.out}")
 

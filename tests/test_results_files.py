@@ -81,6 +81,13 @@ def test_reproduce_thesis_redraws_from_its_csv_only_with_overwrite(tmp_path):
     subprocess.run([*command, "--overwrite"], check=True, capture_output=True)
     assert (out / "table4.md").read_text() == (committed / "table4.md").read_text()  # the redraw is the table
     assert len(list(out.glob("fig1*.png"))) == 4
+    # A run that measured names its machine at the table's foot, and a redraw names that machine, not its own.
+    (out / "measured_on.txt").write_text("Measured on: the machine that measured.\n")
+    subprocess.run([*command, "--overwrite"], check=True, capture_output=True)
+    assert (out / "table4.md").read_text() == (committed / "table4.md").read_text() + (
+        "\nMeasured on: the machine that measured.\n"
+    )
+    assert (out / "measured_on.txt").read_text() == "Measured on: the machine that measured.\n"
     (out / "table4.md").chmod(0o444)
     locked = subprocess.run([*command, "--overwrite"], capture_output=True, text=True)
     assert locked.returncode != 0 and "table4.md is read-only" in locked.stderr
@@ -95,3 +102,15 @@ def test_learner_accuracy_refuses_an_unknown_setting_before_any_seed_runs(tmp_pa
     refused = subprocess.run([*command, "--seeds", "0", "--out", str(out)], capture_output=True, text=True)
     assert refused.returncode == 2 and "argument --settings: 'bogus' is not one of ['default'," in refused.stderr
     assert refused.stdout == "" and not out.exists()  # no seed was flown
+
+
+def test_learner_accuracy_names_its_machine_and_no_nan_for_a_perfect_cube_never_reached(tmp_path):
+    out = tmp_path / "accuracy.json"
+    command = [sys.executable, str(BENCHMARKS / "learner_accuracy.py"), "--settings", "default", "--seeds", "0"]
+    command += ["--timesteps", "300", "--audit-every", "300", "--cpu", "-1", "--out", str(out)]
+    result = subprocess.run([*command, "--tensorboard-log", str(tmp_path / "tb")], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert json.loads(out.read_text())["measured_on"].startswith("Measured on: ")
+    # 300 steps do not make the cube perfect: the line says on how many seeds, with no mean over none.
+    assert "0 misclassified reached on 0 of 1 seeds; 0 misclassified at the end on 0 of 1;" in result.stdout
+    assert "nan" not in result.stdout

@@ -28,6 +28,8 @@ def test_quick_run(tmp_path):
     with open(tmp_path / "summary.csv") as file:
         assert len(list(csv.DictReader(file))) == 6
     assert "Table IV" in (tmp_path / "summary.md").read_text()
+    machine = json.loads((tmp_path / "runs.json").read_text())["measured_on"]
+    assert machine.startswith("Measured on: ") and (tmp_path / "summary.md").read_text().endswith(f"\n{machine}\n")
     again = subprocess.run(command, capture_output=True, text=True)
     assert again.returncode != 0 and "holds an earlier run (summary.md" in again.stderr
     # A folder another run is writing is refused before any learning, even when it holds no summary yet.
