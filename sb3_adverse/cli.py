@@ -109,12 +109,7 @@ def check_writable(out: Path, overwrite: bool) -> None:
         raise CliError(f"--out: {out} exists; pass --overwrite to replace it, or another --out")
     if out.exists() and read_only(out):
         raise CliError(f"--out: {out} is read-only; it is not replaced, even with --overwrite")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out.parent):
-            pass
-    except OSError as error:
-        raise CliError(f"--out: cannot write to {out.parent} ({error.strerror})") from None
+    probe_directory(out.parent, "--out")
 
 
 def check_log_dir(log_dir: str | None) -> None:
@@ -124,12 +119,18 @@ def check_log_dir(log_dir: str | None) -> None:
     path = Path(log_dir)
     if path.exists() and not path.is_dir():
         raise CliError(f"--tensorboard-log: {log_dir} is a file; name a directory, or '' for no TensorBoard log")
+    probe_directory(path, "--tensorboard-log")
+
+
+def probe_directory(path: Path, option: str) -> None:
+    """Make ``path`` and write a temporary file in it, or fail naming ``option``: permissions alone do not say
+    whether a write will succeed (a read-only mount, a full disk, root's bypass)."""
     try:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=path):
             pass
     except OSError as error:
-        raise CliError(f"--tensorboard-log: cannot write to {log_dir} ({error.strerror})") from None
+        raise CliError(f"{option}: cannot write to {path} ({error.strerror})") from None
 
 
 def train(args: argparse.Namespace) -> int:
