@@ -274,9 +274,10 @@ def claim_results_dir(out: Path, overwrite: bool, earlier: Iterable[str] = ("sum
     ``earlier`` entries and ``overwrite`` is False, or when another run holds it now. With ``overwrite`` the
     earlier entries are moved aside (to :data:`EARLIER_RUN`) and removed only when the run finishes
     (:func:`release_results_dir`); a read-only file anywhere in ``out`` refuses the run before anything moves,
-    as a read-only file is never replaced. Files outside ``earlier`` that the run writes again are rewritten in
-    place and keep their modes. The claim is an exclusive create, so two runs started together cannot both get
-    it."""
+    as a read-only file is never replaced. ``earlier`` names every entry the run writes (each script's
+    ``EARLIER``, which its smoke test checks), and nothing else: a file a user keeps in ``out`` (a rendered GIF
+    beside the summary) is neither refused nor moved. The claim is an exclusive create, so two runs started
+    together cannot both get it."""
     out.mkdir(parents=True, exist_ok=True)
     try:
         fd = os.open(out / CLAIM, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)

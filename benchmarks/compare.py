@@ -229,6 +229,19 @@ def run(method: str, seed: int, config: dict[str, Any]) -> dict[str, Any]:
 
 
 #: Summary columns and the decimals each is printed with (rates per 1000 steps and fractions need more).
+#: Every entry a run writes in --out: an earlier run's are refused without --overwrite, and moved aside with it.
+EARLIER = (
+    "summary.md",
+    "summary.csv",
+    "runs.csv",
+    "evaluations.csv",
+    "train_crashes.png",
+    "collisions_per_1000_steps.png",
+    "unsafe_forward.png",
+    "over_cautious.png",
+    "tensorboard",
+    "tensorboard_seeds",
+)
 SUMMARY_COLUMNS = {
     "train_crashes": 1,
     "crashes_per_1000_steps": 3,
@@ -389,7 +402,7 @@ def main() -> None:
     from common import claim_results_dir, parse_args, release_results_dir, run_grid
 
     args = parse_args(parser, QUICK)
-    claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "tensorboard", "tensorboard_seeds"))
+    claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     config = {
         "steps": args.steps,
         "eval_every": args.eval_every,

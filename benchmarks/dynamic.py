@@ -279,6 +279,8 @@ def run(method: str, config: str, seed: int, settings: dict[str, Any]) -> dict[s
 
 #: Each run's record, one JSON line, written as soon as the run ends: a grid stopped half-way keeps it.
 PARTIAL = "runs.partial.jsonl"
+#: Every entry a run writes in --out: an earlier run's are refused without --overwrite, and moved aside with it.
+EARLIER = ("summary.md", "summary.csv", "runs.csv", "excess_collisions.png", "band_error.png", "tensorboard", PARTIAL)
 #: The options each run records, which runs summarised together must share (their rows would average them).
 RUN_SETTINGS = ("movers", "steps", "eval_maps", "eval_steps", "states")
 
@@ -549,7 +551,7 @@ def main() -> None:
     from common import claim_results_dir, parse_args, release_results_dir, run_grid
 
     args = parse_args(parser, QUICK)
-    claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "tensorboard", PARTIAL))
+    claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     settings = {
         "steps": args.steps,
         "movers": args.movers,

@@ -290,6 +290,10 @@ def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespac
     return [*lines, "", *verdicts, "", f"Wall time {wall:.0f} s."]
 
 
+#: Every entry a run writes in --out: an earlier run's are refused without --overwrite, and moved aside with it.
+EARLIER = ("summary.md", "bounds.csv", "tensorboard")
+
+
 def main() -> None:
     args = parse_args(parser, QUICK)
     if not args.quick and args.runs.is_file():  # a quick run sets no figures of dynamic.py's beside its own
@@ -299,7 +303,7 @@ def main() -> None:
             f"--runs {args.runs}",
             keys=("movers", "eval_maps", "eval_steps"),
         )
-    claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "bounds.csv", "tensorboard"))
+    claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     start = time.perf_counter()
     try:
         keys = ("states", "thresholds", "epochs", "movers", "eval_maps", "eval_steps")

@@ -38,6 +38,10 @@ parser.add_argument("--overwrite", action="store_true", help="replace the result
 LEARNER = "AdverseEventLearner"  # dynamic.py's label of the learner of window 3, whose event the band is of
 
 
+#: Every entry a run writes in --out: an earlier run's are refused without --overwrite, and moved aside with it.
+EARLIER = ("summary.md", "references.csv")
+
+
 def main() -> None:
     from dynamic import CONFIGS
 
@@ -49,7 +53,7 @@ def main() -> None:
         learners = [r for r in csv.DictReader(file) if r["method"] == LEARNER]
     if not learners:
         raise SystemExit(f"--runs: {args.runs} has no {LEARNER} runs")
-    claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "references.csv"))
+    claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     start = time.perf_counter()
     try:
         rows = []

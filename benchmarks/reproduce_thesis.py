@@ -80,8 +80,17 @@ def best_within(rows: list[dict], metric: str) -> tuple[float, int]:
     return best, next(r["collision_events"] for r in rows if r[metric] == best)
 
 
+#: The figures, which a redraw (--from-csv) draws again.
+FIGURES = (
+    "fig15_movements_per_event.png",
+    "fig16_total_movements.png",
+    "fig17_precision_recall_accuracy.png",
+    "fig18_misclassified.png",
+)
 #: Where the machine that measured per_event.csv is named (``common.measured_on``), for the table and its redraws.
 MEASURED_ON = "measured_on.txt"
+#: Every entry a run writes in --out: an earlier run's are refused without --overwrite, and moved aside with it.
+EARLIER = ("per_event.csv", MEASURED_ON, "table4.md", *FIGURES, "tensorboard")
 
 
 def table(rows: list[dict], args: argparse.Namespace) -> str:
@@ -181,7 +190,7 @@ def main() -> None:
         if not source.is_file():
             raise SystemExit(f"--from-csv: {source} does not exist; run without --from-csv to measure it first")
         # A redraw replaces the table and the figures: as any rerun, only with --overwrite, never a read-only file.
-        claim_results_dir(args.out, args.overwrite, earlier=("table4.md",))
+        claim_results_dir(args.out, args.overwrite, earlier=("table4.md", *FIGURES))
         try:
             with open(source) as file:
                 rows = [
@@ -194,7 +203,7 @@ def main() -> None:
         finally:
             release_results_dir(args.out)
         return
-    claim_results_dir(args.out, args.overwrite, earlier=("per_event.csv", MEASURED_ON, "table4.md", "tensorboard"))
+    claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     try:  # the claim lasts until the tables are written, so that no run started meanwhile writes them too
         rows = [row for settings in args.settings for seed in args.seeds for row in trial(settings, seed, args)]
         write_csv(args.out / "per_event.csv", rows)

@@ -160,11 +160,15 @@ def measure(world: str, args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+#: Every entry a run writes in --out: an earlier run's are refused without --overwrite, and moved aside with it.
+EARLIER = ("summary.md", "runs.csv", "tensorboard")
+
+
 def main() -> None:
     args = parse_args(parser, QUICK)
     pin_to_cpu(args.cpu)
     th.set_num_threads(1)
-    claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "runs.csv", "tensorboard"))
+    claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     try:
         from torch.utils.tensorboard import SummaryWriter
 

@@ -407,9 +407,13 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
     write_summary(out, lines)
 
 
+#: Every entry a run writes in --out: an earlier run's are refused without --overwrite, and moved aside with it.
+EARLIER = ("summary.md", "runs.csv", "paths.png", "tensorboard")
+
+
 def main() -> None:
     args = parse_args(parser, QUICK)
-    claim_results_dir(args.out, args.overwrite)
+    claim_results_dir(args.out, args.overwrite, EARLIER)
     config = {
         "ppo_steps": args.ppo_steps,
         "n_envs": args.n_envs,

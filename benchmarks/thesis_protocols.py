@@ -214,10 +214,14 @@ def summary(rows: list[dict[str, Any]], args: argparse.Namespace, command: str) 
     return "\n".join(lines) + "\n"
 
 
+#: Every entry a run writes in --out: an earlier run's are refused without --overwrite, and moved aside with it.
+EARLIER = ("summary.md", "summary.csv", "per_event.csv", "runs.json")
+
+
 def main() -> None:
     args = parse_args(parser, QUICK)
     # Claimed before the runs, so that a run started at the same time cannot write the same folder.
-    claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "summary.csv", "per_event.csv", "runs.json"))
+    claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     try:
         run_protocols(args)
     finally:

@@ -166,13 +166,17 @@ def summarise(rows: list[dict[str, Any]], figures: dict, args: argparse.Namespac
     return [*lines, "", *verdicts, "", f"Wall time {wall:.0f} s."]
 
 
+#: Every entry a run writes in --out: an earlier run's are refused without --overwrite, and moved aside with it.
+EARLIER = ("summary.md", "bounds.csv", "tensorboard")
+
+
 def main() -> None:
     args = parse_args(parser, QUICK)
     if not args.quick and args.runs.is_file():  # a quick run sets no figures of dynamic.py's beside its own
         check_same_settings(
             runs_in_csv(args.runs, "--runs"), vars(args), f"--runs {args.runs}", keys=("movers", "steps")
         )
-    claim_results_dir(args.out, args.overwrite, earlier=("summary.md", "bounds.csv", "tensorboard"))
+    claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     start = time.perf_counter()
     try:
         settings = {k: getattr(args, k) for k in ("states", "thresholds", "epochs", "movers", "steps")}

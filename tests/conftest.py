@@ -75,3 +75,28 @@ def trained_learner():
     model = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, max_collision_events=10).learn(100_000)
     assert evaluate_event_classifier(model).misclassified == 0  # the precondition of the tests that use it
     return model
+
+
+def _benchmark_module(script):
+    """A benchmark script imported as a module (from its folder, as the scripts import one another)."""
+    import importlib
+    import sys
+
+    sys.path.insert(0, str(script.parent))
+    try:
+        return importlib.import_module(script.stem)
+    finally:
+        sys.path.remove(str(script.parent))
+
+
+@pytest.fixture
+def assert_claimed():
+    """``assert_claimed(out, script)``: every entry the script's run left in ``out`` is in its ``EARLIER``, so an
+    earlier run's results are refused without ``--overwrite`` and moved aside (not rewritten in place) with it."""
+
+    def check(out, script) -> None:
+        earlier = set(_benchmark_module(script).EARLIER)
+        left = sorted(entry.name for entry in out.iterdir())
+        assert [name for name in left if name not in earlier] == [], f"{script.name} writes entries not in EARLIER"
+
+    return check

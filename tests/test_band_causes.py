@@ -56,9 +56,10 @@ def test_a_mover_behind_another_is_not_seen_and_a_wall_hides_nothing_it_does_not
 
 
 @pytest.mark.slow
-def test_quick_run(tmp_path):
+def test_quick_run(tmp_path, assert_claimed):
     command = [sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path)]
     subprocess.run(command, check=True, capture_output=True)
+    assert_claimed(tmp_path, SCRIPT)
     with open(tmp_path / "collisions.csv") as file:
         rows = list(csv.DictReader(file))
     assert rows and {row["cause"] for row in rows} == {"mover"}

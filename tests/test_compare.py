@@ -13,6 +13,7 @@ SCRIPT = Path(__file__).parent.parent / "benchmarks" / "compare.py"
 sys.path.insert(0, str(SCRIPT.parent))
 try:
     import common  # noqa: F401
+    import compare  # noqa: F401
 finally:
     sys.path.remove(str(SCRIPT.parent))
 METHODS = [
@@ -28,9 +29,10 @@ METHODS = [
 
 
 @pytest.mark.slow
-def test_quick_run_of_every_method(tmp_path):
+def test_quick_run_of_every_method(tmp_path, assert_claimed):
     command = [sys.executable, str(SCRIPT), "--quick", "--jobs", "2", "--out", str(tmp_path)]
     subprocess.run(command, check=True)
+    assert_claimed(tmp_path, SCRIPT)
     with open(tmp_path / "summary.csv") as file:
         rows = list(csv.DictReader(file))
     assert [row["method"] for row in rows] == METHODS
@@ -257,3 +259,17 @@ def test_a_table_cell_without_a_value_is_a_dash_and_a_time_to_safety_never_reach
     assert mean_std([1.0, None, float("nan")], 2) == "1.00 +- 0.00 (1 of 3 seeds)"
     assert mean_std([None, float("nan")]) == "-"  # not measured: dynamic.py's excess without the oracle's runs
     assert mean_std([None], missing="never") == "never"
+
+
+def test_any_result_of_an_earlier_run_is_refused_without_overwrite_not_only_its_summary(tmp_path):
+    from common import claim_results_dir
+    from compare import EARLIER
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "runs.csv").write_text("an earlier run's, its summary.md removed")
+    (out / "flight.gif").write_text("the user's render")
+    with pytest.raises(SystemExit, match=r"holds an earlier run \(runs.csv\); pass --overwrite"):
+        claim_results_dir(out, overwrite=False, earlier=EARLIER)
+    claim_results_dir(out, overwrite=True, earlier=EARLIER)
+    assert sorted(p.name for p in out.iterdir()) == [".earlier-run", ".run-in-progress", "flight.gif"]

@@ -29,9 +29,10 @@ def test_a_later_runs_from_directory_replaces_the_same_run_of_an_earlier_one():
 
 
 @pytest.mark.slow
-def test_quick_run_of_every_method_and_world(tmp_path):
+def test_quick_run_of_every_method_and_world(tmp_path, assert_claimed):
     command = [sys.executable, str(SCRIPT), "--quick", "--jobs", "2", "--out", str(tmp_path)]
     subprocess.run(command, check=True)
+    assert_claimed(tmp_path, SCRIPT)
     with open(tmp_path / "summary.csv") as file:
         rows = list(csv.DictReader(file))
     assert [(row["config"], row["method"]) for row in rows] == [(c, m) for c in CONFIGS for m in METHODS]
@@ -55,6 +56,7 @@ def test_quick_run_of_every_method_and_world(tmp_path):
     out = tmp_path / "reference"
     check = [sys.executable, str(reference), "--runs", str(tmp_path / "runs.csv"), "--states", "200"]
     subprocess.run([*check, "--eval-maps", "2", "--out", str(out)], check=True)
+    assert_claimed(out, reference)
     with open(out / "references.csv") as file:
         rows = list(csv.DictReader(file))
     assert sorted(row["config"] for row in rows) == sorted(CONFIGS)

@@ -78,11 +78,12 @@ def test_the_best_of_two_is_the_shorter_side_per_start_and_a_failure_is_infinite
 
 
 @pytest.mark.slow
-def test_the_smoke_run_flies_each_start_in_every_mode(tmp_path):
+def test_the_smoke_run_flies_each_start_in_every_mode(tmp_path, assert_claimed):
     out = tmp_path / "fsb"
     run = [sys.executable, str(SCRIPT), "--quick", "--beams", "3", "--maps", "room_one_door", "--out", str(out)]
     result = subprocess.run(run, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
+    assert_claimed(out, SCRIPT)
     with open(out / "episodes.csv", newline="") as file:
         rows = list(csv.DictReader(file))
     assert [r["mode"] for r in rows] == [mode for mode in FLOWN for _ in range(3)]

@@ -119,9 +119,10 @@ def test_the_reference_sees_the_cells_and_whether_each_is_near():
 
 
 @pytest.mark.slow
-def test_quick_run_writes_its_tables(tmp_path):
+def test_quick_run_writes_its_tables(tmp_path, assert_claimed):
     command = [sys.executable, str(SCRIPT), "--quick", "--jobs", "1", "--out", str(tmp_path)]
     subprocess.run(command, check=True)
+    assert_claimed(tmp_path, SCRIPT)
     with open(tmp_path / "flights.csv") as file:
         flights = list(csv.DictReader(file))
     assert [(r["mode"], r["lookahead"]) for r in flights] == [

@@ -68,7 +68,7 @@ def test_env_throughput_records_the_dynamic_rows_and_keeps_an_earlier_file(tmp_p
     assert again.returncode != 0 and "pass --overwrite" in again.stderr and out.read_text() == before
 
 
-def test_reproduce_thesis_redraws_from_its_csv_only_with_overwrite(tmp_path):
+def test_reproduce_thesis_redraws_from_its_csv_only_with_overwrite(tmp_path, assert_claimed):
     committed = BENCHMARKS.parent / "results" / "thesis"
     out = tmp_path / "thesis"
     out.mkdir()
@@ -81,6 +81,7 @@ def test_reproduce_thesis_redraws_from_its_csv_only_with_overwrite(tmp_path):
     subprocess.run([*command, "--overwrite"], check=True, capture_output=True)
     assert (out / "table4.md").read_text() == (committed / "table4.md").read_text()  # the redraw is the table
     assert len(list(out.glob("fig1*.png"))) == 4
+    assert_claimed(out, BENCHMARKS / "reproduce_thesis.py")
     # A run that measured names its machine at the table's foot, and a redraw names that machine, not its own.
     (out / "measured_on.txt").write_text("Measured on: the machine that measured.\n")
     subprocess.run([*command, "--overwrite"], check=True, capture_output=True)

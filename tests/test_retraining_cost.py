@@ -41,9 +41,10 @@ def test_timing_restores_the_model_and_both_ways_train_alike(retraining_cost):
 
 
 @pytest.mark.slow
-def test_quick_run(tmp_path):
+def test_quick_run(tmp_path, assert_claimed):
     command = [sys.executable, str(SCRIPT), "--quick", "--cpu", "-1", "--out", str(tmp_path)]
     subprocess.run(command, check=True, capture_output=True, text=True)
+    assert_claimed(tmp_path, SCRIPT)
     with open(tmp_path / "runs.csv") as file:
         runs = list(csv.DictReader(file))
     assert [r["world"] for r in runs] == ["b1", "b3", "b3_noise"]

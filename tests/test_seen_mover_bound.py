@@ -89,7 +89,7 @@ def test_the_veto_knows_a_mover_once_a_beam_showed_it_and_every_one_when_told_al
 
 
 @pytest.mark.slow
-def test_the_smoke_run_writes_a_row_per_mode(tmp_path):
+def test_the_smoke_run_writes_a_row_per_mode(tmp_path, assert_claimed):
     out = tmp_path / "smb"
     result = subprocess.run(
         [sys.executable, str(SCRIPT), "--quick", "--within", "3", "5", "--out", str(out)],
@@ -98,6 +98,7 @@ def test_the_smoke_run_writes_a_row_per_mode(tmp_path):
         timeout=300,
     )
     assert result.returncode == 0, result.stderr
+    assert_claimed(out, SCRIPT)
     with open(out / "runs.csv", newline="") as file:
         rows = list(csv.DictReader(file))
     assert (

@@ -11,9 +11,10 @@ SCRIPT = Path(__file__).parent.parent / "benchmarks" / "shielded_navigation.py"
 
 
 @pytest.mark.slow
-def test_quick_run(tmp_path):
+def test_quick_run(tmp_path, assert_claimed):
     command = [sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path)]
     subprocess.run(command, check=True)
+    assert_claimed(tmp_path, SCRIPT)
     with open(tmp_path / "runs.csv") as file:
         rows = list(csv.DictReader(file))
     methods = [row["method"] for row in rows]

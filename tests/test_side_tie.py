@@ -44,11 +44,12 @@ def test_a_failure_is_infinitely_long():
 
 
 @pytest.mark.slow
-def test_the_smoke_run_flies_both_ties_on_every_set(tmp_path):
+def test_the_smoke_run_flies_both_ties_on_every_set(tmp_path, assert_claimed):
     out = tmp_path / "tie"
     run = [sys.executable, str(SCRIPT), "--quick", "--beams", "7", "--out", str(out)]
     result = subprocess.run(run, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
+    assert_claimed(out, SCRIPT)
     with open(out / "episodes.csv", newline="") as file:
         rows = list(csv.DictReader(file))
     sets = ["random", *envs.CONCAVE_GOAL_MAPS, *HELD_OUT_MAPS]

@@ -77,9 +77,10 @@ def test_the_states_are_sampled_on_the_training_map():
 
 
 @pytest.mark.slow
-def test_quick_run_writes_its_bounds(tmp_path):
+def test_quick_run_writes_its_bounds(tmp_path, assert_claimed):
     command = [sys.executable, str(SCRIPT), "--quick", "--jobs", "1", "--out", str(tmp_path)]
     subprocess.run(command, check=True)
+    assert_claimed(tmp_path, SCRIPT)
     with open(tmp_path / "bounds.csv") as file:
         rows = list(csv.DictReader(file))
     assert [float(r["threshold"]) for r in rows] == [0.5, 0.2, 0.1, 0.05, 0.02]

@@ -49,7 +49,7 @@ def test_an_unknown_world_names_the_option(tmp_path):
 
 
 @pytest.mark.slow
-def test_quick_run(tmp_path):
+def test_quick_run(tmp_path, assert_claimed):
     import csv
 
     command = [
@@ -62,6 +62,7 @@ def test_quick_run(tmp_path):
         str(tmp_path),
     ]
     subprocess.run(command, check=True, capture_output=True)
+    assert_claimed(tmp_path, SCRIPT)
     with open(tmp_path / "runs.csv") as file:
         (run,) = list(csv.DictReader(file))
     with open(tmp_path / "crashes.csv") as file:
