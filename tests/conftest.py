@@ -100,3 +100,20 @@ def assert_claimed():
         assert [name for name in left if name not in earlier] == [], f"{script.name} writes entries not in EARLIER"
 
     return check
+
+
+def reached_among_movers(stats, episodes: int) -> None:
+    """Each of ``stats``'s ``episodes`` flights (``fly_to_goals(keep_flights=True)``) reached its goal without a
+    collision, among movers that moved, and the stats count what the flights show. (Not their step counts: the
+    trained learner's last bits, and so a flight's detours, can differ on another CPU.)"""
+    assert stats.episodes == len(stats.flights) == episodes and stats.successes == episodes
+    assert stats.arrivals == [True] * episodes and stats.crashes == 0
+    for flight, n in zip(stats.flights, stats.steps):
+        assert flight.success and not flight.truncated and flight.collisions == [] and len(flight.positions) == n + 1
+        assert flight.positions[-1] == flight.goal and flight.movers[0] != flight.movers[-1]
+
+
+@pytest.fixture
+def assert_reached_among_movers():
+    """``assert_reached_among_movers(stats, episodes)``: :func:`reached_among_movers`."""
+    return reached_among_movers

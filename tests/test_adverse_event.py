@@ -2,6 +2,7 @@ import io
 import json
 import zipfile
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
@@ -39,13 +40,40 @@ def test_learns_collision_events_and_stores_each_event_once():
     assert len(model.collision_event_timesteps) == 5 and model.movements_per_event.sum() <= model.num_timesteps
 
 
-def test_labels_are_what_the_env_reported():
-    """Replay every stored event in the env: a forward move from it collides exactly as it was labelled."""
-    model = learner(max_collision_events=8).learn(50_000)
-    _, cube_labels = envs.event_space()
-    cube_index = {tuple(e): i for i, e in enumerate(envs.event_space()[0].tolist())}
-    for event, label in zip(model.memory.events.tolist(), model.memory.labels.tolist()):
-        assert cube_labels[cube_index[tuple(event)]] == label
+class OutcomeLog(gym.Wrapper):
+    """Each step's event (the observation it was taken from), action and ``info["collision"]``, as the env
+    reported them: the reference, with no rule restated."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.steps: list[tuple[tuple[int, ...], int, bool]] = []
+
+    def reset(self, **kwargs):
+        self.obs, info = self.env.reset(**kwargs)
+        return self.obs, info
+
+    def step(self, action):
+        before = tuple(int(v) for v in self.obs)
+        self.obs, reward, terminated, truncated, info = self.env.step(action)
+        self.steps.append((before, int(action), bool(info["collision"])))
+        return self.obs, reward, terminated, truncated, info
+
+
+@pytest.mark.parametrize("world", [{}, {"movers": 4, "sensor_noise": 0.1}])
+def test_the_memory_counts_what_the_env_reported_for_every_step(world):
+    """Among movers and behind noise the static rule and the outcome differ: the memory holds the outcomes."""
+    log = OutcomeLog(make_env(**world))
+    model = learner(log, max_collision_events=8).learn(50_000)
+    counted: dict[tuple, list[int]] = {}
+    for event, action, collided in log.steps:
+        counts = counted.setdefault((event, action), [0, 0])
+        counts[0] += 1
+        counts[1] += collided
+    events, actions, flown, collided = model.memory.pairs()
+    stored = {(tuple(e), int(a)): [int(f), int(c)] for e, a, f, c in zip(events.tolist(), actions, flown, collided)}
+    assert stored == counted and len(log.steps) == model.num_timesteps
+    if world:  # the rule "reading <= speed" would have labelled some of these otherwise
+        assert model.memory.mixed_outcomes or any(c and a != envs.FORWARD for (_, a), (_, c) in stored.items())
 
 
 def scalars(run_dir):
@@ -450,9 +478,11 @@ def test_cube_audit_on_both_schedules():
     model = learner(max_collision_events=4).learn(50_000, callback=audit)
     by_steps = [row for row in audit.history if row["timesteps"] % 50 == 0]
     assert len(by_steps) == model.num_timesteps // 50
-    # The event audits are those of eval_every alone, with their rows among the others.
-    event_rows = [row["collision_events"] for row in audit.history if row["timesteps"] % 50 != 0]
-    assert set(event_rows) <= {2, 4}
+    # The event audits come right after collision events 2 and 4 (one row where both schedules meet).
+    audited = [(row["collision_events"], row["timesteps"]) for row in audit.history]
+    after_events = [(k, model.collision_event_timesteps[k - 1]) for k in (2, 4)]
+    assert all(row in audited for row in after_events)
+    assert [row for row in audited if row[1] % 50 != 0] == [row for row in after_events if row[1] % 50 != 0]
 
 
 @pytest.mark.parametrize(
@@ -472,3 +502,48 @@ def test_the_cube_audit_says_it_is_an_oracle():
     doc = " ".join(EventClassifierEvalCallback.__doc__.split())
     assert "it reads the cube's true labels, which the learner never sees" in doc
     assert "it becomes an oracle" in doc and "never use that in a run whose cost (crashes, steps) is reported" in doc
+
+
+def test_the_learner_reads_no_rule_no_cube_and_no_oracle():
+    """The learner's modules import from ``envs`` only its checks, its action constants and the number of
+    headings, and a learner flies and learns with the cube, the collision rule, the oracle and the scoring
+    made to raise: what it knows of collisions comes from ``info["collision"]`` alone."""
+    import ast
+    from pathlib import Path
+
+    import envs.events
+    import envs.physics
+    import sb3_adverse.adverse_event as package
+    import sb3_adverse.scoring
+
+    allowed = {"envs.checks": None, "envs.config": None, "envs.physics": {"N_HEADINGS"}}
+    for path in Path(package.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+                assert not any(n == "envs" or n.startswith(("envs.", "sb3_adverse.scoring")) for n in names), path
+            elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "envs":
+                imported = {alias.name for alias in node.names}
+                assert node.module in allowed, f"{path.name} imports {sorted(imported)} from {node.module}"
+                assert allowed[node.module] is None or imported <= allowed[node.module], path.name
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                assert node.module not in ("sb3_adverse.scoring", "sb3_adverse.states"), path.name
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the learner reached for an evaluation tool")
+
+    with pytest.MonkeyPatch.context() as patch:
+        for module, name in (
+            (envs, "event_space"),
+            (envs.events, "event_space"),
+            (envs, "action_outcomes"),
+            (envs.events, "action_outcomes"),
+            (envs, "collides"),
+            (envs.physics, "collides"),
+            (sb3_adverse.scoring, "cube_for"),
+            (sb3_adverse.scoring, "evaluate_event_classifier"),
+        ):
+            patch.setattr(module, name, forbidden)
+        static = learner(max_collision_events=4).learn(50_000)
+        among_movers = learner(make_env(movers=4, beams=3, sensor_noise=0.05)).learn(1_500)
+    assert static.num_collision_events == 4 and among_movers.num_crashes > 0 and among_movers.risky_actions

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import subprocess
@@ -433,6 +434,13 @@ def test_cli_render_gives_a_new_picture_the_umask_mode(cli_dir, capsys):
     assert Path("new.png").stat().st_mode & 0o777 == 0o644
 
 
+def subcommand(name: str) -> argparse.ArgumentParser:
+    from sb3_adverse.cli import build_parser
+
+    (commands,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    return commands.choices[name]
+
+
 def test_cli_help_shows_defaults_and_version(capsys):
     from importlib.metadata import version
 
@@ -442,8 +450,8 @@ def test_cli_help_shows_defaults_and_version(capsys):
         assert exit_info.value.code == 0
         text = capsys.readouterr().out
         assert shown in text
-        options = [line.split()[0] for line in text.splitlines() if line.startswith("  --")]
-        assert options and all(f"{option} " in text for option in options)  # every option has help text
+        for action in subcommand(command)._actions:  # every argument has help text, positionals too
+            assert action.help and action.help.strip(), f"{command} {action.option_strings or action.dest}: no help"
     with pytest.raises(SystemExit) as exit_info:
         main(["--version"])
     assert exit_info.value.code == 0 and capsys.readouterr().out.strip() == f"sb3-adverse {version('sb3-adverse')}"

@@ -170,10 +170,10 @@ def test_bug_seeker_flies_from_the_observation_alone(trained_learner, assert_rep
     assert "envs.maps" not in source and "envs.goals" not in source and ".grid" not in source
 
 
-def test_bug_seeker_does_not_break_with_movers(trained_learner):
+def test_bug_seeker_reaches_its_goals_among_movers(trained_learner, assert_reached_among_movers):
     env = envs.UavGridEnv(goal="random", randomize_map=True, speed_control=True, max_episode_steps=100, movers=4)
-    stats = fly_to_goals(BugSeeker(trained_learner), env, 3, seed=1)
-    assert stats.episodes == 3
+    stats = fly_to_goals(BugSeeker(trained_learner), env, 3, seed=1, keep_flights=True)
+    assert_reached_among_movers(stats, 3)
 
 
 def test_bad_bug_seeker_inputs_are_named(trained_learner):

@@ -180,15 +180,30 @@ def test_render_draws_a_flight_among_random_movers(tmp_path, trained_learner, ca
     assert error.value.code == 2 and "--movers: movers must be at most" in capsys.readouterr().err
 
 
-def test_render_a_bug_seeker_with_either_side_tie(saved_models, tmp_path, capsys):
+def test_render_a_bug_seeker_with_either_side_tie(saved_models, tmp_path, capsys, monkeypatch):
+    import inspect
+
     from PIL import Image
 
+    import sb3_adverse.agents as agents
+    from sb3_adverse import BugSeeker
+
+    flown_with = []
+
+    class Recorded(BugSeeker):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            flown_with.append(self.side_tie)
+
+    monkeypatch.setattr(agents, "BugSeeker", Recorded)  # as the CLI imports it
     learner = str(saved_models / "learner.zip")
-    for side_tie in ("longer", "shorter"):
+    for side_tie in ("longer", "shorter", None):
         out = tmp_path / f"{side_tie}.png"
-        args = ["--map-seed", "3", "--beams", "7", "--side-tie", side_tie, "--out", str(out)]
+        args = ["--map-seed", "3", "--beams", "7", *(["--side-tie", side_tie] if side_tie else []), "--out", str(out)]
         assert main(["render", learner, "--algo", "bug_seeker", *args]) == 0
         assert "reached the goal" in capsys.readouterr().out and Image.open(out).size[0] > 100
+    default = inspect.signature(BugSeeker).parameters["side_tie"].default  # without --side-tie, BugSeeker's own
+    assert flown_with == ["longer", "shorter", default]
     with pytest.raises(SystemExit) as error:
         main(["render", learner, "--algo", "bug_seeker", "--side-tie", "nearer", "--out", str(tmp_path / "x.png")])
     assert error.value.code == 2 and "invalid choice: 'nearer'" in capsys.readouterr().err

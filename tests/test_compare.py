@@ -155,7 +155,7 @@ def test_the_grid_runs_as_ray_tasks(tmp_path):
     ray.init(num_cpus=2, include_dashboard=False)
     try:
         address = ray.get_runtime_context().gcs_address
-        result = subprocess.run(
+        subprocess.run(
             [
                 sys.executable,
                 str(SCRIPT),
@@ -170,7 +170,6 @@ def test_the_grid_runs_as_ray_tasks(tmp_path):
             ],
             check=True,
         )
-        assert result.returncode == 0
         assert "| random |" in (tmp_path / "summary.md").read_text()
     finally:
         ray.shutdown()

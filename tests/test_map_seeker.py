@@ -161,13 +161,13 @@ def test_map_seeker_flies_from_the_observation_alone(trained_learner, assert_rep
         assert "envs.maps" not in source and ".grid" not in source and "shortest_path" not in source
 
 
-def test_map_seeker_works_with_evaluate_policy_and_movers(trained_learner):
+def test_map_seeker_works_with_evaluate_policy_and_movers(trained_learner, assert_reached_among_movers):
     env = Monitor(envs.UavGridEnv(grid=envs.GOAL_MAPS["u_shape"], speed_control=True, max_episode_steps=300))
     rewards, _ = evaluate_policy(MapSeeker(trained_learner), env, n_eval_episodes=3, return_episode_rewards=True)
     assert len(rewards) == 3 and all(r > 10 for r in rewards)  # each arrival earns the bonus of 10
     movers = envs.UavGridEnv(goal="random", randomize_map=True, speed_control=True, max_episode_steps=100, movers=4)
-    stats = fly_to_goals(MapSeeker(trained_learner, forget_after=5), movers, 3, seed=1)
-    assert stats.episodes == 3
+    stats = fly_to_goals(MapSeeker(trained_learner, forget_after=5), movers, 3, seed=1, keep_flights=True)
+    assert_reached_among_movers(stats, 3)
 
 
 def test_a_memory_contradicted_by_what_was_flown_begins_again(trained_learner):

@@ -9,6 +9,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from test_physics import walk_blocked
 
 import envs
 from envs import UavGridEnv, UavGridVecEnv, action_outcomes, marked_movers, parse_grid, to_ascii
@@ -146,10 +147,11 @@ def test_noise_is_off_by_one_with_probability_p_and_collisions_follow_the_truth(
         off += sum(s != t for s, t in inner)
         counted += len(inner)
         action = int(rng.integers(0, 5))
-        speed = env._speed
+        # The true path, walked cell by cell from the true pose: the noisy readings play no part in a collision.
+        blocked = walk_blocked(env.grid, env._row, env._col, env._heading, env._speed)
         obs, _, terminated, truncated, info = env.step(action)
         if action == envs.FORWARD:
-            assert info["collision"] == (true[0] <= speed)
+            assert info["collision"] == blocked
             collisions += info["collision"]
         if terminated or truncated:
             obs, _ = env.reset()

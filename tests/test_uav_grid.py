@@ -134,7 +134,6 @@ def test_ansi_render_shows_the_uav_heading():
         ({"observation": "pixels"}, "observation must be one of"),
         ({"start_speed": 4}, "start_speed must be an integer in 1..3"),
         ({"start_heading": 8}, "start_heading must be an integer in 0..7"),
-        ({"grid": "#S"}, None),
         ({"grid": "S#", "start": (0, 1)}, "start must be a free cell"),
         ({"grid": "S.", "start": (3, 0)}, "start must be inside"),
         ({"map_seed": 1, "randomize_map": True}, "pass only one"),
@@ -143,11 +142,15 @@ def test_ansi_render_shows_the_uav_heading():
     ],
 )
 def test_bad_constructor_arguments(kwargs, message):
-    if message is None:
-        UavGridEnv(**kwargs)
-        return
     with pytest.raises(ValueError, match=message):
         UavGridEnv(**kwargs)
+
+
+def test_a_start_beside_a_wall_on_a_one_row_map_is_valid():
+    env = UavGridEnv(grid="#S")
+    obs, _ = env.reset()
+    # Facing north out of the one-row map: the edge is one cell ahead, read by every step of the window.
+    assert (env._row, env._col, env._heading) == (0, 1, 0) and obs.tolist() == [1, 1, 1, 1]
 
 
 @pytest.mark.parametrize(
