@@ -47,3 +47,56 @@ def test_every_readme_snippet_runs_on_its_own(tmp_path, monkeypatch, capsys):
             pytest.fail(f"README.md python block {number} does not run on its own: {error!r}")
     assert (tmp_path / "models" / "adverse_event.zip").is_file()
     assert "success_rate" in capsys.readouterr().out
+
+
+def readme_commands() -> list[str]:
+    """Every ``python benchmarks/X.py ...`` and ``sb3-adverse train|evaluate|render ...`` command the README shows,
+    in code blocks (continuation lines joined) and inline code; without usage synopses (``[--algo a|b]``), quoted
+    error messages, and the bare names of commands that need a MODEL."""
+    text = README.read_text()
+    blocks = [b.replace("\\\n", " ") for b in re.findall(r"```[a-z]*\n(.*?)```", text, flags=re.DOTALL)]
+    inline = [i.replace("\n", " ") for i in re.findall(r"`([^`]+)`", re.sub(r"```.*?```", "", text, flags=re.DOTALL))]
+    lines = [line for block in blocks for line in block.splitlines()] + inline
+    found = []
+    for line in lines:
+        found += re.findall(r"(python benchmarks/[a-z_]+\.py.*)", line)
+        found += re.findall(r"^\s*(sb3-adverse (?:train|evaluate|render)\b.*)", line)
+    mentions = ("sb3-adverse render", "sb3-adverse evaluate")  # prose naming the command, which needs a MODEL
+    return sorted({c.strip() for c in found if "[" not in c and "error:" not in c and c.strip() not in mentions})
+
+
+def test_every_command_the_readme_shows_parses_with_its_scripts_options():
+    import argparse
+    import contextlib
+    import importlib
+    import io
+    import shlex
+    import sys
+
+    from sb3_adverse.cli import build_parser
+
+    commands = readme_commands()
+    assert len(commands) > 50 and any(c.startswith("sb3-adverse train") for c in commands)
+    benchmarks = str(README.parent / "benchmarks")
+    sys.path.insert(0, benchmarks)
+    try:
+        for command in commands:
+            words = []
+            for word in shlex.split(command.rstrip(".,;:)")):
+                if word in ("&&", "|", ";", ">", "2>&1") or word.startswith("#"):
+                    break
+                words.append(word)
+            words = [w for w in words if w != "..."]  # "--seeds 17 ... 26"
+            if words[0] == "python":
+                parser, argv = importlib.import_module(Path(words[1]).stem).parser, words[2:]
+            else:
+                parser, argv = build_parser(), words[1:]
+            assert isinstance(parser, argparse.ArgumentParser)
+            errors = io.StringIO()
+            try:
+                with contextlib.redirect_stderr(errors):
+                    parser.parse_args(argv)
+            except SystemExit as stop:
+                pytest.fail(f"README command {command!r} does not parse ({stop.code}): {errors.getvalue().strip()}")
+    finally:
+        sys.path.remove(benchmarks)
