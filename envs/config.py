@@ -134,6 +134,13 @@ class UavGridConfig:
     def __post_init__(self) -> None:
         for name in ("max_range", "max_speed", "window", "height", "width"):
             check_integer(getattr(self, name), name, 1)
+        if self.max_range <= self.max_speed:
+            # A reading of max_range means nothing in range; were it <= the speed, the rule would call a clear
+            # path a collision.
+            raise ValueError(
+                f"max_range must be greater than max_speed (a reading of max_range is 'nothing in range'), got "
+                f"max_range={self.max_range}, max_speed={self.max_speed}"
+            )
         check_integer(self.n_obstacles, "n_obstacles", 0)
         size = self.obstacle_size
         if not (
@@ -319,7 +326,30 @@ class UavGridConfig:
                 raise ValueError("the reset option goal needs an env in goal mode: construct it with goal=")
             if checked["goal"] != RANDOM_GOAL:
                 checked["goal"] = self.check_goal_cell(checked["goal"])
+        if "grid" in checked:
+            self.check_option_grid(checked)
         return checked
+
+    def check_option_grid(self, checked: dict) -> None:
+        """A ``grid`` reset option's own checks: its ``G`` is this episode's goal (unless the ``goal`` option gives
+        one), only in goal mode; and in goal mode it may not be larger than the map the observation space was
+        built for, whose diagonal bounds the goal's distance there."""
+        grid, _ = parse_grid(checked["grid"])
+        marked = marked_goal(checked["grid"])
+        if marked is not None and not self.goal_mode:
+            raise ValueError(
+                "the reset option grid has a goal G, but the env is not in goal mode: construct it with goal= "
+                "(or leave the G out)"
+            )
+        if self.goal_mode:
+            high = float(self.observation_space.high[-1])
+            if np.hypot(grid.shape[0] - 1, grid.shape[1] - 1) > high + 1e-6:
+                raise ValueError(
+                    f"the reset option grid is {grid.shape[0]} x {grid.shape[1]}, larger than the goal env was built "
+                    f"for: the observation space bounds the goal's distance by its map's diagonal ({high:.2f})"
+                )
+            if marked is not None:
+                checked.setdefault("goal", marked)
 
     def episode_goal(self, options: dict, grid: np.ndarray, position: Cell, rng: np.random.Generator) -> Cell:
         """This episode's destination: the ``goal`` option, else the env's goal; ``"random"`` draws one."""

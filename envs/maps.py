@@ -265,16 +265,21 @@ def random_grid(
 def parse_grid(grid: GridLike) -> tuple[np.ndarray, Cell | None]:
     """Turn an ASCII map or a 2D bool/int array (0 free, 1 obstacle) into a bool grid and its ``S`` cell.
 
-    :raises ValueError: naming ``grid`` when it is empty, ragged, not 2D, has characters other than
-        ``#``, ``.``, ``S``, ``G`` (a goal) and ``^ > v <`` (movers) (or values other than 0/1), more than one
-        start, or no free cell.
+    Each row of an ASCII map may be indented and followed by spaces, and the map by blank lines; a blank line
+    between rows is an error.
+
+    :raises ValueError: naming ``grid`` when it is empty, ragged, not 2D, has a blank line between rows, has
+        characters other than ``#``, ``.``, ``S``, ``G`` (a goal) and ``^ > v <`` (movers) (or values other
+        than 0/1), more than one start or goal, or no free cell.
     """
     start = None
     if isinstance(grid, str):
-        lines = [line.strip() for line in grid.strip("\n").splitlines()]
-        lines = [line for line in lines if line]
-        if not lines:
+        lines = [line.strip() for line in grid.strip().splitlines()]
+        if not lines or not lines[0]:
             raise ValueError("grid must have at least one row; got an empty string")
+        if "" in lines:
+            # A blank line between rows is most likely two maps run together, or a row lost: not a map.
+            raise ValueError(f"grid must have no blank line between its rows; line {lines.index('') + 1} is blank")
         lengths = {len(line) for line in lines}
         if len(lengths) != 1:
             raise ValueError(f"grid must be rectangular; its rows have lengths {sorted(lengths)}")

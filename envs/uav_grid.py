@@ -81,7 +81,8 @@ class UavGridEnv(gym.Env):
     | 4   | slower: speed - 1 (clamped at 1)           |
 
     Only a forward move can run into something; among movers any action collides when a mover enters the UAV's
-    cell in that step. Any other action (a bool included) raises ``ValueError``.
+    cell in that step. An action is an integer in ``0..n-1`` (an integral float or a 0-d array of one is taken
+    as that integer); anything else (a bool included) raises ``ValueError``.
 
     ## Observation Space
 
@@ -135,11 +136,15 @@ class UavGridEnv(gym.Env):
 
     ## Starting State
 
-    The UAV is on the start cell (``start``, the map's ``S``, or else the free cell nearest the centre, the
-    centre itself on a random map) facing ``start_heading`` at ``start_speed``. ``reset(options=...)`` accepts
-    ``grid`` (a new map, kept from then on), ``start``, ``heading``, ``speed`` and, in goal mode, ``goal`` (a
-    cell or ``"random"``, for this episode); any other
-    key is a ``ValueError``. ``goal="random"`` draws the goal at every reset from the env's RNG: a free cell
+    The UAV is on the start cell (``start``, the map's ``S``, or else the free cell nearest the centre by
+    Manhattan distance, ties in row-major order; the centre itself on a random map) facing ``start_heading`` at
+    ``start_speed``. ``reset(seed=s)`` reseeds the RNG but keeps a map already drawn (``map_seed``'s, or the
+    first reset's random map without ``randomize_map``). ``reset(options=...)`` accepts ``grid`` (a new map,
+    kept until a reset draws one: with ``randomize_map`` the next reset without ``grid`` does; in goal mode its
+    ``G`` is this episode's goal, and it may be no larger than the map the env was built for, whose diagonal
+    bounds the goal's distance in the observation space; a ``G`` outside goal mode is a ``ValueError``),
+    ``start``, ``heading``, ``speed`` and, in goal mode, ``goal`` (a cell or ``"random"``, for this episode);
+    any other key is a ``ValueError``. ``goal="random"`` draws the goal at every reset from the env's RNG: a free cell
     the UAV can fly to from its start, at least ``goal_min_distance`` cells away.
 
     ## Episode End
@@ -148,8 +153,12 @@ class UavGridEnv(gym.Env):
     |-------------|---------------------------------------------------------------------------------------|
     | Termination | a forward move with the true reading ``<= speed``: the UAV stays put, ``info["collision"]`` |
     | Termination | a mover enters the UAV's cell (after the UAV's action): ``info["collision"]``         |
-    | Termination | goal mode: a forward move passes over the goal; it stops there, ``info["is_success"]`` |
+    | Termination | goal mode: a safe forward move passes over the goal; it stops there, ``info["is_success"]`` |
     | Truncation  | ``max_episode_steps`` steps (1000; ``None`` for never)                                 |
+
+    The collision rule is judged over all ``speed`` cells of the move, beyond the goal too: a move that would
+    stop on the goal collides when something is within ``speed`` cells, as anywhere else (so an event's outcome
+    does not depend on the goal). Random movers may start on the goal cell.
 
     Once an episode has ended (terminated, or truncated at the env's own ``max_episode_steps``), ``step`` raises
     ``RuntimeError`` ("call reset() first") instead of going on, as it does before the first reset: Gymnasium
@@ -187,7 +196,8 @@ class UavGridEnv(gym.Env):
     :param start_heading: heading at reset, 0 (north) to 7, clockwise.
     :param start_speed: speed at reset, ``1..max_speed``.
     :param max_speed: highest speed.
-    :param max_range: the sensor's range in cells.
+    :param max_range: the sensor's range in cells; more than ``max_speed`` (a reading of ``max_range`` means nothing
+        in range).
     :param window: number of readings in the observation.
     :param observation: ``"window"`` or ``"reading"``.
     :param speed_control: add the actions faster and slower.

@@ -51,7 +51,21 @@ ENV_ARGUMENTS = [
     ({"start": (1.5, 2)}, r"start must be a \(row, col\) pair of integers, got \(1.5, 2\)"),
     ({"grid": WALLED, "goal": (3, 3)}, r"goal must be a cell the UAV can fly to from the start \(0, 0\)"),
     ({"grid": envs.DEFAULT_MAP, "map_seed": 3}, "grid gives the map and map_seed draws a random one"),
+    ({"max_range": 3}, r"max_range must be greater than max_speed .*, got max_range=3, max_speed=3"),
+    ({"grid": "S.\n\n.."}, "grid must have no blank line between its rows; line 2 is blank"),
 ]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "options", "message"),
+    [
+        ({}, {"grid": "S.G"}, "reset option grid has a goal G, but the env is not in goal mode"),
+        ({"grid": "S..G"}, {"grid": "S" + "." * 9}, "reset option grid is 1 x 10, larger than the goal env was built"),
+    ],
+)
+def test_a_reset_map_the_env_cannot_fly_is_named(kwargs, options, message):
+    with pytest.raises(ValueError, match=message):
+        UavGridEnv(**kwargs).reset(options=options)
 
 
 @pytest.mark.parametrize(("kwargs", "message"), ENV_ARGUMENTS)

@@ -5,7 +5,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import envs
-from envs import UavGridEnv
+from envs import UavGridEnv, parse_grid
 from envs.config import has_speed_actions
 
 CORRIDOR = "S....#"  # facing east (heading 2) the wall is 5 cells ahead
@@ -138,6 +138,8 @@ def test_ansi_render_shows_the_uav_heading():
         ({"grid": "S.", "start": (3, 0)}, "start must be inside"),
         ({"map_seed": 1, "randomize_map": True}, "pass only one"),
         ({"max_range": 0}, "max_range"),
+        ({"max_range": 3}, r"max_range must be greater than max_speed .* got max_range=3, max_speed=3"),
+        ({"grid": "S.\n\n..", "start": (0, 0)}, "no blank line between its rows; line 2 is blank"),
         ({"render_mode": "human"}, "render_mode must be one of"),
     ],
 )
@@ -208,3 +210,29 @@ def test_gym_make_truncates_at_max_episode_steps(max_episode_steps, expected):
     assert UavGridEnv().config.max_episode_steps == 1000 == steps_until_truncated(UavGridEnv())
     sb3_check_env(gym.make("UavGrid-v0", **kwargs))
     gym_check_env(gym.make("UavGrid-v0", **kwargs).unwrapped)
+
+
+def test_a_clear_path_at_the_top_speed_is_no_collision_at_the_shortest_range_allowed():
+    env = UavGridEnv(grid="S........", start_heading=2, start_speed=3, max_range=4)  # 8 free cells ahead
+    obs, _ = env.reset()
+    assert obs.tolist() == [4, 4, 4, 3]  # nothing within range
+    _, reward, terminated, _, info = env.step(0)
+    assert not info["collision"] and not terminated and reward == 1.0 and info["position"] == (0, 3)
+
+
+def test_an_indented_map_with_trailing_blank_lines_parses():
+    grid, start = parse_grid("\n    S.#\n    ...\n\n   \n")
+    assert grid.tolist() == [[False, False, True], [False, False, False]] and start == (0, 0)
+
+
+def test_a_reset_map_carries_its_goal_in_goal_mode_and_is_refused_where_it_does_not_fit():
+    env = UavGridEnv(grid="S...\n...G", speed_control=True)
+    env.reset()
+    _, info = env.reset(options={"grid": "S.\n.G"})
+    assert info["goal"] == (1, 1) and info["position"] == (0, 0)
+    _, info = env.reset(options={"grid": "SG\n..", "goal": (1, 0)})  # the goal option wins over the G
+    assert info["goal"] == (1, 0)
+    with pytest.raises(ValueError, match="reset option grid is 2 x 9, larger than the goal env was built for"):
+        env.reset(options={"grid": "S........\n........."})
+    with pytest.raises(ValueError, match="reset option grid has a goal G, but the env is not in goal mode"):
+        UavGridEnv(grid="S...").reset(options={"grid": "S.G"})
