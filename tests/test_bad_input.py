@@ -245,6 +245,14 @@ def test_a_missing_collision_info_key_is_named():
         (np.zeros(3), {}, r"observation must have shape \(4,\) or \(n_envs, 4\), got \(3,\)"),
         ("x", {}, r"observation must have shape \(4,\) or \(n_envs, 4\), got \(\)"),
         (np.ones(4), {"deterministic": "yes"}, "deterministic must be True or False, got 'yes'"),
+        # A NaN reading was flown forward: NaN passes no threshold, so it read as safe.
+        (np.array([1, 1, np.nan, 3], np.float32), {}, "observation must be finite"),
+        (
+            np.array([[1, 1, 1, 3], [1, 1, 1, 9]]),
+            {},
+            r"observation\[\.\.\., 3\] must lie in .* 1\.\.3, got \[3\.0, 9\.0\]",
+        ),
+        (np.array([1, 1, 100, 3]), {}, r"observation\[\.\.\., 2\] must lie in the observation space's 1\.\.20"),
     ],
 )
 def test_predict_names_the_bad_argument(model, observation, kwargs, message):

@@ -581,6 +581,26 @@ class LstmCollisionPolicy(BasePolicy):
                 windows[starts] = readings[starts, None]
         return np.concatenate([windows, speed[:, None]], axis=1), (windows,)
 
+    def _check_values(self, observation: Any) -> None:
+        """Refuse an observation of the right shape whose values no env gives: a NaN reading would pass every
+        threshold as safe (NaN >= threshold is False), and a reading beyond the space is no event."""
+        try:
+            values = np.asarray(observation, dtype=np.float64)
+        except (TypeError, ValueError):
+            return  # not numbers: the shape check names it
+        space = self.observation_space
+        if values.shape[-1:] != space.shape or values.ndim > 2:
+            return
+        if not np.isfinite(values).all():
+            raise ValueError(f"observation must be finite (readings and speed in cells), got {observation!r}")
+        outside = (values < space.low) | (values > space.high)
+        if outside.any():
+            index = int(np.flatnonzero(outside.reshape(-1, space.shape[0]).any(axis=0))[0])
+            raise ValueError(
+                f"observation[..., {index}] must lie in the observation space's {space.low[index]:g}.."
+                f"{space.high[index]:g}, got {values.reshape(-1, space.shape[0])[:, index].tolist()}"
+            )
+
     def predict(
         self,
         observation: np.ndarray,
@@ -588,6 +608,7 @@ class LstmCollisionPolicy(BasePolicy):
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        self._check_values(observation)
         if self.event_window is None:
             return super().predict(observation, state, episode_start, deterministic)
         observation = np.asarray(observation, dtype=np.float32)
