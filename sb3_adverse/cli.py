@@ -8,6 +8,7 @@ file created by someone else meanwhile, a budget spent before the requested coll
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -78,7 +79,10 @@ def load_map(value: str) -> str:
     path = Path(value)
     if not path.is_file():
         raise CliError(f"--map: {value} is neither 'default' nor an ASCII map file")
-    return path.read_text()
+    try:
+        return path.read_text(encoding="utf-8-sig")  # an editor's byte-order mark is no part of the first row
+    except UnicodeDecodeError:
+        raise CliError(f"--map: {value} is not a text file (UTF-8) of # . S G ^ > v < rows") from None
 
 
 def cube_rows(metrics: ClassifierMetrics) -> list[tuple[str, Any]]:
@@ -105,11 +109,24 @@ def check_writable(out: Path, overwrite: bool) -> None:
     """Fail before the work, not after: ``--out`` must be creatable (or replaceable with ``--overwrite``)."""
     if out.is_dir():
         raise CliError(f"--out: {out} is a directory; name the file to write")
+    if out.is_symlink():
+        # A dangling link looks free, but the write would fail at the end; a live one would be replaced by a file.
+        raise CliError(f"--out: {out} is a symbolic link; name the file itself")
     if out.exists() and not overwrite:
         raise CliError(f"--out: {out} exists; pass --overwrite to replace it, or another --out")
     if out.exists() and read_only(out):
         raise CliError(f"--out: {out} is read-only; it is not replaced, even with --overwrite")
     probe_directory(out.parent, "--out")
+
+
+def marked_goal_of(grid: str, where: str) -> tuple[int, int] | None:
+    """The ``G`` of an ASCII map, or None; a map that does not parse is a CliError after ``where``."""
+    from envs.maps import marked_goal
+
+    try:
+        return marked_goal(grid)
+    except ValueError as error:
+        raise CliError(f"{where}: {error}") from None
 
 
 def check_log_dir(log_dir: str | None) -> None:
@@ -135,6 +152,8 @@ def probe_directory(path: Path, option: str) -> None:
 
 def train(args: argparse.Namespace) -> int:
     out = Path(args.out)
+    if out.is_dir() or args.out.endswith(("/", os.sep)) or out.name in ("", ".", ".."):
+        raise CliError(f"--out: {args.out!r} is a directory; name the model's file, e.g. models/adverse_event.zip")
     if out.suffix not in ("", ".zip"):
         raise CliError(f"--out must end in .zip (or have no suffix, which gets .zip, as SB3's save), got {args.out}")
     out = out.with_suffix(".zip")
@@ -142,6 +161,11 @@ def train(args: argparse.Namespace) -> int:
     check_log_dir(args.tensorboard_log)
     th.set_num_threads(1)
     grid = load_map(args.map)
+    if marked_goal_of(grid, f"--map: {args.map}") is not None:
+        raise CliError(
+            f"--map: {args.map} marks a goal G; train learns the collision task, which has none: leave the G out "
+            "(render --algo goal_seeker, bug_seeker or map_seeker flies to it)"
+        )
     try:
         env = envs.UavGridEnv(grid=grid, speed_control=True, movers=args.movers, sensor_noise=args.sensor_noise)
     except ValueError as error:
@@ -295,10 +319,20 @@ def render(args: argparse.Namespace) -> int:
         kwargs.update(env_kwargs_for(model))
     elif space.shape[0] == 2:
         kwargs["observation"] = "reading"
+    if args.map_seed is not None and args.map != "default":
+        raise CliError(f"--map-seed: draws a random map, and --map {args.map} gives one: pass only one of them")
     if args.map_seed is not None:
         kwargs["map_seed"] = args.map_seed
     else:
         kwargs["grid"] = load_map(args.map)
+        if marked_goal_of(kwargs["grid"], f"--map: {args.map}") is not None:
+            if args.algo == "adverse":
+                raise CliError(
+                    f"--map: {args.map} marks a goal G, which the learner alone does not fly to: use --algo "
+                    "goal_seeker, bug_seeker or map_seeker, or leave the G out"
+                )
+            if not args.goal:
+                goal = None  # the map's own G, not a random one
     if args.start:
         kwargs["start"] = tuple(args.start)
     if isinstance(model, AdverseEventLearner) and args.beams is not None:

@@ -370,6 +370,14 @@ USAGE_ERRORS = [
     (["render", "m.zip", "--start", "0", "30"], "--start: start must be inside"),
     (["render", "m.zip", "--out", "taken.png"], "--out: taken.png exists; pass --overwrite"),
     (["frobnicate"], "invalid choice: 'frobnicate'"),
+    (["train", "--map", "goal.txt"], "--map: goal.txt marks a goal G; train learns the collision task"),
+    (["train", "--map", "binary.txt"], "--map: binary.txt is not a text file (UTF-8)"),
+    (["train", "--out", ""], "--out: '' is a directory; name the model's file"),
+    (["train", "--out", ".."], "--out: '..' is a directory; name the model's file"),
+    (["train", "--out", "models/"], "--out: 'models/' is a directory; name the model's file"),
+    (["train", "--out", "dangling.zip"], "--out: dangling.zip is a symbolic link; name the file itself"),
+    (["render", "m.zip", "--map", "goal.txt"], "--map: goal.txt marks a goal G, which the learner alone does not"),
+    (["render", "m.zip", "--map", "goal.txt", "--map-seed", "3"], "--map-seed: draws a random map, and --map"),
 ]
 
 
@@ -383,6 +391,10 @@ def cli_dir(tmp_path, monkeypatch, model):
     Path("locked.zip").chmod(0o444)
     Path("folder.zip").mkdir()
     Path("bad.txt").write_text("S..\n.x.\n")
+    Path("goal.txt").write_text("#####\n#S..#\n#..G#\n#####\n")
+    Path("binary.txt").write_bytes(b"\xff\xfe\x00\x01")
+    Path("models").mkdir()
+    Path("dangling.zip").symlink_to(tmp_path / "nowhere")
     return tmp_path
 
 

@@ -207,3 +207,14 @@ def test_render_a_bug_seeker_with_either_side_tie(saved_models, tmp_path, capsys
     with pytest.raises(SystemExit) as error:
         main(["render", learner, "--algo", "bug_seeker", "--side-tie", "nearer", "--out", str(tmp_path / "x.png")])
     assert error.value.code == 2 and "invalid choice: 'nearer'" in capsys.readouterr().err
+
+
+def test_render_flies_a_seeker_to_the_goal_its_map_marks(saved_models, tmp_path, capsys):
+    (tmp_path / "room.txt").write_text("#######\n#S....#\n#.....#\n#....G#\n#######\n")
+    out = tmp_path / "room.png"
+    learner = str(saved_models / "learner.zip")
+    assert (
+        main(["render", learner, "--algo", "goal_seeker", "--map", str(tmp_path / "room.txt"), "--out", str(out)]) == 0
+    )
+    goal_line = next(line for line in capsys.readouterr().out.splitlines() if line.strip().startswith("goal "))
+    assert goal_line.split()[-2:] == ["(3,", "5)"]  # the map's G, not a random cell
