@@ -174,7 +174,7 @@ class UavGridConfig:
         if isinstance(noise, bool) or not isinstance(noise, (int, float, np.number)) or not 0.0 <= noise <= 1.0:
             raise ValueError(f"sensor_noise must be a probability in [0, 1], got {noise!r}")
         self.sensor_noise = float(noise)
-        if self.beams not in BEAMS or isinstance(self.beams, bool):
+        if self.beams not in BEAMS or not is_integer(self.beams):
             raise ValueError(f"beams must be one of {BEAMS} (odd, centred on the heading), got {self.beams!r}")
         self.beams = int(self.beams)
         self.start_speed = self.check_speed(self.start_speed, "start_speed")

@@ -52,6 +52,7 @@ ENV_ARGUMENTS = [
     ({"grid": WALLED, "goal": (3, 3)}, r"goal must be a cell the UAV can fly to from the start \(0, 0\)"),
     ({"grid": envs.DEFAULT_MAP, "map_seed": 3}, "grid gives the map and map_seed draws a random one"),
     ({"max_range": 3}, r"max_range must be greater than max_speed .*, got max_range=3, max_speed=3"),
+    ({"beams": 3.0}, r"beams must be one of \(1, 3, 5, 7\) \(odd, centred on the heading\), got 3.0"),
     ({"grid": "S.\n\n.."}, "grid must have no blank line between its rows; line 2 is blank"),
 ]
 
@@ -306,6 +307,19 @@ def test_load_names_the_path(model, tmp_path):
                 out.writestr(name, data[: len(data) // 2] if name == member else data)
         with pytest.raises(ValueError, match=f"is not a saved AdverseEventLearner model \\({damage}"):
             AdverseEventLearner.load(broken)
+    # A bad device is named as such, not blamed on the good file.
+    with pytest.raises(ValueError, match="device must be 'auto' or a torch device such as 'cpu', got 'gpu'"):
+        AdverseEventLearner.load(tmp_path / "m.zip", device="gpu")
+
+
+def test_save_under_a_file_and_learn_without_an_env_say_so(model, tmp_path):
+    (tmp_path / "f").write_text("a file")
+    with pytest.raises(NotADirectoryError, match=r"path: .*f/x.zip lies in .*f, which is a file, not a folder"):
+        model.save(tmp_path / "f" / "x.zip")
+    model.save(tmp_path / "m.zip")
+    loaded = AdverseEventLearner.load(tmp_path / "m.zip")
+    with pytest.raises(RuntimeError, match=r"learn: the model has no env \(loaded without one\); call set_env"):
+        loaded.learn(10)
 
 
 # -- the shield and GoalSeeker ------------------------------------------------------------------------------

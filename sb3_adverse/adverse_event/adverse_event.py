@@ -765,6 +765,8 @@ class AdverseEventLearner(BaseAlgorithm):
             raise ValueError(f"tb_log_name must be a string, got {tb_log_name!r}")
         check_bool(reset_num_timesteps, "reset_num_timesteps")
         check_bool(progress_bar, "progress_bar")
+        if self.env is None:  # SB3 asserts it, with no message
+            raise RuntimeError("learn: the model has no env (loaded without one); call set_env(env) first")
         # A new env episode (the env is reset when the model has no last observation) starts the learner's too.
         env_reset = reset_num_timesteps or self._last_obs is None
         total_timesteps, callback = self._setup_learn(
@@ -827,6 +829,9 @@ class AdverseEventLearner(BaseAlgorithm):
             path = path.with_suffix(".zip")
         if path.is_dir():
             raise IsADirectoryError(f"path: {path} is a directory; name the zip to write, e.g. {path / 'model.zip'}")
+        above = next((p for p in path.parents if p.exists()), None)
+        if above is not None and not above.is_dir():  # else making the folders fails as "exists"
+            raise NotADirectoryError(f"path: {path} lies in {above}, which is a file, not a folder")
 
         def write(tmp: str) -> None:
             with open(tmp, "wb") as file:
@@ -872,6 +877,11 @@ class AdverseEventLearner(BaseAlgorithm):
                 raise FileNotFoundError(f"path: {path} does not exist")
         elif not isinstance(path, io.BufferedIOBase):
             raise ValueError(f"path must be a file path or a binary file object, got {path!r}")
+        if device != "auto":
+            try:
+                th.device(device)
+            except (RuntimeError, TypeError) as error:  # else the failure below would blame the file
+                raise ValueError(f"device must be 'auto' or a torch device such as 'cpu', got {device!r}") from error
         token = _LOADING.set(True)
         not_a_model = f"path: {path} is not a saved {cls.__name__} model"
         try:
