@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
+from gymnasium import spaces
 
 import envs
 from envs.checks import integer
@@ -172,6 +173,8 @@ def train(args: argparse.Namespace) -> int:
         option = render_option(str(error))
         raise CliError(f"--map: {args.map}: {error}" if option == "--map" else f"{option}: {error}") from None
     hyperparams = dict(THESIS_HYPERPARAMS) if args.thesis else {}
+    if args.eval_every != 1 and args.events is None and not args.thesis:
+        raise CliError("--eval-every: audits every N collision events with --events or --thesis; pass --eval-freq")
     if args.events is not None:
         hyperparams["max_collision_events"] = args.events
     events = hyperparams.get("max_collision_events")  # the thesis's 100 unless --events says otherwise
@@ -360,6 +363,15 @@ def render(args: argparse.Namespace) -> int:
         raise CliError(
             f"MODEL expects observations of shape {space.shape}, the env built from --map and --goal gives "
             f"{env.observation_space.shape}: pass --goal for a model trained on goal reaching, or leave it out"
+        )
+    flown = env.observation_space
+    if args.algo not in LEARNER_AGENTS and not (
+        isinstance(space, spaces.Box) and (flown.low >= space.low).all() and (flown.high <= space.high).all()
+    ):
+        # Same shape, other bounds: a model of another env (CartPole's 4 values) or of another sensor range.
+        raise CliError(
+            f"MODEL was trained on observations in {space}, and this env gives {flown}, beyond them: it was "
+            "trained on another env (or another max_range)"
         )
     try:
         flight = fly(agent, env, seed=args.seed, deterministic=not args.stochastic)

@@ -392,6 +392,8 @@ USAGE_ERRORS = [
     (["train", "--out", "dangling.zip"], "--out: dangling.zip is a symbolic link; name the file itself"),
     (["render", "m.zip", "--map", "goal.txt"], "--map: goal.txt marks a goal G, which the learner alone does not"),
     (["render", "m.zip", "--map", "goal.txt", "--map-seed", "3"], "--map-seed: draws a random map, and --map"),
+    (["train", "--eval-every", "5"], "--eval-every: audits every N collision events with --events or --thesis"),
+    (["render", "ppo_range10.zip", "--algo", "ppo"], "MODEL was trained on observations in Box(1.0, [10. 10. 10.  3.]"),
 ]
 
 
@@ -409,6 +411,10 @@ def cli_dir(tmp_path, monkeypatch, model):
     Path("binary.txt").write_bytes(b"\xff\xfe\x00\x01")
     Path("models").mkdir()
     Path("dangling.zip").symlink_to(tmp_path / "nowhere")
+    from stable_baselines3 import PPO
+
+    # Of the shape of the grid's observations, not of their bounds: a sensor of range 10.
+    PPO("MlpPolicy", UavGridEnv(max_range=10), n_steps=64, batch_size=32).save("ppo_range10.zip")
     return tmp_path
 
 
