@@ -56,8 +56,9 @@ def ray_steps(height: int, width: int, max_range: int) -> np.ndarray:
     indexed ``heading * 2 * cells + cells + offset`` for ``cells = (height + 2) * (width + 2)``."""
     size = (height + 2) * (width + 2)
     table = np.full((N_HEADINGS, 2 * size), _FAR, dtype=np.int64)
+    reach = min(max_range, max(height, width) + 1)  # a reading never exceeds it (distance_table)
     for heading, move in enumerate(flat_moves(width).tolist()):
-        for k in range(max_range, 0, -1):
+        for k in range(reach, 0, -1):
             if abs(k * move) < size:
                 table[heading, size + k * move] = k
     return table.reshape(-1)

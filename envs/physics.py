@@ -34,17 +34,21 @@ def distance_table(grid: np.ndarray, max_range: int) -> np.ndarray:
     :param grid: 2D bool array, True where a cell is blocked. Everything outside the grid is a wall.
     :param max_range: the sensor's range in cells; a reading is the smallest ``k`` in ``1..max_range`` with the
         cell ``k`` steps ahead blocked, or ``max_range`` when none is.
-    :return: array of shape ``(8, height, width)`` (dtype int16) indexed ``[heading, row, col]``.
+    :return: array of shape ``(8, height, width)`` (dtype int16, int32 on maps of over 32,766 cells a side)
+        indexed ``[heading, row, col]``.
     """
     height, width = grid.shape
-    padded = np.ones((height + 2 * max_range, width + 2 * max_range), dtype=bool)
-    padded[max_range : max_range + height, max_range : max_range + width] = grid
-    table = np.full((N_HEADINGS, height, width), max_range, dtype=np.int16)
+    # Outside the map is wall, so every ray ends within max(height, width) + 1 cells: a longer range reads the
+    # same, and padding by it would only cost memory (a range of 10**6 asked for terabytes).
+    reach = min(max_range, max(height, width) + 1)
+    padded = np.ones((height + 2 * reach, width + 2 * reach), dtype=bool)
+    padded[reach : reach + height, reach : reach + width] = grid
+    table = np.full((N_HEADINGS, height, width), reach, dtype=np.int32 if reach > np.iinfo(np.int16).max else np.int16)
     # Walk from the far end inwards so the nearest blocked cell is written last.
     for heading, (d_row, d_col) in enumerate(HEADINGS):
-        for k in range(max_range, 0, -1):
-            row0 = max_range + k * d_row
-            col0 = max_range + k * d_col
+        for k in range(reach, 0, -1):
+            row0 = reach + k * d_row
+            col0 = reach + k * d_col
             blocked = padded[row0 : row0 + height, col0 : col0 + width]
             table[heading][blocked] = k
     return table

@@ -52,3 +52,21 @@ def test_collision_rule_matches_simulated_forward_moves(seed, speed, heading, da
     else:
         d_row, d_col = HEADINGS[heading]
         assert info["position"] == (row + speed * d_row, col + speed * d_col) and reward == 1.0
+
+
+def test_a_range_longer_than_the_map_reads_as_the_map_allows_without_padding_by_it():
+    """Every ray meets the outside wall within max(height, width) + 1 cells, so a range of 10**6 (which once
+    asked for terabytes of padding) reads what a range of 100 reads, among movers too."""
+    grid = np.random.default_rng(0).random((25, 30)) < 0.2
+    np.testing.assert_array_equal(distance_table(grid, 10**6), distance_table(grid, 100))
+    far, near = (UavGridEnv(map_seed=3, movers=3, max_range=r, speed_control=True) for r in (10**6, 100))
+    obs_far, _ = far.reset(seed=1)
+    obs_near, _ = near.reset(seed=1)
+    for action in np.random.default_rng(1).integers(0, 5, size=200).tolist():
+        np.testing.assert_array_equal(obs_far, obs_near)
+        obs_far, _, done, trunc, _ = far.step(action)
+        obs_near, _, done_near, _, _ = near.step(action)
+        assert done == done_near
+        if done or trunc:
+            obs_far, _ = far.reset()
+            obs_near, _ = near.reset()
