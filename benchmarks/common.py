@@ -415,6 +415,17 @@ def write_summary(out: Path, lines: Sequence[str]) -> None:
     print(text)
 
 
+def write_scalars(out: Path, scalars: Iterable[tuple[str, float | None, int]]) -> None:
+    """TensorBoard scalars ``(tag, value, step)`` in ``out / "tensorboard"``, as CleanRL's scripts log what they
+    measure (``tensorboard --logdir <out>/tensorboard``); a value that is None or NaN (not measured) is left out."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    with SummaryWriter(str(out / "tensorboard")) as writer:
+        for tag, value, step in scalars:
+            if value is not None and np.isfinite(value):
+                writer.add_scalar(tag, float(value), step)
+
+
 def mean_std(values: Sequence[float | None], digits: int = 1, missing: str = "-") -> str:
     """``"mean +- std"`` over the seeds that have a value, with ``digits`` decimals, ``missing`` when none has one
     (``"never"`` suits a time to reach something; ``"-"``, the default, a figure a run did not measure), and

@@ -13,7 +13,8 @@ random folds (``StateEvaluation.cross_fitted_errors``), what a classifier that l
 do. Both use the true labels: evaluation only, nothing reaches a learner.
 
 Writes to ``--out``: ``summary.md`` (mean +- std over seeds per world, and the learner's band error against each
-reference) and ``references.csv`` (one row per world and seed).
+reference), ``references.csv`` (one row per world and seed) and TensorBoard scalars per world and seed
+(``tensorboard --logdir <out>/tensorboard``).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from common import claim_results_dir, mean_std, release_results_dir, write_csv, write_summary
+from common import claim_results_dir, mean_std, release_results_dir, write_csv, write_scalars, write_summary
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--runs", type=Path, default=Path("results/dynamic/runs.csv"), help="dynamic.py's runs.csv")
@@ -39,7 +40,7 @@ LEARNER = "AdverseEventLearner"  # dynamic.py's label of the learner of window 3
 
 
 #: Every entry a run writes in --out: an earlier run's are refused without --overwrite, and moved aside with it.
-EARLIER = ("summary.md", "references.csv")
+EARLIER = ("summary.md", "references.csv", "tensorboard")
 
 
 def main() -> None:
@@ -84,6 +85,8 @@ def main() -> None:
             )
             print(rows[-1], f"{time.perf_counter() - start:.0f} s", flush=True)
         write_csv(args.out / "references.csv", rows)
+        figures = ("in_sample_best", "cross_fitted_best", "learner_band_error")
+        write_scalars(args.out, [(f"eval/{r['config']}/{key}", r[key], r["seed"]) for r in rows for key in figures])
         lines = [
             "# The band's best event-only classifier: in sample and cross-fitted",
             "",

@@ -54,7 +54,8 @@ forward term and the way ahead by every beam, where the one-beam learner sees th
 those defaults, e.g. ``policy_kwargs:{'optimizer_kwargs':{'weight_decay':1e-4}}``; the summary names them.
 
 Writes to ``--out``: ``summary.md``, ``episodes.csv`` (one row per episode), ``escape.png`` (every agent from the
-``u_shape`` map's start, first seed, one beam and three).
+``u_shape`` map's start, first seed, one beam and three), and TensorBoard scalars per agent, beams, map set and
+seed (``tensorboard --logdir <out>/tensorboard``).
 """
 
 from __future__ import annotations
@@ -78,10 +79,12 @@ from common import (
     learn_goal_learner,
     map_seeker_settings,
     parse_args,
+    path_ratios,
     release_results_dir,
     run_grid,
     sighting,
     write_csv,
+    write_scalars,
     write_summary,
 )
 
@@ -151,7 +154,25 @@ QUICK = {"seeds": lambda seeds: seeds[:1], "learner_steps": 2_000, "episodes": 4
 parser.add_argument("--out", type=Path, default=Path("results/goal_seeker"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
-EARLIER = ("summary.md", "episodes.csv", "escape.png")
+EARLIER = ("summary.md", "episodes.csv", "escape.png", "tensorboard")
+
+
+def episode_scalars(records: list[dict[str, Any]]) -> list[tuple[str, float | None, int]]:
+    """Per agent, beams, map set and learner seed (the step): success rate, crashes per episode and the median
+    path ratio of the arrivals, as TensorBoard scalars ``eval/<agent>_<beams>beams/<set>/<figure>``."""
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((r["agent"], r["beams"], r["set"], r["seed"]), []).append(r)
+    scalars = []
+    for (agent, beams, name, seed), rows in groups.items():
+        ratios = path_ratios(rows)
+        tag = f"eval/{agent}_{beams}beams/{name}"
+        scalars += [
+            (f"{tag}/success_rate", float(np.mean([r["success"] for r in rows])), seed),
+            (f"{tag}/crashes_per_episode", float(np.mean([r["crashes"] for r in rows])), seed),
+            (f"{tag}/median_path_ratio", float(np.median(ratios)) if len(ratios) else None, seed),
+        ]
+    return scalars
 
 
 def fly_set(agent: Any, env: Any, episodes: int, seed: int, options: list | None) -> list[dict[str, Any]]:
@@ -370,6 +391,7 @@ def main() -> None:
         records = [r for seed_records, _ in per_seed for r in seed_records]
         pictures = per_seed[0][1]  # the first seed's
         write_csv(args.out / "episodes.csv", records)
+        write_scalars(args.out, episode_scalars(records))
         save_flights(pictures, args.out / "escape.png", columns=2)
         lines = summarize(records, args, config)
         lines += ["", f"Wall time {time.perf_counter() - start:.0f} s."]

@@ -26,7 +26,8 @@ MapSeeker each crash also says how many of its memory's tracks of what it saw mo
 and into the cell ahead at the speed flown, as it chose the action: whether its memory saw the hit coming.
 
 Writes to ``--out``: ``crashes.csv`` (one row per crash: the action, the learner's risk of every action, which
-were safe, whether the hitter was seen, the observation), ``hazards.csv`` (the hazard table) and ``summary.md``.
+were safe, whether the hitter was seen, the observation), ``hazards.csv`` (the hazard table), ``summary.md`` and
+TensorBoard scalars per learner seed (``tensorboard --logdir <out>/tensorboard``).
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ from common import (
     release_results_dir,
     sighting,
     write_csv,
+    write_scalars,
     write_summary,
 )
 
@@ -78,7 +80,7 @@ QUICK = {"seeds": lambda seeds: seeds[:1], "learner_steps": 2_000, "episodes": 3
 parser.add_argument("--out", type=Path, default=Path("results/mover_crashes"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
-EARLIER = ("crashes.csv", "hazards.csv", "summary.md")
+EARLIER = ("crashes.csv", "hazards.csv", "summary.md", "tensorboard")
 ACTION_NAMES = ("forward", "left", "right", "faster", "slower")
 AGENT_NAMES = {"bug_seeker": "BugSeeker", "map_seeker": "MapSeeker"}
 
@@ -228,17 +230,20 @@ def main() -> None:
     }
     start = time.perf_counter()
     try:
-        crashes, hazards, successes, episodes = [], Counter(), 0, 0
+        crashes, hazards, successes, episodes, scalars = [], Counter(), 0, 0, []
         for seed in args.seeds:
             rows, counts, won, flown = run_seed(seed, config)
             crashes, successes, episodes = crashes + rows, successes + won, episodes + flown
             hazards.update(counts)
+            scalars += [("eval/success_rate", won / flown, seed), ("eval/crashes_per_episode", len(rows) / flown, seed)]
+            scalars += [("eval/mover_crashes_per_episode", sum(r["cause"] == "mover" for r in rows) / flown, seed)]
             print(f"seed {seed}: {len(rows)} crashes, {time.perf_counter() - start:.0f} s", flush=True)
         fields = ["seed", "episode", "step", "cause", "action", "in_place", "hitter_seen", "foreseen", "avoidable"]
         fields += ["tracks_into_cell", "tracks_into_ahead", "risk_of_action", "risks", "safe_actions", "observation"]
         write_csv(args.out / "crashes.csv", crashes, fields)
         table = hazard_rows(hazards)
         write_csv(args.out / "hazards.csv", table)
+        write_scalars(args.out, scalars)
         write_summary(args.out, summary_lines(args, config, crashes, table, successes, episodes, start))
     finally:
         release_results_dir(args.out)

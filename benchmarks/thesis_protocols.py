@@ -27,7 +27,8 @@ the classifier and its optimizer carry over. Each env of a run is seeded from th
 Writes to ``--out``: ``runs.json`` (every run: its settings and the audit after every event, with the
 memory size and the speed of the run), ``per_event.csv`` (the same audits, one row each), ``summary.csv``
 and ``summary.md`` (per protocol and seed: best accuracy and least misclassified within 50 events, the
-figures at 100, 150 and 300 events where the protocol reaches them, beside Table IV). It refuses to
+figures at 100, 150 and 300 events where the protocol reaches them, beside Table IV), and TensorBoard scalars
+of every audit by collision event (``tensorboard --logdir <out>/tensorboard``). It refuses to
 overwrite an earlier run without ``--overwrite``. One process, one torch thread.
 """
 
@@ -41,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
-from common import claim_results_dir, measured_on, parse_args, release_results_dir, write_csv
+from common import claim_results_dir, measured_on, parse_args, release_results_dir, write_csv, write_scalars
 
 import envs
 from envs.checks import integer
@@ -215,7 +216,7 @@ def summary(rows: list[dict[str, Any]], args: argparse.Namespace, command: str) 
 
 
 #: Every entry a run writes in --out: an earlier run's are refused without --overwrite, and moved aside with it.
-EARLIER = ("summary.md", "summary.csv", "per_event.csv", "runs.json")
+EARLIER = ("summary.md", "summary.csv", "per_event.csv", "runs.json", "tensorboard")
 
 
 def main() -> None:
@@ -259,6 +260,15 @@ def run_protocols(args: argparse.Namespace) -> None:
     )
     audits = [{"protocol": r["protocol"], "seed": r["seed"], **row} for r in results for row in r["history"]]
     write_csv(args.out / "per_event.csv", audits)
+    # The thesis's Figs 17-18, per protocol and seed, by collision event.
+    write_scalars(
+        args.out,
+        [
+            (f"eval/{a['protocol']}_seed{a['seed']}/{key}", a[key], a["collision_events"])
+            for a in audits
+            for key in ("accuracy", "precision", "recall", "misclassified")
+        ],
+    )
     fields = list(dict.fromkeys(key for row in rows for key in row))
     write_csv(args.out / "summary.csv", rows, fields)
     text = summary(rows, args, command) + f"\n{machine}\n"

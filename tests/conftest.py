@@ -117,3 +117,19 @@ def reached_among_movers(stats, episodes: int) -> None:
 def assert_reached_among_movers():
     """``assert_reached_among_movers(stats, episodes)``: :func:`reached_among_movers`."""
     return reached_among_movers
+
+
+@pytest.fixture
+def tensorboard_tags():
+    """``tensorboard_tags(directory)``: the scalar tags of every TensorBoard run under ``directory``."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    def tags(directory) -> set[str]:
+        found = set()
+        for events in directory.rglob("events.out.tfevents.*"):
+            accumulator = EventAccumulator(str(events))
+            accumulator.Reload()
+            found |= set(accumulator.Tags()["scalars"])
+        return found
+
+    return tags

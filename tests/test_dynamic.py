@@ -29,7 +29,7 @@ def test_a_later_runs_from_directory_replaces_the_same_run_of_an_earlier_one():
 
 
 @pytest.mark.slow
-def test_quick_run_of_every_method_and_world(tmp_path, assert_claimed):
+def test_quick_run_of_every_method_and_world(tmp_path, assert_claimed, tensorboard_tags):
     command = [sys.executable, str(SCRIPT), "--quick", "--jobs", "2", "--out", str(tmp_path)]
     subprocess.run(command, check=True)
     assert_claimed(tmp_path, SCRIPT)
@@ -57,6 +57,14 @@ def test_quick_run_of_every_method_and_world(tmp_path, assert_claimed):
     check = [sys.executable, str(reference), "--runs", str(tmp_path / "runs.csv"), "--states", "200"]
     subprocess.run([*check, "--eval-maps", "2", "--out", str(out)], check=True)
     assert_claimed(out, reference)
+    with open(out / "references.csv") as file:
+        measured = {  # a quick run's 200 states may hold no band state: NaN, not logged
+            f"eval/{r['config']}/{key}"
+            for r in csv.DictReader(file)
+            for key in ("in_sample_best", "cross_fitted_best", "learner_band_error")
+            if r[key] not in ("", "nan")
+        }
+    assert tensorboard_tags(out / "tensorboard") == measured
     with open(out / "references.csv") as file:
         rows = list(csv.DictReader(file))
     assert sorted(row["config"] for row in rows) == sorted(CONFIGS)

@@ -13,11 +13,13 @@ sys.path.insert(0, str(ROOT / "benchmarks"))  # the benchmark scripts' modules, 
 
 
 @pytest.mark.slow
-def test_goal_seeker_benchmark_quick(tmp_path, assert_claimed):
+def test_goal_seeker_benchmark_quick(tmp_path, assert_claimed, tensorboard_tags):
     out = tmp_path / "gs"
     run = [sys.executable, str(ROOT / "benchmarks" / "goal_seeker.py"), "--quick", "--jobs", "2", "--out", str(out)]
     subprocess.run(run, check=True, cwd=ROOT, capture_output=True)
     assert_claimed(out, ROOT / "benchmarks" / "goal_seeker.py")
+    tags = tensorboard_tags(out / "tensorboard")
+    assert {"eval/bug_seeker_1beams/u_shape/success_rate", "eval/map_seeker_3beams/random/crashes_per_episode"} <= tags
     summary = (out / "summary.md").read_text()
     assert "bug_seeker" in summary and "map_seeker" in summary and "u_shape" in summary
     assert "median path ratio" in summary and "MapSeeker: presume_gap=0." in summary
@@ -112,13 +114,14 @@ def test_the_crash_is_charged_to_the_mover_that_hit():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("agent", ["bug_seeker", "map_seeker"])
-def test_mover_crashes_quick(tmp_path, agent, assert_claimed):
+def test_mover_crashes_quick(tmp_path, agent, assert_claimed, tensorboard_tags):
     out = tmp_path / "mc"
     script = str(ROOT / "benchmarks" / "mover_crashes.py")
     beams = "3" if agent == "bug_seeker" else "7"
     run = [sys.executable, script, "--quick", "--agent", agent, "--beams", beams, "--out", str(out)]
     subprocess.run(run, check=True, cwd=ROOT, capture_output=True)
     assert_claimed(out, ROOT / "benchmarks" / "mover_crashes.py")
+    assert {"eval/success_rate", "eval/crashes_per_episode"} <= tensorboard_tags(out / "tensorboard")
     summary = (out / "summary.md").read_text()
     assert "| episodes | success | crashes |" in summary and "| action | learner calls forward |" in summary
     assert summary.startswith("# BugSeeker" if agent == "bug_seeker" else "# MapSeeker")

@@ -12,10 +12,13 @@ SCRIPT = Path(__file__).parent.parent / "benchmarks" / "thesis_protocols.py"
 
 
 @pytest.mark.slow
-def test_quick_run(tmp_path, assert_claimed):
+def test_quick_run(tmp_path, assert_claimed, tensorboard_tags):
     command = [sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path)]
     subprocess.run(command, check=True)
     assert_claimed(tmp_path, SCRIPT)
+    assert {"eval/thesis_seed0/accuracy", "eval/epochs200_seed0/misclassified"} <= tensorboard_tags(
+        tmp_path / "tensorboard"
+    )
     runs = {run["protocol"]: run for run in json.loads((tmp_path / "runs.json").read_text())["runs"]}
     assert set(runs) == {"thesis", "run_per_speed", "block10", "epochs200", "epochs500", "epochs1000"}
     for run in runs.values():
