@@ -465,6 +465,15 @@ def package_version() -> str:
         return "unknown (not installed)"
 
 
+class _GoalAction(argparse.Action):
+    """``--goal ROW COL`` or ``--goal random``; anything else is the subcommand's usage error."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        if values != ["random"] and (len(values) != 2 or not all(v.lstrip("-").isdigit() for v in values)):
+            parser.error(f"argument --goal: takes ROW COL (two integers) or 'random', got {' '.join(values)!r}")
+        setattr(namespace, self.dest, values)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sb3-adverse", description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
@@ -548,7 +557,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map", default="default", help="'default' (the embedded map) or an ASCII map file")
     p.add_argument("--map-seed", type=integer(0), help="fly on a random map from this seed instead of --map")
     p.add_argument(
-        "--goal", nargs="+", metavar="ROW COL | random", help="fly to this cell, or a random one (default: none)"
+        "--goal",
+        nargs="+",
+        action=_GoalAction,
+        metavar="ROW COL | random",
+        help="fly to this cell, or a random one (default: none)",
     )
     p.add_argument(
         "--start", nargs=2, type=integer(0), metavar=("ROW", "COL"), help="the start cell (default: the map's)"
@@ -584,9 +597,6 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "goal", None) and args.goal != ["random"]:
-        if len(args.goal) != 2 or not all(v.lstrip("-").isdigit() for v in args.goal):
-            parser.error(f"argument --goal: takes ROW COL (two integers) or 'random', got {' '.join(args.goal)!r}")
     if getattr(args, "tensorboard_log", None) == "":
         args.tensorboard_log = None
     try:

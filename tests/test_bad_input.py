@@ -376,7 +376,7 @@ USAGE_ERRORS = [
     (["evaluate", "m.zip", "--steps", "0"], "argument --steps: must be an integer >= 1, got '0'"),
     (["evaluate", "m.zip", "--map-seed", "-1"], "argument --map-seed: must be an integer >= 0, got '-1'"),
     (["render", "m.zip", "--fps", "0"], "argument --fps: must be an integer >= 1, got '0'"),
-    (["render", "m.zip", "--goal", "a", "b"], "argument --goal: takes ROW COL (two integers) or 'random'"),
+    (["render", "m.zip", "--goal", "a", "b"], "sb3-adverse render: error: argument --goal: takes ROW COL (two"),
     (["render", "m.zip", "--start", "-1", "0"], "argument --start: must be an integer >= 0, got '-1'"),
     (["render", "m.zip", "--algo", "sac"], "argument --algo: invalid choice: 'sac'"),
     (["render", "m.zip", "--out", "x.jpg"], "--out must end in one of"),
