@@ -127,7 +127,8 @@ class GoalSeeker:
     :param detour_steps: forward moves after an avoiding rotation before turning toward the goal again.
     :param rotation: the avoiding rotation: 1 (left) or 2 (right).
     :param speed_control: change speed as above when the env has the actions faster and slower (``None``:
-        whenever it has them).
+        when the learner's env had them; a seeker sees observations only, not the env it flies, so pass False
+        for an env without them, which would refuse faster and slower).
     :param shield: also veto the rotations and speed changes the learner predicts to be hit (among movers, once
         it has seen them hit; the shield's rule, :func:`_veto`): turn the other way, or wait. Off by default: on
         the tuning seeds (learner 1 among 4 movers, episodes 100,000+) it vetoed 1,370 actions in 200 episodes
@@ -159,6 +160,7 @@ class GoalSeeker:
         vectorized = observation.ndim == 2
         obs = observation.reshape(-1, observation.shape[-1])
         goal_beams(self.model, obs.shape[1])  # the other beams, if any, are not used
+        check_state_size(state, len(obs))
         detour = np.zeros(len(obs), dtype=np.int64) if state is None else state[0].copy()
         if episode_start is not None:
             detour[np.asarray(episode_start, dtype=bool)] = 0
@@ -182,6 +184,12 @@ class GoalSeeker:
         detour[go & ~danger & (actions == FORWARD) & (detour > 0)] -= 1
         actions = _veto(self, obs, actions)
         return (actions if vectorized else actions[0]), (detour,)
+
+
+def check_state_size(state: tuple | None, n: int) -> None:
+    """Refuse a seeker's state made for another number of envs: its rows would be other envs' memories."""
+    if state is not None and any(len(s) != n for s in state):
+        raise ValueError(f"state must hold one row per observation ({n}), got {sorted({len(s) for s in state})}")
 
 
 #: Farther than any neighbouring cell (sqrt(2)), nearer than any other.
@@ -259,7 +267,8 @@ class BugSeeker:
     :param follow_speed: the speed of following (speed control only): 2 was tried and lost random-map goals
         circling small obstacles.
     :param speed_control: change speed (cruise in **go**, speed 1 in **follow**) when the env has the actions
-        faster and slower (``None``: whenever it has them).
+        faster and slower (``None``: when the learner's env had them; a seeker sees observations only, not the
+        env it flies, so pass False for an env without them, which would refuse faster and slower).
     :param shield: also veto the rotations and speed changes the learner predicts to be hit (among movers, once
         it has seen them hit; the shield's rule, :func:`_veto`): turn the other way, or wait. Off by default: on
         the tuning seeds (learners 0-1 among 4 movers, episodes 100,000+, one beam) it cost 2 and 18 % of the
@@ -354,6 +363,7 @@ class BugSeeker:
         obs = observation.reshape(-1, observation.shape[-1])
         beams = goal_beams(self.model, obs.shape[1])
         n = len(obs)
+        check_state_size(state, n)
         fresh = self.initial_state(n)
         state = fresh if state is None else tuple(np.array(s, copy=True) for s in state)
         if episode_start is not None:

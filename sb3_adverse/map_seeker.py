@@ -54,7 +54,8 @@ class MapSeeker:
     :param rotation: the rotation when the two ways are equally short and equally far round: 1 (left) or 2
         (right).
     :param speed_control: change speed (cruise, slow down) when the env has the actions faster and slower
-        (``None``: whenever it has them).
+        (``None``: when the learner's env had them; a seeker sees observations only, not the env it flies, so
+        pass False for an env without them, which would refuse faster and slower).
     :param shield: also veto the rotations and speed changes the learner predicts to be hit (among movers; the
         shield's rule, as :class:`BugSeeker`'s): turn the other way, or wait.
     :param forget_after: steps after which a cell seen blocked after it was seen free (something came there),

@@ -51,6 +51,16 @@ class CollisionModel:
                 f"as the forward one), got a learner of {policy.beams} beams with beam_model={policy.beam_model!r}"
             )
 
+    def __getstate__(self) -> dict[str, Any]:
+        # The snapshots are closures, which pickle cannot store: a copy takes its own from the learner.
+        return {k: v for k, v in self.__dict__.items() if not k.startswith("_classify")}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        threshold = self.threshold
+        self.refresh()
+        self.threshold = threshold
+
     def refresh(self) -> None:
         """Take a new snapshot of the learner's classifier."""
         policy = self.learner.policy
@@ -84,6 +94,26 @@ class CollisionModel:
                 f"in goal mode); got {observation_space.shape[0]} entries, another number of beams"
             )
 
+    def check_action_space(self, action_space: spaces.Space, name: str) -> int:
+        """The number of actions of ``action_space``, which must be a UavGridEnv's (3, or 5 with speed control):
+        a vetoed action is replaced by one of these only (:meth:`veto`'s ``n_actions``)."""
+        if not isinstance(action_space, spaces.Discrete) or int(action_space.n) not in (3, 5):
+            raise ValueError(
+                f"{name} must act in a UavGridEnv's Discrete(3) or Discrete(5) (forward, left, right[, faster, "
+                f"slower]), got {action_space}"
+            )
+        return int(action_space.n)
+
+    def check_observation_size(self, size: int, name: str) -> None:
+        """Refuse observations of ``size`` entries that cannot begin with this learner's events (checked per
+        call for an agent that declares no observation space)."""
+        extra = size - self.event_size
+        if extra < 0 or (self.beams > 1 and extra not in (0, 2)):
+            raise ValueError(
+                f"{name} must begin with the learner's event of {self.event_size} entries ({self.beams} beam(s); "
+                f"goal entries may follow), got observations of {size}"
+            )
+
     def danger(self, observations: np.ndarray, speed: np.ndarray | None = None) -> np.ndarray:
         """Whether flying forward is predicted to collide, for observations ``(n, obs_size)``.
 
@@ -99,16 +129,20 @@ class CollisionModel:
         saw collide (in the thesis's static world, every action but forward)."""
         return self._classify_actions(np.asarray(observations, dtype=np.float64)[:, : self.event_size])
 
-    def veto(self, observations: np.ndarray, actions: np.ndarray, rotation: int) -> tuple[np.ndarray, np.ndarray]:
+    def veto(
+        self, observations: np.ndarray, actions: np.ndarray, rotation: int, n_actions: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The actions to fly instead of ``actions``: each one predicted to collide is replaced by the action
         of lowest predicted risk, ``rotation`` first among equals (:func:`escape_actions`; in the static world
-        forward becomes ``rotation``). Returns the actions and where they were replaced."""
+        forward becomes ``rotation``), among the first ``n_actions`` (the agent's; default the learner's), so
+        that an agent without speed control is never given faster or slower. Returns the actions and where they
+        were replaced."""
         actions = np.asarray(actions).reshape(-1)
         chosen, vetoed = actions.copy(), np.zeros(len(actions), dtype=bool)
         # Only an action with a risk model can be vetoed (forward, and those seen to collide): ask no more.
         asked = np.flatnonzero(np.isin(actions, [FORWARD, *self.learner.policy.risky_actions]))
         if len(asked):
-            risks = self.risks(np.asarray(observations).reshape(len(actions), -1)[asked])
+            risks = self.risks(np.asarray(observations).reshape(len(actions), -1)[asked])[:, :n_actions]
             hit = risks[np.arange(len(asked)), actions[asked]] >= self.threshold
             vetoed[asked[hit]] = True
             left = np.full(int(hit.sum()), rotation == LEFT)
@@ -182,6 +216,10 @@ class AdverseEventShield:
         self.model = CollisionModel(learner)
         if getattr(agent, "observation_space", None) is not None:
             self.model.check_observation_space(agent.observation_space, "agent")
+        #: The agent's actions, among which a vetoed one is replaced (the learner's when it declares none).
+        self.n_actions = None
+        if getattr(agent, "action_space", None) is not None:
+            self.n_actions = self.model.check_action_space(agent.action_space, "agent")
         self.rotation = check_rotation(rotation)
         self.observation_space = getattr(agent, "observation_space", None)
         self.action_space = getattr(agent, "action_space", None)
@@ -197,10 +235,11 @@ class AdverseEventShield:
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        self.model.check_observation_size(np.shape(observation)[-1] if np.ndim(observation) else 0, "observation")
         actions, state = self.agent.predict(observation, state, episode_start, deterministic)
         observation = np.asarray(observation)
         vectorized = observation.ndim == 2
-        chosen, self.intervened = self.model.veto(observation, np.asarray(actions), self.rotation)
+        chosen, self.intervened = self.model.veto(observation, np.asarray(actions), self.rotation, self.n_actions)
         self.interventions += int(self.intervened.sum())
         return (chosen.reshape(np.shape(actions)) if vectorized else chosen[0]), state
 
@@ -220,7 +259,9 @@ class AdverseEventShieldWrapper(gym.Wrapper):
     :param env: a ``UavGridEnv`` (or a wrapper of one) whose observations begin with the learner's event.
     :param learner: the trained :class:`AdverseEventLearner` that judges the actions.
     :param rotation: the action that replaces a vetoed one among equally safe ones: 1 (left) or 2 (right).
-    :param intervention_penalty: subtracted from the reward of every step the shield intervened in.
+    :param intervention_penalty: subtracted from the reward of every step the shield intervened in. (With
+        ``make_vec_env(..., wrapper_class=...)`` SB3's ``Monitor`` sits inside this wrapper, so
+        ``rollout/ep_rew_mean`` reports the env's reward without the penalty; the agent trains on it.)
     """
 
     def __init__(
@@ -231,6 +272,7 @@ class AdverseEventShieldWrapper(gym.Wrapper):
         super().__init__(env)
         self.model = CollisionModel(learner)
         self.model.check_observation_space(env.observation_space, "env")
+        self.n_actions = self.model.check_action_space(env.action_space, "env")
         self.rotation = check_rotation(rotation)
         self.intervention_penalty = float(check_number(intervention_penalty, "intervention_penalty"))
         #: Actions replaced since the wrapper was made.
@@ -250,7 +292,7 @@ class AdverseEventShieldWrapper(gym.Wrapper):
             action = config.check_action(action)  # the env's own message for a bad action
         elif isinstance(action, bool) or not self.action_space.contains(action):
             raise ValueError(f"action must be in {self.action_space}, got {action!r}")
-        chosen, vetoed = self.model.veto(self._obs[None], np.array([action]), self.rotation)
+        chosen, vetoed = self.model.veto(self._obs[None], np.array([action]), self.rotation, self.n_actions)
         intervened = bool(vetoed[0])
         obs, reward, terminated, truncated, info = self.env.step(int(chosen[0]))
         self._obs = obs

@@ -309,3 +309,14 @@ def test_confirm_flies_on_at_the_speed_it_slowed_to_look_again(trained_learner):
             if terminated or truncated:
                 break
     assert waits >= 3
+
+
+def test_a_state_made_for_another_number_of_envs_is_refused(trained_learner):
+    from sb3_adverse import GoalSeeker
+
+    env = envs.UavGridEnv(goal="random", randomize_map=True, speed_control=True, beams=3)
+    obs = env.reset(seed=0)[0]
+    for seeker in (BugSeeker(trained_learner), GoalSeeker(trained_learner)):
+        _, three = seeker.predict(np.stack([obs] * 3))
+        with pytest.raises(ValueError, match=r"state must hold one row per observation \(2\), got \[3\]"):
+            seeker.predict(np.stack([obs] * 2), three)

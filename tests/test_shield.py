@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
@@ -158,3 +159,55 @@ def test_a_learner_of_three_beams_shields_only_envs_of_its_beams():
             AdverseEventShieldWrapper(env, learner)
         with pytest.raises(ValueError, match=f"agent must have the learner's 3 beams .* got {size} entries"):
             AdverseEventShield(PPO("MlpPolicy", env, n_steps=64, batch_size=32), learner)
+
+
+def test_a_vetoed_action_is_replaced_only_by_one_of_the_agents_actions(trained_learner, monkeypatch):
+    from sb3_adverse.shield import CollisionModel
+
+    model = CollisionModel(trained_learner)
+    # Forward and both rotations predicted to be hit, faster safe: among movers a learner may say so.
+    risks = np.array([[0.9, 0.8, 0.95, 0.0, 0.7]])
+    monkeypatch.setattr(model, "risks", lambda observations: risks[: len(observations)])
+    obs = random_observations(1)
+    assert model.veto(obs, np.array([FORWARD]), RIGHT)[0].tolist() == [3]  # faster
+    assert model.veto(obs, np.array([FORWARD]), RIGHT, n_actions=3)[0].tolist() == [LEFT]  # the least risky of 3
+    # So a shield of an agent without speed control keeps to its actions, and other action spaces are refused.
+    three = PPO("MlpPolicy", envs.UavGridEnv(), n_steps=64, batch_size=32)
+    assert AdverseEventShield(three, trained_learner).n_actions == 3
+    assert AdverseEventShieldWrapper(envs.UavGridEnv(), trained_learner).n_actions == 3
+    boxed = AlwaysForward()
+    boxed.action_space = spaces.Box(-1.0, 1.0, (2,))
+    with pytest.raises(ValueError, match=r"agent must act in a UavGridEnv's Discrete\(3\) or Discrete\(5\)"):
+        AdverseEventShield(boxed, trained_learner)
+
+
+def test_the_shield_refuses_observations_of_another_learner_at_predict_when_the_agent_declares_none():
+    from sb3_adverse import AdverseEventLearner
+
+    learner = AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv(beams=3, speed_control=True), seed=0)
+    one_beam_goal = envs.UavGridEnv(goal="random", speed_control=True).reset(seed=0)[0]
+    with pytest.raises(ValueError, match=r"observation must begin with the learner's event of 10 entries \(3 beam"):
+        AdverseEventShield(AlwaysForward(), learner).predict(one_beam_goal)
+
+
+def test_the_shield_and_the_seekers_pickle_and_fly_as_before(trained_learner):
+    import pickle
+
+    from sb3_adverse import BugSeeker, GoalSeeker, MapSeeker
+
+    obs = envs.UavGridEnv(goal="random", randomize_map=True, speed_control=True).reset(seed=0)[0]
+    ppo = PPO("MlpPolicy", envs.UavGridEnv(goal="random", speed_control=True), n_steps=64, batch_size=32, seed=0)
+    for agent in (GoalSeeker(trained_learner), BugSeeker(trained_learner), MapSeeker(trained_learner)):
+        copy = pickle.loads(pickle.dumps(agent))
+        assert copy.predict(obs)[0] == agent.predict(obs)[0]
+    shield = AdverseEventShield(ppo, trained_learner)
+    copy = pickle.loads(pickle.dumps(shield))
+    assert copy.predict(obs, deterministic=True)[0] == shield.predict(obs, deterministic=True)[0]
+    learner = pickle.loads(pickle.dumps(trained_learner))
+    events = envs.event_space()[0][::97]
+    np.testing.assert_array_equal(
+        learner.predict(events, deterministic=True)[0], trained_learner.predict(events, deterministic=True)[0]
+    )
+    assert type(pickle.loads(pickle.dumps(AdverseEventShieldWrapper(envs.UavGridEnv(), trained_learner)))).__name__ == (
+        "AdverseEventShieldWrapper"
+    )

@@ -417,6 +417,17 @@ class AdverseEventLearner(BaseAlgorithm):
         # freshly initialised ones), so they are taken again from the new weights.
         self._reset_prediction_cache()
 
+    def __getstate__(self) -> dict[str, Any]:
+        # The NumPy snapshots are closures, which pickle cannot store; a copy takes them again from its weights,
+        # the same weights, so its cached verdicts still hold.
+        return {k: v for k, v in self.__dict__.items() if k not in ("_classify", "_classify_actions")}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if "policy" in state:
+            self._classify = self.policy.numpy_classifier()
+            self._classify_actions = self.policy.numpy_classifier(all_actions=True) if self.risky_actions else None
+
     def _reset_prediction_cache(self) -> None:
         # The classifier only changes in training, so each event's verdict is computed once per phase.
         self._classify = self.policy.numpy_classifier()
