@@ -162,6 +162,8 @@ class BoxActions(gym.Env):
 
 LEARNER_ARGUMENTS = [
     ({"learning_rate": -0.01}, "learning_rate must be a number > 0 or a schedule, got -0.01"),
+    ({"learning_rate": lambda progress: -1.0}, r"learning_rate: the schedule gave -1.0 at progress_remaining 1.000"),
+    ({"policy_kwargs": {"nope": 1}}, r"policy_kwargs: 'nope' is not an argument of LstmCollisionPolicy \(backoff,"),
     ({"learning_rate": "fast"}, "learning_rate must be a finite number, got 'fast'"),
     ({"seed": -1}, r"seed must be None or an integer in 0..4294967295, got -1"),
     ({"seed": 1.5}, r"seed must be None or an integer in 0..4294967295, got 1.5"),
@@ -521,3 +523,11 @@ def test_the_command_prints_no_traceback(tmp_path):
     assert result.returncode == 2
     expected = f"sb3-adverse evaluate: error: MODEL: {tmp_path}/nope.zip does not exist"
     assert result.stderr.strip().splitlines() == [expected]
+
+
+def test_a_schedule_that_turns_non_positive_while_learning_is_named():
+    model = AdverseEventLearner(
+        "LstmCollisionPolicy", make_env(), learning_rate=lambda progress: 1e-3 if progress > 0.999 else 0.0, seed=0
+    )
+    with pytest.raises(ValueError, match=r"learning_rate: the schedule gave 0.0 at progress_remaining 0\.9"):
+        model.learn(50_000)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import io
 import json
 import os
@@ -282,15 +283,27 @@ class AdverseEventLearner(BaseAlgorithm):
             # A new model of several beams judges each beam on its own (chosen on the maps of seeds 0, 6 and 7,
             # dynamic.py's 3-beam world); a loaded one keeps the beam model it was saved with ("joint" before).
             self.policy_kwargs.setdefault("beam_model", "per_beam")
-        self.policy = self.policy_class(
-            self.observation_space,
-            self.action_space,
-            self.lr_schedule,
-            random_action_probs=self.random_action_probs,
-            # A loaded model's memory says which actions collided, so its policy gets their heads back.
-            risky_actions=self.memory.risky_actions() if self.memory is not None else (),
-            **self.policy_kwargs,
-        )
+        self._check_rate(1.0)  # the optimizer starts at the schedule's first value
+        try:
+            self.policy = self.policy_class(
+                self.observation_space,
+                self.action_space,
+                self.lr_schedule,
+                random_action_probs=self.random_action_probs,
+                # A loaded model's memory says which actions collided, so its policy gets their heads back.
+                risky_actions=self.memory.risky_actions() if self.memory is not None else (),
+                **self.policy_kwargs,
+            )
+        except TypeError as error:
+            if "unexpected keyword argument" not in str(error):
+                raise
+            given_by_learner = {"self", "kwargs", "observation_space", "action_space", "lr_schedule", "risky_actions"}
+            given_by_learner.add("random_action_probs")
+            known = sorted(set(inspect.signature(self.policy_class.__init__).parameters) - given_by_learner)
+            raise ValueError(
+                f"policy_kwargs: {str(error).split('argument ')[-1]} is not an argument of "
+                f"{self.policy_class.__name__} ({', '.join(known)})"
+            ) from None
         if env_beams is not None and self.policy.beams != env_beams:
             raise ValueError(
                 f"policy_kwargs['beams'] must be the env's beams, {env_beams}, got {self.policy.beams!r} "
@@ -638,11 +651,21 @@ class AdverseEventLearner(BaseAlgorithm):
         self._last_obs = new_obs
         self._last_episode_starts = dones
 
+    def _check_rate(self, progress_remaining: float) -> None:
+        """A schedule's learning rate must be a number > 0 (torch's own error does not name the argument)."""
+        rate = self.lr_schedule(progress_remaining)
+        if not (isinstance(rate, (int, float, np.number)) and np.isfinite(rate) and rate > 0):
+            raise ValueError(
+                f"learning_rate: the schedule gave {rate!r} at progress_remaining {progress_remaining:.3f}; it must "
+                "give a number > 0"
+            )
+
     # -- training -----------------------------------------------------------------------------------------
     def train(self) -> None:
         """Full-batch optimisation of the classifier on the whole memory for ``train_epochs`` steps."""
         start = time.perf_counter()
         self.policy.set_training_mode(True)
+        self._check_rate(self._current_progress_remaining)
         self._update_learning_rate(self.policy.optimizer)
         pair_events, pair_actions, flown, collided = self.memory.pairs()
         # Each distinct pair once, with its observed collision rate as the target (0 or 1 in a static world).
