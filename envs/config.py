@@ -342,8 +342,9 @@ class UavGridConfig:
                 "(or leave the G out)"
             )
         if self.goal_mode:
-            high = float(self.observation_space.high[-1])
-            if np.hypot(grid.shape[0] - 1, grid.shape[1] - 1) > high + 1e-6:
+            high = self.observation_space.high[-1]
+            # Compared in the space's float32, where a map of the built size has exactly its bound.
+            if np.float32(np.hypot(grid.shape[0] - 1, grid.shape[1] - 1)) > high:
                 raise ValueError(
                     f"the reset option grid is {grid.shape[0]} x {grid.shape[1]}, larger than the goal env was built "
                     f"for: the observation space bounds the goal's distance by its map's diagonal ({high:.2f})"

@@ -7,6 +7,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import envs
 from envs import UavGridEnv, parse_grid
 from envs.config import has_speed_actions
+from envs.maps import marked_goal
 
 CORRIDOR = "S....#"  # facing east (heading 2) the wall is 5 cells ahead
 
@@ -232,6 +233,12 @@ def test_a_reset_map_carries_its_goal_in_goal_mode_and_is_refused_where_it_does_
     assert info["goal"] == (1, 1) and info["position"] == (0, 0)
     _, info = env.reset(options={"grid": "SG\n..", "goal": (1, 0)})  # the goal option wins over the G
     assert info["goal"] == (1, 0)
+    # A map of the size the env was built for fits its bound exactly (in the space's float32), one larger does not.
+    square = UavGridEnv(grid=envs.GOAL_MAPS["u_shape"], speed_control=True)
+    _, info = square.reset(options={"grid": envs.GOAL_MAPS["room_one_door"]})
+    assert info["goal"] == marked_goal(envs.GOAL_MAPS["room_one_door"])
+    with pytest.raises(ValueError, match="reset option grid is 26 x 25, larger than the goal env was built for"):
+        square.reset(options={"grid": envs.GOAL_MAPS["u_shape"] + "." * 25 + "\n"})
     with pytest.raises(ValueError, match="reset option grid is 2 x 9, larger than the goal env was built for"):
         env.reset(options={"grid": "S........\n........."})
     with pytest.raises(ValueError, match="reset option grid has a goal G, but the env is not in goal mode"):
