@@ -186,10 +186,11 @@ class GoalSeeker:
         return (actions if vectorized else actions[0]), (detour,)
 
 
-def check_state_size(state: tuple | None, n: int) -> None:
+def check_state_size(state: tuple | None, n: int, row: str = "row") -> None:
     """Refuse a seeker's state made for another number of envs: its rows would be other envs' memories."""
-    if state is not None and any(len(s) != n for s in state):
-        raise ValueError(f"state must hold one row per observation ({n}), got {sorted({len(s) for s in state})}")
+    wrong = [len(s) for s in state if len(s) != n] if state is not None else []
+    if wrong:
+        raise ValueError(f"state must hold one {row} per observation ({n}), got {wrong[0]}")
 
 
 #: Farther than any neighbouring cell (sqrt(2)), nearer than any other.

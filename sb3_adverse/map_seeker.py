@@ -8,7 +8,7 @@ from envs.checks import check_bool, check_integer, check_number, is_integer
 from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER
 from envs.physics import HEADINGS, N_HEADINGS, beam_offsets
 from sb3_adverse.adverse_event import AdverseEventLearner
-from sb3_adverse.agents import _setup_confirm, _setup_seeker, _shaky, _veto, goal_beams
+from sb3_adverse.agents import _setup_confirm, _setup_seeker, _shaky, _veto, check_state_size, goal_beams
 from sb3_adverse.occupancy import NEVER, STEP_COST, Distances, Frame, OccupancyMemory
 
 #: Path lengths that differ by less than this are the same length (sums of 1 and sqrt(2)).
@@ -178,9 +178,8 @@ class MapSeeker:
         beams = goal_beams(self.model, obs.shape[1])
         n = len(obs)
         memories = np.empty(n, dtype=object)
+        check_state_size(state, n, "memory")
         if state is not None:
-            if len(state[0]) != n:
-                raise ValueError(f"state must hold one memory per observation ({n}), got {len(state[0])}")
             memories[:] = list(state[0])
         if episode_start is not None:
             memories[np.asarray(episode_start, dtype=bool).reshape(-1)] = None

@@ -318,5 +318,5 @@ def test_a_state_made_for_another_number_of_envs_is_refused(trained_learner):
     obs = env.reset(seed=0)[0]
     for seeker in (BugSeeker(trained_learner), GoalSeeker(trained_learner)):
         _, three = seeker.predict(np.stack([obs] * 3))
-        with pytest.raises(ValueError, match=r"state must hold one row per observation \(2\), got \[3\]"):
+        with pytest.raises(ValueError, match=r"state must hold one row per observation \(2\), got 3$"):
             seeker.predict(np.stack([obs] * 2), three)
