@@ -438,13 +438,16 @@ class AdverseEventLearner(BaseAlgorithm):
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         if "policy" in state:
-            self._classify = self.policy.numpy_classifier()
-            self._classify_actions = self.policy.numpy_classifier(all_actions=True) if self.risky_actions else None
+            self._take_snapshots()
+
+    def _take_snapshots(self) -> None:
+        """NumPy copies of the classifier, for one event at a time while flying."""
+        self._classify = self.policy.numpy_classifier()
+        self._classify_actions = self.policy.numpy_classifier(all_actions=True) if self.risky_actions else None
 
     def _reset_prediction_cache(self) -> None:
         # The classifier only changes in training, so each event's verdict is computed once per phase.
-        self._classify = self.policy.numpy_classifier()
-        self._classify_actions = self.policy.numpy_classifier(all_actions=True) if self.risky_actions else None
+        self._take_snapshots()
         self._verdicts: dict[tuple[int, ...], bool] = {}
         #: Every action's collision probability per event, once some action besides forward is modelled.
         self._risks: dict[tuple[int, ...], np.ndarray] = {}
