@@ -226,6 +226,13 @@ def dynamic_figures(path: Path) -> dict[tuple[str, str, int], dict[str, float]]:
         }
 
 
+def check_runs(args: argparse.Namespace, keys: tuple[str, ...]) -> None:
+    """Refuse, before any work, a ``--runs`` of dynamic.py made with other ``keys`` (its options) than ``args``:
+    its figures would be set beside a bound of another setting. A quick run sets none beside its own."""
+    if not args.quick and args.runs.is_file():
+        check_same_settings(runs_in_csv(args.runs, "--runs"), vars(args), f"--runs {args.runs}", keys=keys)
+
+
 def rl_labels() -> list[str]:
     """dynamic.py's labels of its RL baselines, as its runs.csv names them."""
     from dynamic import LABELS, RL_BASELINES
@@ -296,13 +303,7 @@ EARLIER = ("summary.md", "bounds.csv", "tensorboard")
 
 def main() -> None:
     args = parse_args(parser, QUICK)
-    if not args.quick and args.runs.is_file():  # a quick run sets no figures of dynamic.py's beside its own
-        check_same_settings(
-            runs_in_csv(args.runs, "--runs"),
-            vars(args),
-            f"--runs {args.runs}",
-            keys=("movers", "eval_maps", "eval_steps"),
-        )
+    check_runs(args, ("movers", "eval_maps", "eval_steps"))
     claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     start = time.perf_counter()
     try:

@@ -45,8 +45,8 @@ from common import (
     write_csv,
     write_summary,
 )
-from dynamic import CONFIGS, check_same_settings, runs_in_csv
-from event_policy_bound import EventTablePolicy, dynamic_figures, fitted_decision, rl_labels
+from dynamic import CONFIGS
+from event_policy_bound import EventTablePolicy, check_runs, dynamic_figures, fitted_decision, rl_labels
 
 from envs.checks import integer
 
@@ -172,10 +172,7 @@ EARLIER = ("summary.md", "bounds.csv", "tensorboard")
 
 def main() -> None:
     args = parse_args(parser, QUICK)
-    if not args.quick and args.runs.is_file():  # a quick run sets no figures of dynamic.py's beside its own
-        check_same_settings(
-            runs_in_csv(args.runs, "--runs"), vars(args), f"--runs {args.runs}", keys=("movers", "steps")
-        )
+    check_runs(args, ("movers", "steps"))
     claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     start = time.perf_counter()
     try:
