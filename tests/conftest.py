@@ -90,6 +90,12 @@ def _benchmark_module(script):
 
 
 @pytest.fixture
+def benchmark_module():
+    """``benchmark_module(script)``: a benchmark script (its path) imported as a module (:func:`_benchmark_module`)."""
+    return _benchmark_module
+
+
+@pytest.fixture
 def assert_claimed():
     """``assert_claimed(out, script)``: every entry the script's run left in ``out`` is in its ``EARLIER``, so an
     earlier run's results are refused without ``--overwrite`` and moved aside (not rewritten in place) with it."""

@@ -230,16 +230,10 @@ def test_quick_shrinks_only_the_options_the_command_line_does_not_give():
         "training_crashes",
     ],
 )
-def test_every_scripts_quick_names_its_own_options_and_keeps_a_given_one(script):
-    import importlib
-
+def test_every_scripts_quick_names_its_own_options_and_keeps_a_given_one(script, benchmark_module):
     from common import parse_args
 
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        module = importlib.import_module(script)
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
+    module = benchmark_module(SCRIPT.parent / f"{script}.py")
     defaults = vars(module.parser.parse_args([]))
     quick = vars(parse_args(module.parser, module.QUICK, ["--quick"]))
     for dest, value in module.QUICK.items():

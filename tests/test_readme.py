@@ -65,38 +65,31 @@ def readme_commands() -> list[str]:
     return sorted({c.strip() for c in found if "[" not in c and "error:" not in c and c.strip() not in mentions})
 
 
-def test_every_command_the_readme_shows_parses_with_its_scripts_options():
+def test_every_command_the_readme_shows_parses_with_its_scripts_options(benchmark_module):
     import argparse
     import contextlib
-    import importlib
     import io
     import shlex
-    import sys
 
     from sb3_adverse.cli import build_parser
 
     commands = readme_commands()
     assert len(commands) > 50 and any(c.startswith("sb3-adverse train") for c in commands)
-    benchmarks = str(README.parent / "benchmarks")
-    sys.path.insert(0, benchmarks)
-    try:
-        for command in commands:
-            words = []
-            for word in shlex.split(command.rstrip(".,;:)")):
-                if word in ("&&", "|", ";", ">", "2>&1") or word.startswith("#"):
-                    break
-                words.append(word)
-            words = [w for w in words if w != "..."]  # "--seeds 17 ... 26"
-            if words[0] == "python":
-                parser, argv = importlib.import_module(Path(words[1]).stem).parser, words[2:]
-            else:
-                parser, argv = build_parser(), words[1:]
-            assert isinstance(parser, argparse.ArgumentParser)
-            errors = io.StringIO()
-            try:
-                with contextlib.redirect_stderr(errors):
-                    parser.parse_args(argv)
-            except SystemExit as stop:
-                pytest.fail(f"README command {command!r} does not parse ({stop.code}): {errors.getvalue().strip()}")
-    finally:
-        sys.path.remove(benchmarks)
+    for command in commands:
+        words = []
+        for word in shlex.split(command.rstrip(".,;:)")):
+            if word in ("&&", "|", ";", ">", "2>&1") or word.startswith("#"):
+                break
+            words.append(word)
+        words = [w for w in words if w != "..."]  # "--seeds 17 ... 26"
+        if words[0] == "python":
+            parser, argv = benchmark_module(README.parent / words[1]).parser, words[2:]
+        else:
+            parser, argv = build_parser(), words[1:]
+        assert isinstance(parser, argparse.ArgumentParser)
+        errors = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(errors):
+                parser.parse_args(argv)
+        except SystemExit as stop:
+            pytest.fail(f"README command {command!r} does not parse ({stop.code}): {errors.getvalue().strip()}")
