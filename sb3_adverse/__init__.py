@@ -8,7 +8,7 @@ from sb3_adverse.adverse_event import (
     LstmCollisionPolicy,
 )
 from sb3_adverse.agents import BugSeeker, GoalSeeker
-from sb3_adverse.callbacks import EventClassifierEvalCallback, StopTrainingOnCollisionEvents
+from sb3_adverse.callbacks import EventClassifierEvalCallback, FlightEvalCallback, StopTrainingOnCollisionEvents
 from sb3_adverse.flights import NavigationStats, fly_to_goals
 from sb3_adverse.map_seeker import MapSeeker
 from sb3_adverse.scoring import ClassifierMetrics, evaluate_event_classifier
@@ -25,6 +25,7 @@ __all__ = [
     "ClassifierMetrics",
     "EventClassifierEvalCallback",
     "EventMemory",
+    "FlightEvalCallback",
     "GoalSeeker",
     "LstmCollisionPolicy",
     "MapSeeker",

@@ -1,4 +1,5 @@
-"""Callbacks for the adverse-event learner: the thesis's stopping rule and the cube audit during learning."""
+"""Callbacks for the adverse-event learner: the thesis's stopping rule, the cube audit during learning, held-out
+flights during learning (for a model no cube can audit), and a progress bar that prints either audit."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
+from envs.checks import check_integer
+from sb3_adverse.flights import env_kwargs_for, evaluate_flights
 from sb3_adverse.scoring import cube_for, evaluate_event_classifier
 
 
@@ -135,6 +138,15 @@ class EventClassifierEvalCallback(BaseCallback):
         if self.stop_when_perfect and metrics.misclassified == 0:
             self._continue = False
 
+    @staticmethod
+    def describe(row: dict[str, Any]) -> str:
+        """One audit of ``history`` as the progress bar prints it."""
+        total = row["tp"] + row["fp"] + row["fn"] + row["tn"]
+        return (
+            f"precision {row['precision']:.4f} recall {row['recall']:.4f} accuracy {row['accuracy']:.4f} | "
+            f"misclassified {row['misclassified']:5d} of {total}"
+        )
+
     def _on_rollout_start(self) -> None:
         self._audit_events()
 
@@ -150,16 +162,105 @@ class EventClassifierEvalCallback(BaseCallback):
         self._audit_events(final=True)
 
 
+class FlightEvalCallback(BaseCallback):
+    """
+    Held-out flights during learning, the audit of a model no cube can score (several beams): every ``eval_freq``
+    env steps the model flies ``n_maps`` random maps it has not seen, ``steps`` steps each, from random starts
+    (:func:`sb3_adverse.flights.evaluate_flights`, deterministic ``predict``), and the collisions per 1000 steps
+    and the forward fraction are logged as ``eval/collisions_per_1000_steps`` and ``eval/forward_fraction`` and
+    kept in ``history``: one dict per audit, with the ``collision_events``, ``timesteps`` and ``crashes`` it was
+    made at. The flights run on envs of their own and draw from no generator the learner draws from, so a run
+    with this callback learns exactly as one without it. The schedule is ``EventClassifierEvalCallback``'s
+    ``eval_freq``: the audit at a multiple ``k * eval_freq`` is made at the first step count ``>= k * eval_freq``,
+    and none at the end of learning.
+
+    It reads no label: what it measures is what the flights met, as SB3's ``EvalCallback`` measures episodes.
+
+    :param eval_freq: audit every this many env steps (summed over envs).
+    :param n_maps: held-out maps flown at each audit; map ``i`` is drawn from seed ``map_seed + i``.
+    :param map_seed: seed of the first held-out map.
+    :param steps: steps per flight.
+    :param seed: seed of the random starts (the same starts at every audit).
+    :param env_kwargs: ``UavGridEnv`` arguments of the flights' world (``movers``, ``sensor_noise``...); they must
+        give the model's spaces. ``None`` (default): those that give them, in a static world
+        (:func:`sb3_adverse.flights.env_kwargs_for`).
+    :param verbose: 1 prints each audit.
+    """
+
+    def __init__(
+        self,
+        eval_freq: int = 2_000,
+        n_maps: int = 5,
+        map_seed: int = 10_000,
+        steps: int = 500,
+        seed: int = 0,
+        env_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose=verbose)
+        # The seeds are integers, not None: every audit flies the same maps from the same starts, so audits compare.
+        checked = (("eval_freq", eval_freq, 1), ("n_maps", n_maps, 1), ("steps", steps, 1), ("map_seed", map_seed, 0))
+        for name, value, minimum in (*checked, ("seed", seed, 0)):
+            check_integer(value, name, minimum)
+        self.eval_freq = eval_freq
+        self.n_maps = n_maps
+        self.map_seed = map_seed
+        self.steps = steps
+        self.seed = seed
+        self.env_kwargs = env_kwargs
+        self.history: list[dict[str, Any]] = []
+        #: Wall time spent flying the audits, so that benchmarks can leave it out of the learner's time.
+        self.audit_seconds = 0.0
+        self._last_mark = 0
+
+    def _init_callback(self) -> None:
+        self._last_mark = self.model.num_timesteps // self.eval_freq
+
+    def _audit(self) -> None:
+        start = time.perf_counter()
+        kwargs = env_kwargs_for(self.model) | (self.env_kwargs or {})
+        flights = evaluate_flights(self.model, self.n_maps, self.map_seed, self.steps, self.seed, env_kwargs=kwargs)
+        self.audit_seconds += time.perf_counter() - start
+        row = {
+            "collision_events": self.model.num_collision_events,
+            "timesteps": self.model.num_timesteps,
+            "crashes": self.model.num_crashes,
+            **flights.as_dict(),
+        }
+        self.history.append(row)
+        for name in ("collisions_per_1000_steps", "forward_fraction"):
+            self.logger.record(f"eval/{name}", row[name])
+        if self.verbose >= 1:
+            print(f"step {row['timesteps']:7d}: {self.describe(row)}")
+
+    @staticmethod
+    def describe(row: dict[str, Any]) -> str:
+        """One audit of ``history`` as the progress bar prints it."""
+        return (
+            f"held-out collisions per 1000 steps {row['collisions_per_1000_steps']:.2f}, forward fraction "
+            f"{row['forward_fraction']:.3f} ({row['flights']} maps x {row['steps'] // row['flights']} steps)"
+        )
+
+    def _on_step(self) -> bool:
+        mark = self.num_timesteps // self.eval_freq
+        if mark > self._last_mark:
+            self._last_mark = mark
+            self._audit()
+        return True
+
+
 class LearningProgressBar(BaseCallback):
     """A progress bar over env steps, or over collision events when learning ends on a number of them, with one
-    line per cube audit of ``audit`` printed above it. Without a terminal (a log file, CI) the bar is not drawn
-    and only the audit lines are printed, so redraws do not run into them.
+    line per audit of ``audit`` (the cube's or held-out flights') printed above it. Without a terminal (a log file,
+    CI) the bar is not drawn and only the audit lines are printed, so redraws do not run into them.
 
-    :param audit: the cube audit whose rows to print.
+    :param audit: the audit whose rows to print.
     :param total_events: collision events learning ends on; ``None`` for a bar over env steps.
     """
 
-    def __init__(self, audit: EventClassifierEvalCallback, total_events: int | None = None) -> None:
+    def __init__(
+        self, audit: EventClassifierEvalCallback | FlightEvalCallback, total_events: int | None = None
+    ) -> None:
         super().__init__()
         self.audit = audit
         self.total_events = total_events
@@ -182,8 +283,7 @@ class LearningProgressBar(BaseCallback):
         for row in self.audit.history[self._printed :]:
             self.bar.write(
                 f"steps {row['timesteps']:7d} | events {row['collision_events']:3d} | crashes {row['crashes']:4d} | "
-                f"precision {row['precision']:.4f} recall {row['recall']:.4f} accuracy {row['accuracy']:.4f} | "
-                f"misclassified {row['misclassified']:5d} of {row['tp'] + row['fp'] + row['fn'] + row['tn']}"
+                + self.audit.describe(row)
             )
         self._printed = len(self.audit.history)
 

@@ -25,9 +25,9 @@ from envs.checks import integer
 from envs.config import has_speed_actions
 from sb3_adverse.adverse_event import THESIS_HYPERPARAMS, AdverseEventLearner
 from sb3_adverse.agents import SIDE_TIES
-from sb3_adverse.callbacks import EventClassifierEvalCallback, LearningProgressBar
+from sb3_adverse.callbacks import EventClassifierEvalCallback, FlightEvalCallback, LearningProgressBar
 from sb3_adverse.files import read_only, write_new
-from sb3_adverse.flights import evaluate_flights
+from sb3_adverse.flights import env_kwargs_for, evaluate_flights
 from sb3_adverse.scoring import ClassifierMetrics, evaluate_event_classifier
 
 #: Exit statuses: a usage error (as argparse's own), and a failure while working.
@@ -57,21 +57,6 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         if not action.option_strings:
             return text
         return f"{text} (default: %(default)s)"
-
-
-def env_kwargs_for(model) -> dict[str, Any]:
-    """``UavGridEnv`` arguments that give the observation space a model was trained on."""
-    policy = model.policy if hasattr(model, "policy") else model
-    space = policy.observation_space
-    max_speed = int(space.high[policy.speed_index])
-    kwargs = {"max_range": int(space.high[0]), "max_speed": max_speed, "window": policy.window}
-    if policy.event_window is not None:
-        kwargs["observation"] = "reading"
-    if policy.beams > 1:
-        kwargs["beams"] = policy.beams
-    if has_speed_actions(policy.action_space):
-        kwargs["speed_control"] = True
-    return kwargs
 
 
 def load_map(value: str) -> str:
@@ -104,6 +89,10 @@ def print_table(rows: list[tuple[str, Any]]) -> None:
 #: ever more rarely; a run that ends on a number of collision events (the thesis's) gets a budget it will not reach.
 DEFAULT_TIMESTEPS = 50_000
 EVENTS_TIMESTEPS = 2_000_000
+#: ``train --beams 3`` (5, 7): held-out flights every ``--eval-freq`` env steps, on this many maps of this many
+#: steps (a second each on 2 cores), and at the end as ``evaluate``'s defaults fly them.
+FLIGHT_AUDIT_MAPS, FLIGHT_AUDIT_STEPS = 5, 500
+EVALUATE_MAPS, EVALUATE_STEPS = 10, 1000
 
 
 def check_writable(out: Path, overwrite: bool) -> None:
@@ -167,8 +156,18 @@ def train(args: argparse.Namespace) -> int:
             f"--map: {args.map} marks a goal G; train learns the collision task, which has none: leave the G out "
             "(render --algo goal_seeker, bug_seeker or map_seeker flies to it)"
         )
+    if args.beams > 1:
+        # The cube lists one beam's events: a learner of several is audited by held-out flights instead.
+        for given, option in ((args.thesis, "--thesis"), (args.stop_when_perfect, "--stop-when-perfect")):
+            if given:
+                raise CliError(f"{option}: applies to one beam (the cube's events); --beams {args.beams} has no cube")
+        if args.eval_every != 1:
+            raise CliError(
+                f"--eval-every: --beams {args.beams} is audited by held-out flights every --eval-freq env steps"
+            )
+    world = {"movers": args.movers, "sensor_noise": args.sensor_noise, "beams": args.beams}
     try:
-        env = envs.UavGridEnv(grid=grid, speed_control=True, movers=args.movers, sensor_noise=args.sensor_noise)
+        env = envs.UavGridEnv(grid=grid, speed_control=True, **world)
     except ValueError as error:
         option = render_option(str(error))
         raise CliError(f"--map: {args.map}: {error}" if option == "--map" else f"{option}: {error}") from None
@@ -182,7 +181,10 @@ def train(args: argparse.Namespace) -> int:
     model = AdverseEventLearner(
         "LstmCollisionPolicy", env, seed=args.seed, tensorboard_log=args.tensorboard_log, **hyperparams
     )
-    if events is not None:  # the thesis's protocol: an audit after every collision event
+    if args.beams > 1:
+        audit = FlightEvalCallback(args.eval_freq, FLIGHT_AUDIT_MAPS, steps=FLIGHT_AUDIT_STEPS, env_kwargs=world)
+        goal = f"{events} collision events (within {timesteps:,} env steps)" if events else f"{timesteps:,} env steps"
+    elif events is not None:  # the thesis's protocol: an audit after every collision event
         audit = EventClassifierEvalCallback(eval_every=args.eval_every, stop_when_perfect=args.stop_when_perfect)
         goal = f"{events} collision events (within {timesteps:,} env steps)"
     else:
@@ -191,8 +193,10 @@ def train(args: argparse.Namespace) -> int:
         )
         goal = f"{timesteps:,} env steps"
     name = "AdverseEventLearner_thesis" if args.thesis else "AdverseEventLearner"
-    world = f"; {args.movers} movers, sensor noise {args.sensor_noise}" if args.movers or args.sensor_noise else ""
-    print(f"Learning {goal} on the {args.map} map (seed {args.seed}, {name} settings{world})", flush=True)
+    described = [f"{args.movers} movers, sensor noise {args.sensor_noise}"] if args.movers or args.sensor_noise else []
+    described += [f"{args.beams} beams"] if args.beams > 1 else []
+    world_text = "".join(f"; {text}" for text in described)
+    print(f"Learning {goal} on the {args.map} map (seed {args.seed}, {name} settings{world_text})", flush=True)
     start = time.perf_counter()
     model.learn(timesteps, callback=[audit, LearningProgressBar(audit, events)], tb_log_name=name)
     wall = time.perf_counter() - start
@@ -205,8 +209,29 @@ def train(args: argparse.Namespace) -> int:
     except PermissionError:
         message = f"--out: {out} was made read-only while this run learned; it was not replaced"
         raise CliError(message, FAILURE) from None
-    metrics = evaluate_event_classifier(model)
-    perfect = next((r for r in audit.history if r["misclassified"] == 0), None)
+    if args.beams > 1:
+        flights = evaluate_flights(model, EVALUATE_MAPS, steps=EVALUATE_STEPS, env_kwargs=env_kwargs_for(model) | world)
+        audit_rows = [
+            ("cube audit", f"none: the cube holds one beam's events, and this model reads {args.beams} beams"),
+            (
+                f"flights on {EVALUATE_MAPS} unseen maps",
+                f"{flights.steps} steps from random starts, in the training world (as `evaluate`)",
+            ),
+            ("collisions per 1000 steps", f"{flights.collisions_per_1000_steps:.2f}"),
+            ("forward fraction", f"{flights.forward_fraction:.3f}"),
+        ]
+    else:
+        perfect = next((r for r in audit.history if r["misclassified"] == 0), None)
+        audit_rows = [
+            *cube_rows(evaluate_event_classifier(model)),
+            (
+                "first audit with 0 misclassified",
+                f"after {perfect['crashes']} crashes, {perfect['timesteps']:,} env steps, "
+                f"{perfect['collision_events']} collision events"
+                if perfect
+                else "not reached",
+            ),
+        ]
     ran_out = events is not None and model.num_collision_events < events and model.num_timesteps >= timesteps
     if events is not None:
         ending = f" (the budget of {timesteps:,} env steps ran out first)" if ran_out else ""
@@ -220,14 +245,7 @@ def train(args: argparse.Namespace) -> int:
             ("env steps (movements)", model.num_timesteps),
             ("crashes while learning", model.num_crashes),
             ("memory: events / collisions", f"{len(model.memory)} / {model.memory.num_collisions}"),
-            *cube_rows(metrics),
-            (
-                "first audit with 0 misclassified",
-                f"after {perfect['crashes']} crashes, {perfect['timesteps']:,} env steps, "
-                f"{perfect['collision_events']} collision events"
-                if perfect
-                else "not reached",
-            ),
+            *audit_rows,
             ("wall time", f"{wall:.1f} s"),
             ("model", str(out)),
             ("TensorBoard", f"tensorboard --logdir {args.tensorboard_log}" if args.tensorboard_log else "off"),
@@ -482,8 +500,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = commands.add_parser(
         "train",
-        help="learn on a map with cube audits as it goes, save the model",
-        description="Learn on a map with cube audits as it goes, then save the model.",
+        help="learn on a map with cube audits (or held-out flights) as it goes, save the model",
+        description="Learn on a map with cube audits (held-out flights with --beams > 1) as it goes, then save the "
+        "model.",
         formatter_class=HelpFormatter,
     )
     p.add_argument("--map", default="default", help="'default' (the embedded 25 x 25 map) or an ASCII map file")
@@ -500,7 +519,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=seed, default=0, help="seed of the learner, its classifier and the env")
     p.add_argument("--thesis", action="store_true", help="the thesis's exact settings instead of the defaults")
-    p.add_argument("--eval-freq", type=integer(1), default=2_000, help="cube audit every N env steps")
+    p.add_argument(
+        "--eval-freq", type=integer(1), default=2_000, help="cube audit (with --beams > 1, flights) every N env steps"
+    )
     p.add_argument(
         "--eval-every",
         type=integer(1),
@@ -519,6 +540,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="moving obstacles placed at random at each reset (the cube audits still score the static rule)",
     )
     p.add_argument("--sensor-noise", type=float, default=0.0, help="probability that a reading is off by one cell")
+    p.add_argument(
+        "--beams",
+        type=int,
+        choices=(1, 3, 5, 7),
+        default=1,
+        help="beams of the sensor, at 45 degree steps centred on the heading; with more than one there is no "
+        "cube, and the audits are held-out flights every --eval-freq env steps",
+    )
     p.add_argument("--out", default="models/adverse_event.zip", help="where to save the model (.zip)")
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists (never a read-only file)")
     p.add_argument("--tensorboard-log", default="runs", help="TensorBoard log directory ('' for none)")
@@ -531,9 +560,9 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=HelpFormatter,
     )
     p.add_argument("model", help="path of a model zip saved by train")
-    p.add_argument("--maps", type=integer(1), default=10, help="unseen random maps to fly on")
+    p.add_argument("--maps", type=integer(1), default=EVALUATE_MAPS, help="unseen random maps to fly on")
     p.add_argument("--map-seed", type=integer(0), default=10_000, help="seed of the first unseen map")
-    p.add_argument("--steps", type=integer(1), default=1000, help="steps per flight")
+    p.add_argument("--steps", type=integer(1), default=EVALUATE_STEPS, help="steps per flight")
     p.add_argument("--seed", type=seed, default=0, help="seed of the random starts")
     p.add_argument("--movers", type=integer(0), default=0, help="moving obstacles placed at random in the flights")
     p.add_argument(

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.config import FORWARD
+from envs.config import FORWARD, has_speed_actions
 from envs.physics import N_HEADINGS
 
 
@@ -208,6 +208,21 @@ class FlightStats:
             "collisions_per_1000_steps": self.collisions_per_1000_steps,
             "forward_fraction": self.forward_fraction,
         }
+
+
+def env_kwargs_for(model) -> dict[str, Any]:
+    """``UavGridEnv`` arguments that give the observation space a model was trained on."""
+    policy = model.policy if hasattr(model, "policy") else model
+    space = policy.observation_space
+    max_speed = int(space.high[policy.speed_index])
+    kwargs = {"max_range": int(space.high[0]), "max_speed": max_speed, "window": policy.window}
+    if policy.event_window is not None:
+        kwargs["observation"] = "reading"
+    if policy.beams > 1:
+        kwargs["beams"] = policy.beams
+    if has_speed_actions(policy.action_space):
+        kwargs["speed_control"] = True
+    return kwargs
 
 
 def held_out_maps(n_maps: int, map_seed: int, rng: np.random.Generator, env_kwargs: dict[str, Any]):

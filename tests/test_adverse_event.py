@@ -15,6 +15,7 @@ from sb3_adverse import (
     THESIS_HYPERPARAMS,
     AdverseEventLearner,
     EventClassifierEvalCallback,
+    FlightEvalCallback,
     StopTrainingOnCollisionEvents,
     evaluate_event_classifier,
 )
@@ -496,6 +497,70 @@ def test_cube_audit_on_both_schedules():
 def test_cube_audit_bad_arguments(kwargs, message):
     with pytest.raises(ValueError, match=message):
         EventClassifierEvalCallback(**kwargs)
+
+
+FLIGHTS = {"n_maps": 2, "steps": 50}
+
+
+@pytest.mark.parametrize("n_envs", [1, 8])
+def test_flight_audit_every_eval_freq_env_steps_in_the_models_world(n_envs):
+    world = {"beams": 3, "movers": 2}
+    vec = envs.UavGridVecEnv(n_envs, grid=envs.DEFAULT_MAP, speed_control=True, **world)
+    audit = FlightEvalCallback(eval_freq=400, env_kwargs={"movers": 2}, **FLIGHTS)
+    model = AdverseEventLearner("LstmCollisionPolicy", vec, seed=0, **FAST).learn(1_200, callback=audit)
+    timesteps = [row["timesteps"] for row in audit.history]
+    assert [t // 400 for t in timesteps] == [1, 2, 3]
+    assert all(0 <= t - k * 400 < n_envs for k, t in enumerate(timesteps, 1))
+    assert all(row["flights"] == 2 and row["steps"] == 100 for row in audit.history)
+    crashes = [row["crashes"] for row in audit.history]
+    assert crashes == sorted(crashes) and crashes[-1] <= model.num_crashes
+    # The last audit, at the last step, flew the model as it ends: its flights again give the same figures.
+    from sb3_adverse.flights import env_kwargs_for, evaluate_flights
+
+    assert timesteps[-1] == model.num_timesteps
+    again = evaluate_flights(model, 2, 10_000, 50, 0, env_kwargs=env_kwargs_for(model) | {"movers": 2}).as_dict()
+    assert again == {name: audit.history[-1][name] for name in again}
+    assert audit.audit_seconds > 0
+
+
+def test_the_flight_audit_does_not_disturb_the_learner():
+    def run(callback):
+        env = make_env(beams=3, movers=3)
+        return AdverseEventLearner("LstmCollisionPolicy", env, seed=4, **FAST).learn(1_500, callback=callback)
+
+    plain, audited = run(None), run(FlightEvalCallback(eval_freq=250, **FLIGHTS))
+    assert plain.num_crashes > 0
+    assert (plain.num_timesteps, plain.num_crashes, plain.num_collision_events) == (
+        audited.num_timesteps,
+        audited.num_crashes,
+        audited.num_collision_events,
+    )
+    for name, value in plain.policy.state_dict().items():
+        assert th.equal(value, audited.policy.state_dict()[name]), name
+    for mine, theirs in zip(plain.memory.pairs(), audited.memory.pairs()):
+        np.testing.assert_array_equal(mine, theirs)
+
+
+def test_the_flight_audit_logs_its_tensorboard_tags(tmp_path, tensorboard_tags):
+    model = AdverseEventLearner("LstmCollisionPolicy", make_env(beams=3), seed=0, tensorboard_log=str(tmp_path), **FAST)
+    model.learn(600, callback=FlightEvalCallback(eval_freq=200, **FLIGHTS))
+    tags = tensorboard_tags(tmp_path)
+    assert {"eval/collisions_per_1000_steps", "eval/forward_fraction"} <= tags
+
+
+@pytest.mark.parametrize(
+    "kwargs,message",
+    [
+        ({"eval_freq": 0}, "eval_freq must be an integer >= 1, got 0"),
+        ({"n_maps": 0}, "n_maps must be an integer >= 1, got 0"),
+        ({"steps": 1.5}, "steps must be an integer >= 1, got 1.5"),
+        ({"map_seed": -1}, "map_seed must be an integer >= 0, got -1"),
+        ({"seed": None}, "seed must be an integer >= 0, got None"),
+    ],
+)
+def test_flight_audit_bad_arguments(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        FlightEvalCallback(**kwargs)
 
 
 def test_the_cube_audit_says_it_is_an_oracle():

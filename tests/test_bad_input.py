@@ -395,6 +395,10 @@ USAGE_ERRORS = [
     (["render", "m.zip", "--map", "goal.txt"], "--map: goal.txt marks a goal G, which the learner alone does not"),
     (["render", "m.zip", "--map", "goal.txt", "--map-seed", "3"], "--map-seed: draws a random map, and --map"),
     (["train", "--eval-every", "5"], "--eval-every: audits every N collision events with --events or --thesis"),
+    (["train", "--beams", "3", "--thesis"], "--thesis: applies to one beam (the cube's events); --beams 3 has no cube"),
+    (["train", "--beams", "5", "--stop-when-perfect"], "--stop-when-perfect: applies to one beam (the cube's events)"),
+    (["train", "--beams", "3", "--events", "4", "--eval-every", "2"], "--eval-every: --beams 3 is audited by held-out"),
+    (["train", "--beams", "4"], "argument --beams: invalid choice: 4 (choose from 1, 3, 5, 7)"),
     (["render", "ppo_range10.zip", "--algo", "ppo"], "MODEL was trained on observations in Box(1.0, [10. 10. 10.  3.]"),
 ]
 

@@ -132,6 +132,25 @@ def test_train_by_timesteps_prints_the_audits_and_the_crashes_to_a_perfect_cube(
     assert "env steps (movements)             900" in printed and "first audit with 0 misclassified" in printed
 
 
+def test_train_on_three_beams_is_audited_by_held_out_flights(tmp_path, capsys, tensorboard_tags):
+    out, logs = tmp_path / "b3.zip", tmp_path / "tb"
+    args = ["train", "--beams", "3", "--movers", "2", "--timesteps", "600", "--eval-freq", "300"]
+    assert main([*args, "--out", str(out), "--tensorboard-log", str(logs)]) == 0
+    printed = capsys.readouterr().out
+    assert "Learning 600 env steps on the default map (seed 0, AdverseEventLearner settings; 2 movers" in printed
+    assert "sensor noise 0.0; 3 beams)" in printed
+    audits = [line for line in printed.splitlines() if line.startswith("steps ")]
+    assert [line.split("|")[0].split() for line in audits] == [["steps", "300"], ["steps", "600"]]
+    assert all("held-out collisions per 1000 steps" in line and "(5 maps x 500 steps)" in line for line in audits)
+    assert "none: the cube holds one beam's events, and this model reads 3 beams" in printed
+    assert "10000 steps from random starts, in the training world" in printed and "forward fraction" in printed
+    assert "misclassified" not in printed
+    assert {"eval/collisions_per_1000_steps", "eval/forward_fraction"} <= tensorboard_tags(logs)
+    from sb3_adverse import AdverseEventLearner
+
+    assert AdverseEventLearner.load(out).policy.beams == 3
+
+
 def test_train_thesis_learns_the_presets_events_unless_told(monkeypatch, tmp_path):
     from sb3_adverse import cli
 
