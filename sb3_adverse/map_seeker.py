@@ -120,7 +120,9 @@ class MapSeeker:
         latest reading one cell shorter, wait a step (slower, a no-op at speed 1) and look again, once per move
         (:class:`BugSeeker`'s ``confirm``), and fly on at the speed it slowed to; a move onto the goal the learner
         vetoes is tried again, not barred. Needs speed control (the wait).
-    :param extent: cells the memory reaches from the start in each direction.
+    :param extent: cells the memory reaches from the start in each direction at first; it widens as the flight
+        needs (:class:`~sb3_adverse.occupancy.OccupancyMemory`), so a map of any size can be flown, and a
+        memory widened so plans as one that was wide all along (tested).
     """
 
     def __init__(
@@ -160,7 +162,7 @@ class MapSeeker:
             check_integer(free_margin, "free_margin", 0, what="cells before a reading's end not marked free")
         )
         _setup_confirm(self, confirm)
-        self.extent = int(check_integer(extent, "extent", 1, what="cells the memory reaches from the start"))
+        self.extent = int(check_integer(extent, "extent", 1, what="cells the memory reaches from the start at first"))
         self.max_range = int(self.model.event_space.high[0])
 
     def predict(

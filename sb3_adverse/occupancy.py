@@ -26,6 +26,8 @@ STEP_COST = np.hypot(HEADINGS[:, 0], HEADINGS[:, 1])
 #: Cells of margin around what the memory has seen, where the planner may also route through unknown cells.
 MARGIN = 2
 NEVER = -1
+#: Cells a frame widens by at the least (:meth:`Frame.ensure`), so that a long flight widens it seldom.
+WIDEN_BY = 16
 #: The heading of each course: ``COURSES[d_row, d_col]`` is the ``h`` with ``HEADINGS[h] == (d_row, d_col)``.
 COURSES = np.full((3, 3), -1, dtype=np.int64)
 COURSES[HEADINGS[:, 0], HEADINGS[:, 1]] = np.arange(N_HEADINGS)
@@ -57,7 +59,8 @@ class Frame:
     """One hypothesis of the starting heading's parity: a position, what was seen where, and the goal's cells.
 
     Cells are ``(row, col)`` of a square of ``2 * extent + 1`` cells with the start at its centre, steps are
-    the memory's observations; ``NEVER`` marks a cell never seen so.
+    the memory's observations; ``NEVER`` marks a cell never seen so. The square widens (:meth:`ensure`) when
+    the flight needs more, so ``extent`` is where it begins, not a bound on the map.
     """
 
     def __init__(self, parity: int, extent: int) -> None:
@@ -88,6 +91,29 @@ class Frame:
 
     def inside(self, cells: np.ndarray) -> np.ndarray:
         return np.all((cells >= 0) & (cells < 2 * self.extent + 1), axis=-1)
+
+    def ensure(self, cells: np.ndarray, margin: int) -> None:
+        """Widen the square on every side, by at least :data:`WIDEN_BY` cells, until every cell of ``cells``
+        (k, 2) lies ``margin`` cells or more inside it. What was seen keeps its cell: every cell and position
+        moves by the cells added before it, and the start stays at the centre."""
+        cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+        if not len(cells):
+            return
+        need = max(margin - int(cells.min()), int(cells.max()) + margin - 2 * self.extent, 0)
+        if not need:
+            return
+        pad = max(need, WIDEN_BY)
+        for name in ("seen_free", "seen_blocked", "vetoed", "moved", "first_blocked"):
+            setattr(self, name, np.pad(getattr(self, name), pad, constant_values=NEVER))
+        for name in ("tracks", "suspects", "barred"):
+            moved = getattr(self, name).copy()
+            moved[:, :2] += pad
+            setattr(self, name, moved)
+        self.position, self.low, self.high = self.position + pad, self.low + pad, self.high + pad
+        if self.goals is not None:
+            self.goals = self.goals + pad
+        self.extent += pad
+        self._cached = None  # its box corner is in the old cells
 
     def _grow(self, cells: np.ndarray) -> None:
         if len(cells):
@@ -150,15 +176,13 @@ class Frame:
                 if d_row * d_row + d_col * d_col == squared
             ]
             self.goals = self.position + np.array(offsets, dtype=np.int64).reshape(-1, 2)
+            self.ensure(self.goals, MARGIN + 1)  # every cell the goal may be in is planned with
         offsets = self.goals - self.position
         keep = (offsets**2).sum(axis=1) == squared
         position = tuple(self.position)
         keep &= np.array([relative_bearing(position, heading, tuple(g)) == bearing for g in self.goals], dtype=bool)
         self.goals = self.goals[keep]
-        inside = self.inside(self.goals)
-        if len(self.goals) and not inside.any():
-            raise ValueError(f"the goal lies more than extent={self.extent} cells from the start: raise extent")
-        self._grow(self.goals[inside])
+        self._grow(self.goals)
         return len(self.goals) > 0
 
     def blocked(self, step: int, forget_after: int | None) -> np.ndarray:
@@ -336,7 +360,7 @@ class Frame:
             return self._cached[1]
         height, width = passable.shape
         distance = np.full((height + 2, width + 2), np.inf)
-        goals = self.goals[self.inside(self.goals)] - low
+        goals = self.goals - low
         goals = goals[np.all((goals >= 0) & (goals < (height, width)), axis=1)]
         distance[goals[:, 0] + 1, goals[:, 1] + 1] = 0.0
         passable[goals[:, 0], goals[:, 1]] = True  # the goal is a free cell, whatever a misreading said
@@ -389,8 +413,9 @@ def presumed_walls(blocked: np.ndarray, free: np.ndarray, gap: int) -> np.ndarra
 class OccupancyMemory:
     """What one episode's flight has sensed, in both frames until the goal's distance rules one out.
 
-    :param extent: cells the frame reaches from the start in each direction (a map up to ``extent + 1`` cells
-        across fits whatever the start).
+    :param extent: cells the frames reach from the start in each direction at first; they widen as the flight
+        needs (:meth:`Frame.ensure`), so a map of any size can be flown (on a map up to ``extent - max_range - 3``
+        cells across the UAV's own moves never widen them).
     :param max_range: the sensor's range: a reading of it shows no blocked cell.
     :param track_horizon: steps for which each frame follows what it saw move (:meth:`Frame.track`; 0: never).
     :param suspect_range: cells from the UAV within which what is first seen may be moving (:meth:`Frame.track`).
@@ -414,6 +439,9 @@ class OccupancyMemory:
         self.turn_unseen = turn_unseen
         self.max_range = max_range
         self.track_horizon = track_horizon
+        #: Cells kept inside a frame around the UAV: a beam's reach, the neighbours of what it saw and the
+        #: planner's margin, so that a frame widened as the flight goes plans as one that was wide all along.
+        self.reach = max_range + MARGIN + 2
         self.frames = [Frame(parity, extent) for parity in (0, 1)]
         self.turns = 0  # rotations flown, right positive: the frame heading is turns + parity
         self.step = 0
@@ -442,8 +470,7 @@ class OccupancyMemory:
         if action == FORWARD:
             for frame in self.frames:
                 frame.position = frame.position + speed * HEADINGS[self.heading(frame)]
-                if not frame.inside(frame.position):
-                    raise ValueError(f"the UAV flew more than extent={self.extent} cells from its start: raise extent")
+                frame.ensure(frame.position, self.reach)
         elif action == LEFT:
             self.turns -= 1
         elif action == RIGHT:
@@ -467,6 +494,9 @@ class OccupancyMemory:
         self.frames = kept
         for frame in self.frames:
             heading = self.heading(frame)
+            frame.ensure(frame.position, self.reach)
+            if self.track_horizon:  # a track moves a cell and looks at the cells around it: keep those inside
+                frame.ensure(frame.tracks[:, :2], 2)
             previous_free = frame.seen_free.copy() if self.track_horizon else None
             frame.seen_free[frame.position[0], frame.position[1]] = self.step
             for offset, reading in zip(offsets, readings):

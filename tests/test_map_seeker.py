@@ -218,13 +218,49 @@ def test_bad_map_seeker_inputs_are_named(trained_learner):
     with pytest.raises(ValueError, match="rotation"):
         MapSeeker(trained_learner, rotation=FORWARD)
     env = envs.UavGridEnv(goal="random", randomize_map=True, speed_control=True, max_episode_steps=300)
-    with pytest.raises(ValueError, match="raise extent"):
-        fly(MapSeeker(trained_learner, extent=3), env, seed=0)
     seeker = MapSeeker(trained_learner)
     obs = np.stack([env.reset(seed=s)[0] for s in (0, 1)])
     _, state = seeker.predict(obs)
     with pytest.raises(ValueError, match=r"state must hold one memory per observation \(1\)"):
         seeker.predict(obs[:1], state)
+
+
+@pytest.mark.parametrize(
+    "settings,world",
+    [
+        ({}, {}),
+        ({"mover_clearance": 3, "mover_suspect": 2, "mover_turn_unseen": True, "forget_after": 30}, {"movers": 4}),
+    ],
+)
+def test_a_frame_widened_as_the_flight_goes_plans_as_one_wide_all_along(trained_learner, settings, world):
+    """A memory that begins 3 cells wide widens as the UAV flies, looks and follows tracks: on these maps the
+    seeker flies exactly as with the default 48, which never widens there."""
+    env = envs.UavGridEnv(
+        goal="random", randomize_map=True, speed_control=True, max_episode_steps=300, beams=3, **world
+    )
+    for seed in range(3):
+        wide, narrow = (fly(MapSeeker(trained_learner, extent=e, **settings), env, seed=seed) for e in (48, 3))
+        assert narrow.positions == wide.positions and narrow.headings == wide.headings
+        assert (narrow.success, narrow.collisions) == (wide.success, wide.collisions)
+
+
+def test_a_map_wider_than_the_memory_is_flown_to_its_goal(trained_learner):
+    """A 70 x 70 room, the goal 69 rows and 60 columns from the start: the memory, begun 20 cells wide, widens
+    at the first look to hold every cell the goal may be in, with the planner's margin, and again as the UAV
+    flies on beyond its beams' reach of the edge, and the UAV flies to the goal."""
+    grid = "\n".join(["S" + "." * 69, *["." * 70] * 68, "." * 60 + "G" + "." * 9])
+    env = envs.UavGridEnv(grid=grid, speed_control=True, max_episode_steps=400)
+    seeker = MapSeeker(trained_learner, extent=20)
+    obs, _ = env.reset(seed=0)
+    state, extents = None, []
+    for _ in range(400):
+        action, state = seeker.predict(obs[None], state)
+        extents.append(state[0][0].frame.extent)
+        obs, _, terminated, truncated, info = env.step(int(action[0]))
+        if terminated or truncated:
+            break
+    assert info["is_success"] and not info["collision"]
+    assert extents[0] >= 69 + 3 and extents == sorted(extents) and extents[-1] > extents[0]
 
 
 def test_headings_turn_clockwise_by_quarter_turns():
