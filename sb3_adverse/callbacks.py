@@ -9,6 +9,7 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
+from envs import UavGridEnv
 from envs.checks import check_integer
 from sb3_adverse.flights import env_kwargs_for, evaluate_flights
 from sb3_adverse.scoring import cube_for, evaluate_event_classifier
@@ -215,10 +216,21 @@ class FlightEvalCallback(BaseCallback):
 
     def _init_callback(self) -> None:
         self._last_mark = self.model.num_timesteps // self.eval_freq
+        # Checked before learning begins rather than at the first audit, eval_freq steps of learning later.
+        self._flight_kwargs = env_kwargs_for(self.model) | (self.env_kwargs or {})
+        try:
+            env = UavGridEnv(**self._flight_kwargs)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"env_kwargs: {error}") from None
+        if env.observation_space != self.model.observation_space or env.action_space != self.model.action_space:
+            raise ValueError(
+                f"env_kwargs must give the model's spaces ({self.model.observation_space}, "
+                f"{self.model.action_space}); {self.env_kwargs} gives {env.observation_space}, {env.action_space}"
+            )
 
     def _audit(self) -> None:
         start = time.perf_counter()
-        kwargs = env_kwargs_for(self.model) | (self.env_kwargs or {})
+        kwargs = self._flight_kwargs
         flights = evaluate_flights(self.model, self.n_maps, self.map_seed, self.steps, self.seed, env_kwargs=kwargs)
         self.audit_seconds += time.perf_counter() - start
         row = {

@@ -563,6 +563,25 @@ def test_flight_audit_bad_arguments(kwargs, message):
         FlightEvalCallback(**kwargs)
 
 
+@pytest.mark.parametrize(
+    "env_kwargs,message",
+    [
+        (
+            {"beams": 1},
+            r"env_kwargs must give the model's spaces \(Box\(1.0, \[20. 20. 20.  3. 20. 20. 20. 20. 20. 20.\]",
+        ),
+        ({"speed_control": False}, r"\{'speed_control': False\} gives Box\(.*\), Discrete\(3\)"),
+        ({"movers": -1}, r"env_kwargs: movers must be an integer >= 0 \(random movers per episode\), got -1"),
+        ({"nope": 1}, "env_kwargs: .*unexpected keyword argument 'nope'"),
+    ],
+)
+def test_the_flight_audit_refuses_a_world_the_model_cannot_fly_before_learning(env_kwargs, message):
+    model = learner(make_env(beams=3))
+    with pytest.raises(ValueError, match=message):
+        model.learn(1_000, callback=FlightEvalCallback(env_kwargs=env_kwargs))
+    assert model.num_timesteps == 0 and len(model.memory) == 0
+
+
 def test_the_cube_audit_says_it_is_an_oracle():
     doc = " ".join(EventClassifierEvalCallback.__doc__.split())
     assert "it reads the cube's true labels, which the learner never sees" in doc

@@ -324,6 +324,20 @@ def test_save_under_a_file_and_learn_without_an_env_say_so(model, tmp_path):
         loaded.learn(10)
 
 
+def test_an_audit_callback_that_cannot_audit_is_named():
+    from sb3_adverse import EventClassifierEvalCallback, FlightEvalCallback
+
+    model = AdverseEventLearner("LstmCollisionPolicy", make_env(), seed=0)
+
+    with pytest.raises(ValueError, match="eval_freq must be >= 1 or None, got 0"):
+        EventClassifierEvalCallback(eval_freq=0)
+    with pytest.raises(ValueError, match="n_maps must be an integer >= 1, got 0"):
+        FlightEvalCallback(n_maps=0)
+    with pytest.raises(ValueError, match=r"env_kwargs must give the model's spaces .*\{'beams': 3\} gives Box"):
+        model.learn(100, callback=FlightEvalCallback(env_kwargs={"beams": 3}))
+    assert model.num_timesteps == 0  # refused before a step was learned
+
+
 # -- the shield and GoalSeeker ------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     ("make", "message"),
