@@ -244,6 +244,40 @@ def test_a_frame_widened_as_the_flight_goes_plans_as_one_wide_all_along(trained_
         assert (narrow.success, narrow.collisions) == (wide.success, wide.collisions)
 
 
+def test_widening_a_frame_moves_what_it_holds_and_plans_the_same_way(trained_learner):
+    """Mid-flight among movers (tracks, suspects, goal cells), a frame widened by ``ensure`` holds the same
+    cells, moved by the cells added before them, and its planner gives the same field, moved likewise."""
+    seeker = MapSeeker(trained_learner, mover_clearance=3, mover_suspect=2, forget_after=30)
+    env = envs.UavGridEnv(goal="random", randomize_map=True, speed_control=True, max_episode_steps=40, movers=4)
+    _, _, steps, _ = fly_keeping_memory(seeker, env, seed=1)
+    memory = steps[-1][0]
+    frame = memory.frame
+    assert len(frame.tracks) and len(frame.goals)
+    before = frame.copy()
+    plan = before.distances(memory.step, 30, mover_cost=0.5)
+    frame.ensure(frame.position, frame.extent + 5)  # 5 cells short on every side: widened by WIDEN_BY
+    pad = frame.extent - before.extent
+    assert pad == 16
+    inner = (slice(pad, -pad), slice(pad, -pad))
+    for name in ("seen_free", "seen_blocked", "vetoed", "moved", "first_blocked"):
+        widened = getattr(frame, name)
+        assert np.array_equal(widened[inner], getattr(before, name)), name
+        widened = widened.copy()
+        widened[inner] = NEVER
+        assert (widened == NEVER).all(), name
+    for name in ("position", "low", "high", "goals"):
+        assert np.array_equal(getattr(frame, name), getattr(before, name) + pad), name
+    for name in ("tracks", "suspects", "barred"):
+        shifted = getattr(before, name).copy()
+        shifted[:, :2] += pad
+        assert np.array_equal(getattr(frame, name), shifted), name
+    again = frame.distances(memory.step, 30, mover_cost=0.5)
+    assert np.array_equal(again.field, plan.field) and np.array_equal(again.weight, plan.weight)
+    assert np.array_equal(np.array(again.low), np.array(plan.low) + pad)
+    frame.ensure(frame.position, 3)  # already inside: nothing changes
+    assert frame.extent == before.extent + pad
+
+
 def test_a_map_wider_than_the_memory_is_flown_to_its_goal(trained_learner):
     """A 70 x 70 room, the goal 69 rows and 60 columns from the start: the memory, begun 20 cells wide, widens
     at the first look to hold every cell the goal may be in, with the planner's margin, and again as the UAV
