@@ -50,6 +50,7 @@ from common import (
     release_results_dir,
     run_grid,
     write_csv,
+    write_scalars,
     write_summary,
 )
 
@@ -194,8 +195,6 @@ def main() -> None:
     claim_results_dir(args.out, args.overwrite, EARLIER)
     start = time.perf_counter()
     try:
-        from torch.utils.tensorboard import SummaryWriter
-
         settings = {
             "map_starts": args.map_starts,
             "episode_seed": args.episode_seed,
@@ -211,11 +210,14 @@ def main() -> None:
         rows = [r for part in run_grid(run_seed, [(s,) for s in args.seeds], settings, jobs, None) for r in part]
         write_csv(args.out / "episodes.csv", rows)
         by_part = ratios_by_part(rows)
-        with SummaryWriter(str(args.out / "tensorboard")) as writer:
-            for (seed, beams, map_name), per_mode in by_part.items():
-                for mode, values in per_mode.items():
-                    tag = f"eval/{beams}_beams/{map_name}/{mode}/median_path_ratio"
-                    writer.add_scalar(tag, float(np.median(values)), seed)
+        write_scalars(
+            args.out,
+            (
+                (f"eval/{beams}_beams/{map_name}/{mode}/median_path_ratio", float(np.median(values)), seed)
+                for (seed, beams, map_name), per_mode in by_part.items()
+                for mode, values in per_mode.items()
+            ),
+        )
         write_summary(args.out, summarise(by_part, args, time.perf_counter() - start))
     finally:
         release_results_dir(args.out)

@@ -54,6 +54,7 @@ from common import (
     release_results_dir,
     run_grid,
     write_csv,
+    write_scalars,
     write_summary,
 )
 
@@ -251,7 +252,6 @@ def main() -> None:
     start = time.perf_counter()
     try:
         from mover_foresight_bound import ppo_shielded_crashes
-        from torch.utils.tensorboard import SummaryWriter
 
         settings = {
             "episodes": args.episodes,
@@ -267,10 +267,14 @@ def main() -> None:
         jobs = max(1, min(args.jobs, len(args.seeds)))
         rows = [r for part in run_grid(run_seed, [(s,) for s in args.seeds], settings, jobs, None) for r in part]
         write_csv(args.out / "runs.csv", rows)
-        with SummaryWriter(str(args.out / "tensorboard")) as writer:
-            for r in rows:
-                for key in ("success_rate", "crashes_per_episode"):
-                    writer.add_scalar(f"eval/{r['mode']}/{key}", r[key], r["seed"])
+        write_scalars(
+            args.out,
+            (
+                (f"eval/{r['mode']}/{key}", r[key], r["seed"])
+                for r in rows
+                for key in ("success_rate", "crashes_per_episode")
+            ),
+        )
         target = None if args.quick else ppo_shielded_crashes(args.ppo_runs)
         write_summary(args.out, summarise(rows, target, args, time.perf_counter() - start))
     finally:

@@ -45,6 +45,7 @@ from common import (
     release_results_dir,
     run_grid,
     write_csv,
+    write_scalars,
     write_summary,
 )
 
@@ -192,8 +193,6 @@ def main() -> None:
     claim_results_dir(args.out, args.overwrite, EARLIER)
     start = time.perf_counter()
     try:
-        from torch.utils.tensorboard import SummaryWriter
-
         settings = {
             k: getattr(args, k)
             for k in (
@@ -211,17 +210,20 @@ def main() -> None:
         jobs = max(1, min(args.jobs, len(args.seeds)))
         rows = [r for part in run_grid(run_seed, [(s,) for s in args.seeds], settings, jobs, None) for r in part]
         write_csv(args.out / "episodes.csv", rows)
-        with SummaryWriter(str(args.out / "tensorboard")) as writer:
-            parts: dict[tuple, list[dict[str, Any]]] = {}
-            for r in rows:
-                parts.setdefault((r["beams"], r["set"], r["side_tie"], r["seed"]), []).append(r)
-            for (beams, name, side_tie, seed), part in parts.items():
-                writer.add_scalar(
-                    f"eval/{beams}_beams/{name}/{side_tie}/median_path_ratio", np.median(path_ratios(part)), seed
+        parts: dict[tuple, list[dict[str, Any]]] = {}
+        for r in rows:
+            parts.setdefault((r["beams"], r["set"], r["side_tie"], r["seed"]), []).append(r)
+        write_scalars(
+            args.out,
+            (
+                (f"eval/{beams}_beams/{name}/{side_tie}/{tag}", value, seed)
+                for (beams, name, side_tie, seed), part in parts.items()
+                for tag, value in (
+                    ("median_path_ratio", np.median(path_ratios(part))),
+                    ("success_rate", np.mean([r["success"] for r in part])),
                 )
-                writer.add_scalar(
-                    f"eval/{beams}_beams/{name}/{side_tie}/success_rate", np.mean([r["success"] for r in part]), seed
-                )
+            ),
+        )
         lines = summarise(rows, args, time.perf_counter() - start)
         write_summary(args.out, lines)
     finally:

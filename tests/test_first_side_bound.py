@@ -13,7 +13,7 @@ import pytest
 SCRIPT = Path(__file__).parent.parent / "benchmarks" / "first_side_bound.py"
 sys.path.insert(0, str(SCRIPT.parent))
 
-from first_side_bound import FLOWN, forced_first_side, ratios  # noqa: E402
+from first_side_bound import FLOWN, MODES, forced_first_side, ratios  # noqa: E402
 
 from envs import FORWARD, LEFT, RIGHT  # noqa: E402
 from sb3_adverse import BugSeeker  # noqa: E402
@@ -78,7 +78,7 @@ def test_the_best_of_two_is_the_shorter_side_per_start_and_a_failure_is_infinite
 
 
 @pytest.mark.slow
-def test_the_smoke_run_flies_each_start_in_every_mode(tmp_path, assert_claimed):
+def test_the_smoke_run_flies_each_start_in_every_mode(tmp_path, assert_claimed, tensorboard_tags):
     out = tmp_path / "fsb"
     run = [sys.executable, str(SCRIPT), "--quick", "--beams", "3", "--maps", "room_one_door", "--out", str(out)]
     result = subprocess.run(run, capture_output=True, text=True, timeout=300)
@@ -91,5 +91,6 @@ def test_the_smoke_run_flies_each_start_in_every_mode(tmp_path, assert_claimed):
     assert starts[:3] == starts[3:6] == starts[6:]  # the same three starts in each mode
     summary = (out / "summary.md").read_text()
     assert "| 3 | room_one_door | 3 |" in summary and "Measured on" in summary
+    assert tensorboard_tags(out) == {f"eval/3_beams/room_one_door/{mode}/median_path_ratio" for mode in MODES}
     again = subprocess.run(run, capture_output=True, text=True)
     assert again.returncode != 0 and "--overwrite" in again.stderr  # a result that exists is kept

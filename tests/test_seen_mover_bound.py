@@ -89,7 +89,7 @@ def test_the_veto_knows_a_mover_once_a_beam_showed_it_and_every_one_when_told_al
 
 
 @pytest.mark.slow
-def test_the_smoke_run_writes_a_row_per_mode(tmp_path, assert_claimed):
+def test_the_smoke_run_writes_a_row_per_mode(tmp_path, assert_claimed, tensorboard_tags):
     out = tmp_path / "smb"
     result = subprocess.run(
         [sys.executable, str(SCRIPT), "--quick", "--within", "3", "5", "--out", str(out)],
@@ -108,6 +108,8 @@ def test_the_smoke_run_writes_a_row_per_mode(tmp_path, assert_claimed):
     )
     assert all(int(r["episodes"]) == 3 for r in rows)
     assert rows[0]["vetoes"] == "0"  # the seeker flies without a veto
+    keys = ("success_rate", "crashes_per_episode")
+    assert tensorboard_tags(out) == {f"eval/{r['mode']}/{key}" for r in rows for key in keys}
     assert "Measured on" in (out / "summary.md").read_text()
     again = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(out)], capture_output=True, text=True)
     assert again.returncode != 0 and "--overwrite" in again.stderr  # a result that exists is kept

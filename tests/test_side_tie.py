@@ -44,7 +44,7 @@ def test_a_failure_is_infinitely_long():
 
 
 @pytest.mark.slow
-def test_the_smoke_run_flies_both_ties_on_every_set(tmp_path, assert_claimed):
+def test_the_smoke_run_flies_both_ties_on_every_set(tmp_path, assert_claimed, tensorboard_tags):
     out = tmp_path / "tie"
     run = [sys.executable, str(SCRIPT), "--quick", "--beams", "7", "--out", str(out)]
     result = subprocess.run(run, capture_output=True, text=True, timeout=300)
@@ -58,5 +58,12 @@ def test_the_smoke_run_flies_both_ties_on_every_set(tmp_path, assert_claimed):
     ]
     summary = (out / "summary.md").read_text()
     assert "| 7 | room_door_left | held_out | 3 | shorter |" in summary and "Measured on" in summary
+    tags = {
+        f"eval/7_beams/{s}/{t}/{k}"
+        for s in sets
+        for t in ("longer", "shorter")
+        for k in ("median_path_ratio", "success_rate")
+    }
+    assert tensorboard_tags(out) == tags
     again = subprocess.run(run, capture_output=True, text=True)
     assert again.returncode != 0 and "--overwrite" in again.stderr  # a result that exists is kept
