@@ -6,13 +6,28 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import DISABLED, KVWriter, Logger
 from tqdm import tqdm
 
-from envs import UavGridEnv
 from envs.checks import check_integer
-from sb3_adverse.flights import env_kwargs_for, evaluate_flights
+from sb3_adverse.adverse_event import LstmCollisionPolicy
+from sb3_adverse.flights import env_kwargs_for, evaluate_flights, held_out_maps
 from sb3_adverse.scoring import cube_for, evaluate_event_classifier
+
+
+def write_now(logger: Logger, values: dict[str, float], step: int) -> None:
+    """Write ``values`` to every output of ``logger`` at ``step`` at once. An audit made in the middle of a
+    gathering phase would otherwise wait for the learner's next dump, the next collision event (ever rarer as
+    it learns), and a later audit would overwrite it; and this leaves what the learner recorded for its own
+    dump, every ``log_interval`` training phases (SB3's ``EvalCallback`` dumps the whole log instead)."""
+    if logger.level == DISABLED:
+        return
+    excluded = {key: Logger.to_tuple(None) for key in values}
+    for output in logger.output_formats:
+        if isinstance(output, KVWriter):
+            output.write(values, excluded, step)
 
 
 class StopTrainingOnCollisionEvents(BaseCallback):
@@ -52,8 +67,9 @@ class StopTrainingOnCollisionEvents(BaseCallback):
 class EventClassifierEvalCallback(BaseCallback):
     """
     The cube audit during learning: precision, recall, accuracy and the number misclassified over all events,
-    logged as ``eval/*`` and kept in ``history`` for the thesis's Figs 17-18: one dict per audit, with the
-    ``collision_events``, ``timesteps`` and ``crashes`` (the model's ``num_crashes``) it was made at.
+    logged as ``eval/*`` (written at once, at the step of the audit) and kept in ``history`` for the thesis's
+    Figs 17-18: one dict per audit, with the ``collision_events``, ``timesteps`` and ``crashes`` (the model's
+    ``num_crashes``) it was made at.
 
     It is an evaluation tool: it reads the cube's true labels, which the learner never sees; it only watches, so
     any run may carry it. With ``stop_when_perfect`` it becomes an oracle: learning stops on the ground truth,
@@ -129,8 +145,9 @@ class EventClassifierEvalCallback(BaseCallback):
             **metrics.as_dict(),
         }
         self.history.append(row)
-        for name in ("precision", "recall", "accuracy", "misclassified"):
-            self.logger.record(f"eval/{name}", row[name])
+        write_now(
+            self.logger, {f"eval/{k}": row[k] for k in ("precision", "recall", "accuracy", "misclassified")}, timesteps
+        )
         if self.verbose >= 1:
             print(
                 f"event {events:4d} step {timesteps:7d}: precision {metrics.precision:.4f} "
@@ -168,14 +185,17 @@ class FlightEvalCallback(BaseCallback):
     Held-out flights during learning, the audit of a model no cube can score (several beams): every ``eval_freq``
     env steps the model flies ``n_maps`` random maps it has not seen, ``steps`` steps each, from random starts
     (:func:`sb3_adverse.flights.evaluate_flights`, deterministic ``predict``), and the collisions per 1000 steps
-    and the forward fraction are logged as ``eval/collisions_per_1000_steps`` and ``eval/forward_fraction`` and
-    kept in ``history``: one dict per audit, with the ``collision_events``, ``timesteps`` and ``crashes`` it was
-    made at. The flights run on envs of their own and draw from no generator the learner draws from, so a run
-    with this callback learns exactly as one without it. The schedule is ``EventClassifierEvalCallback``'s
-    ``eval_freq``: the audit at a multiple ``k * eval_freq`` is made at the first step count ``>= k * eval_freq``,
-    and none at the end of learning.
+    and the forward fraction are logged as ``eval/collisions_per_1000_steps`` and ``eval/forward_fraction``
+    (written at once, at the step of the audit) and kept in ``history``: one dict per audit, with the
+    ``collision_events``, ``timesteps`` and ``crashes`` it was made at (``collision_events`` and ``crashes``
+    are ``None`` for a model that keeps no such counts). The flights run on envs of their own and draw from no
+    generator the learner draws from, so a run with this callback learns exactly as one without it. The
+    schedule is ``EventClassifierEvalCallback``'s ``eval_freq``: the audit at a multiple ``k * eval_freq`` is
+    made at the first step count ``>= k * eval_freq``, and none at the end of learning.
 
     It reads no label: what it measures is what the flights met, as SB3's ``EvalCallback`` measures episodes.
+    Any SB3 model can carry it (a DQN or PPO baseline beside the learner, with ``env_kwargs`` that give its
+    spaces); the world is checked on the flights' own maps when ``learn`` starts (:meth:`flight_env_kwargs`).
 
     :param eval_freq: audit every this many env steps (summed over envs).
     :param n_maps: held-out maps flown at each audit; map ``i`` is drawn from seed ``map_seed + i``.
@@ -183,8 +203,9 @@ class FlightEvalCallback(BaseCallback):
     :param steps: steps per flight.
     :param seed: seed of the random starts (the same starts at every audit).
     :param env_kwargs: ``UavGridEnv`` arguments of the flights' world (``movers``, ``sensor_noise``...); they must
-        give the model's spaces. ``None`` (default): those that give them, in a static world
-        (:func:`sb3_adverse.flights.env_kwargs_for`).
+        give the model's spaces. For an :class:`~sb3_adverse.AdverseEventLearner` they are added to those that
+        give its spaces (:func:`sb3_adverse.flights.env_kwargs_for`); ``None`` (default): those alone, a static
+        world.
     :param verbose: 1 prints each audit.
     """
 
@@ -199,6 +220,8 @@ class FlightEvalCallback(BaseCallback):
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose=verbose)
+        if env_kwargs is not None and not isinstance(env_kwargs, dict):
+            raise ValueError(f"env_kwargs must be a dict of UavGridEnv arguments or None, got {env_kwargs!r}")
         # The seeds are integers, not None: every audit flies the same maps from the same starts, so audits compare.
         checked = (("eval_freq", eval_freq, 1), ("n_maps", n_maps, 1), ("steps", steps, 1), ("map_seed", map_seed, 0))
         for name, value, minimum in (*checked, ("seed", seed, 0)):
@@ -216,17 +239,24 @@ class FlightEvalCallback(BaseCallback):
 
     def _init_callback(self) -> None:
         self._last_mark = self.model.num_timesteps // self.eval_freq
-        # Checked before learning begins rather than at the first audit, eval_freq steps of learning later.
-        self._flight_kwargs = env_kwargs_for(self.model) | (self.env_kwargs or {})
+        self._flight_kwargs = self.flight_env_kwargs(self.model)
+
+    def flight_env_kwargs(self, model) -> dict[str, Any]:
+        """The ``UavGridEnv`` arguments the audits fly ``model`` with, checked on the very maps they fly (drawn
+        once here), so that a world they cannot fly is refused when ``learn`` starts, not at the first audit
+        ``eval_freq`` steps later: a ValueError naming ``env_kwargs``."""
+        own = env_kwargs_for(model) if isinstance(model.policy, LstmCollisionPolicy) else {}
+        kwargs = own | (self.env_kwargs or {})
         try:
-            env = UavGridEnv(**self._flight_kwargs)
+            vec, _ = held_out_maps(self.n_maps, self.map_seed, np.random.default_rng(self.seed), kwargs)
         except (TypeError, ValueError) as error:
-            raise ValueError(f"env_kwargs: {error}") from None
-        if env.observation_space != self.model.observation_space or env.action_space != self.model.action_space:
+            raise ValueError(f"env_kwargs: the held-out flights' maps: {error}") from None
+        if vec.observation_space != model.observation_space or vec.action_space != model.action_space:
             raise ValueError(
-                f"env_kwargs must give the model's spaces ({self.model.observation_space}, "
-                f"{self.model.action_space}); {self.env_kwargs} gives {env.observation_space}, {env.action_space}"
+                f"env_kwargs must give the model's spaces ({model.observation_space}, {model.action_space}); "
+                f"{self.env_kwargs} gives {vec.observation_space}, {vec.action_space}"
             )
+        return kwargs
 
     def _audit(self) -> None:
         start = time.perf_counter()
@@ -234,14 +264,17 @@ class FlightEvalCallback(BaseCallback):
         flights = evaluate_flights(self.model, self.n_maps, self.map_seed, self.steps, self.seed, env_kwargs=kwargs)
         self.audit_seconds += time.perf_counter() - start
         row = {
-            "collision_events": self.model.num_collision_events,
+            "collision_events": getattr(self.model, "num_collision_events", None),
             "timesteps": self.model.num_timesteps,
-            "crashes": self.model.num_crashes,
+            "crashes": getattr(self.model, "num_crashes", None),
             **flights.as_dict(),
         }
         self.history.append(row)
-        for name in ("collisions_per_1000_steps", "forward_fraction"):
-            self.logger.record(f"eval/{name}", row[name])
+        write_now(
+            self.logger,
+            {f"eval/{k}": row[k] for k in ("collisions_per_1000_steps", "forward_fraction")},
+            row["timesteps"],
+        )
         if self.verbose >= 1:
             print(f"step {row['timesteps']:7d}: {self.describe(row)}")
 

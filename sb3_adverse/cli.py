@@ -161,7 +161,7 @@ def train(args: argparse.Namespace) -> int:
         for given, option in ((args.thesis, "--thesis"), (args.stop_when_perfect, "--stop-when-perfect")):
             if given:
                 raise CliError(f"{option}: applies to one beam (the cube's events); --beams {args.beams} has no cube")
-        if args.eval_every != 1:
+        if args.eval_every is not None:
             raise CliError(
                 f"--eval-every: --beams {args.beams} is audited by held-out flights every --eval-freq env steps"
             )
@@ -172,7 +172,7 @@ def train(args: argparse.Namespace) -> int:
         option = render_option(str(error))
         raise CliError(f"--map: {args.map}: {error}" if option == "--map" else f"{option}: {error}") from None
     hyperparams = dict(THESIS_HYPERPARAMS) if args.thesis else {}
-    if args.eval_every != 1 and args.events is None and not args.thesis:
+    if args.eval_every is not None and args.events is None and not args.thesis:
         raise CliError("--eval-every: audits every N collision events with --events or --thesis; pass --eval-freq")
     if args.events is not None:
         hyperparams["max_collision_events"] = args.events
@@ -183,9 +183,15 @@ def train(args: argparse.Namespace) -> int:
     )
     if args.beams > 1:
         audit = FlightEvalCallback(args.eval_freq, FLIGHT_AUDIT_MAPS, steps=FLIGHT_AUDIT_STEPS, env_kwargs=world)
+        # The final flights' maps begin with the audits': checked on them before learning, not after it.
+        try:
+            FlightEvalCallback(n_maps=EVALUATE_MAPS, env_kwargs=world).flight_env_kwargs(model)
+        except ValueError as error:
+            detail = str(error).removeprefix("env_kwargs: the held-out flights' maps: ")
+            raise CliError(f"{render_option(detail)}: the held-out flights' random maps: {detail}") from None
         goal = f"{events} collision events (within {timesteps:,} env steps)" if events else f"{timesteps:,} env steps"
     elif events is not None:  # the thesis's protocol: an audit after every collision event
-        audit = EventClassifierEvalCallback(eval_every=args.eval_every, stop_when_perfect=args.stop_when_perfect)
+        audit = EventClassifierEvalCallback(eval_every=args.eval_every or 1, stop_when_perfect=args.stop_when_perfect)
         goal = f"{events} collision events (within {timesteps:,} env steps)"
     else:
         audit = EventClassifierEvalCallback(
@@ -211,14 +217,17 @@ def train(args: argparse.Namespace) -> int:
         raise CliError(message, FAILURE) from None
     if args.beams > 1:
         flights = evaluate_flights(model, EVALUATE_MAPS, steps=EVALUATE_STEPS, env_kwargs=env_kwargs_for(model) | world)
+        options = "".join(f" --{k.replace('_', '-')} {v}" for k, v in world.items() if k != "beams" and v)
+        among = f"{args.movers} movers, sensor noise {args.sensor_noise}" if options else "no movers, no noise"
         audit_rows = [
             ("cube audit", f"none: the cube holds one beam's events, and this model reads {args.beams} beams"),
             (
                 f"flights on {EVALUATE_MAPS} unseen maps",
-                f"{flights.steps} steps from random starts, in the training world (as `evaluate`)",
+                f"{flights.steps} steps from random starts, random 25 x 25 maps, {among}",
             ),
             ("collisions per 1000 steps", f"{flights.collisions_per_1000_steps:.2f}"),
             ("forward fraction", f"{flights.forward_fraction:.3f}"),
+            ("the same flights again", f"sb3-adverse evaluate {out}{options}"),
         ]
     else:
         perfect = next((r for r in audit.history if r["misclassified"] == 0), None)
@@ -525,8 +534,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--eval-every",
         type=integer(1),
-        default=1,
-        help="with --events or --thesis: cube audit every N collision events",
+        default=None,
+        help="with --events or --thesis: cube audit every N collision events (1 unless given)",
     )
     p.add_argument(
         "--stop-when-perfect",
@@ -556,7 +565,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = commands.add_parser(
         "evaluate",
         help="cube audit and flights on unseen maps of a saved model",
-        description="Audit a saved model on all 24,000 events and fly it on unseen random maps.",
+        description="Audit a saved model of one beam on all 24,000 events, and fly any saved model on unseen random "
+        "maps.",
         formatter_class=HelpFormatter,
     )
     p.add_argument("model", help="path of a model zip saved by train")

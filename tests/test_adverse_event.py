@@ -541,11 +541,32 @@ def test_the_flight_audit_does_not_disturb_the_learner():
         np.testing.assert_array_equal(mine, theirs)
 
 
-def test_the_flight_audit_logs_its_tensorboard_tags(tmp_path, tensorboard_tags):
-    model = AdverseEventLearner("LstmCollisionPolicy", make_env(beams=3), seed=0, tensorboard_log=str(tmp_path), **FAST)
-    model.learn(600, callback=FlightEvalCallback(eval_freq=200, **FLIGHTS))
-    tags = tensorboard_tags(tmp_path)
-    assert {"eval/collisions_per_1000_steps", "eval/forward_fraction"} <= tags
+def steps_and_values(run_dir, tag):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    accumulator = EventAccumulator(str(run_dir))
+    accumulator.Reload()
+    return [(e.step, pytest.approx(e.value)) for e in accumulator.Scalars(tag)]
+
+
+@pytest.mark.parametrize("log_interval", [1, 3])
+def test_every_audit_is_written_at_its_own_step_and_the_learners_log_as_it_was(tmp_path, log_interval):
+    """Audits made between collision events are each written at once, at their step (not at the learner's next
+    dump, which a later audit would overwrite), and the learner's own log keeps its ``log_interval``."""
+    flights = FlightEvalCallback(eval_freq=200, **FLIGHTS)
+    cube = EventClassifierEvalCallback(eval_every=None, eval_freq=250)
+    runs = {}
+    for name, callback in (("plain", None), ("audited", [flights, cube])):
+        model = AdverseEventLearner("LstmCollisionPolicy", make_env(), seed=0, tensorboard_log=str(tmp_path), **FAST)
+        model.learn(1_000, callback=callback, tb_log_name=name, log_interval=log_interval)
+        runs[name] = tmp_path / f"{name}_1"
+    for tag in ("collisions_per_1000_steps", "forward_fraction"):
+        written = steps_and_values(runs["audited"], f"eval/{tag}")
+        assert written == [(row["timesteps"], pytest.approx(row[tag])) for row in flights.history]
+    assert [step for step, _ in written] == [200, 400, 600, 800, 1000]
+    accuracy = steps_and_values(runs["audited"], "eval/accuracy")
+    assert accuracy == [(row["timesteps"], pytest.approx(row["accuracy"])) for row in cube.history]
+    assert steps_and_values(runs["audited"], "train/loss") == steps_and_values(runs["plain"], "train/loss")
 
 
 @pytest.mark.parametrize(
@@ -556,6 +577,7 @@ def test_the_flight_audit_logs_its_tensorboard_tags(tmp_path, tensorboard_tags):
         ({"steps": 1.5}, "steps must be an integer >= 1, got 1.5"),
         ({"map_seed": -1}, "map_seed must be an integer >= 0, got -1"),
         ({"seed": None}, "seed must be an integer >= 0, got None"),
+        ({"env_kwargs": "movers"}, "env_kwargs must be a dict of UavGridEnv arguments or None, got 'movers'"),
     ],
 )
 def test_flight_audit_bad_arguments(kwargs, message):
@@ -571,8 +593,10 @@ def test_flight_audit_bad_arguments(kwargs, message):
             r"env_kwargs must give the model's spaces \(Box\(1.0, \[20. 20. 20.  3. 20. 20. 20. 20. 20. 20.\]",
         ),
         ({"speed_control": False}, r"\{'speed_control': False\} gives Box\(.*\), Discrete\(3\)"),
-        ({"movers": -1}, r"env_kwargs: movers must be an integer >= 0 \(random movers per episode\), got -1"),
+        ({"movers": -1}, r"env_kwargs: the held-out flights' maps: movers must be an integer >= 0 \(random movers"),
         ({"nope": 1}, "env_kwargs: .*unexpected keyword argument 'nope'"),
+        # Room for 600 movers on an empty map, not on the flights' own: refused on those, before learning.
+        ({"movers": 600}, "env_kwargs: the held-out flights' maps: movers must be at most the .* free cells"),
     ],
 )
 def test_the_flight_audit_refuses_a_world_the_model_cannot_fly_before_learning(env_kwargs, message):
@@ -580,6 +604,18 @@ def test_the_flight_audit_refuses_a_world_the_model_cannot_fly_before_learning(e
     with pytest.raises(ValueError, match=message):
         model.learn(1_000, callback=FlightEvalCallback(env_kwargs=env_kwargs))
     assert model.num_timesteps == 0 and len(model.memory) == 0
+
+
+def test_a_pure_rl_baseline_carries_the_flight_audit_too():
+    from stable_baselines3 import PPO
+
+    ppo = PPO("MlpPolicy", make_env(), n_steps=128, batch_size=64, n_epochs=1, seed=0)
+    with pytest.raises(ValueError, match=r"env_kwargs must give the model's spaces .* Discrete\(3\)"):
+        ppo.learn(128, callback=FlightEvalCallback())  # a static world of three actions, PPO's has five
+    audit = FlightEvalCallback(eval_freq=128, env_kwargs={"speed_control": True}, **FLIGHTS)
+    ppo.learn(256, callback=audit)
+    assert [row["timesteps"] for row in audit.history] == [128, 256]
+    assert all(row["crashes"] is None and row["steps"] == 100 for row in audit.history)
 
 
 def test_the_cube_audit_says_it_is_an_oracle():

@@ -413,6 +413,12 @@ USAGE_ERRORS = [
     (["train", "--beams", "5", "--stop-when-perfect"], "--stop-when-perfect: applies to one beam (the cube's events)"),
     (["train", "--beams", "3", "--events", "4", "--eval-every", "2"], "--eval-every: --beams 3 is audited by held-out"),
     (["train", "--beams", "4"], "argument --beams: invalid choice: 4 (choose from 1, 3, 5, 7)"),
+    (["train", "--beams", "3", "--eval-every", "1"], "--eval-every: --beams 3 is audited by held-out flights"),
+    (["train", "--eval-every", "1"], "--eval-every: audits every N collision events with --events or --thesis"),
+    (
+        ["train", "--beams", "3", "--map", "open30.txt", "--movers", "600"],
+        "--movers: the held-out flights' random maps: movers must be at most the",
+    ),
     (["render", "ppo_range10.zip", "--algo", "ppo"], "MODEL was trained on observations in Box(1.0, [10. 10. 10.  3.]"),
 ]
 
@@ -427,6 +433,7 @@ def cli_dir(tmp_path, monkeypatch, model):
     Path("locked.zip").chmod(0o444)
     Path("folder.zip").mkdir()
     Path("bad.txt").write_text("S..\n.x.\n")
+    Path("open30.txt").write_text("\n".join(["." * 30] * 30))  # room for 600 movers, unlike a 25 x 25 map
     Path("goal.txt").write_text("#####\n#S..#\n#..G#\n#####\n")
     Path("binary.txt").write_bytes(b"\xff\xfe\x00\x01")
     Path("models").mkdir()

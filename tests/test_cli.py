@@ -143,9 +143,18 @@ def test_train_on_three_beams_is_audited_by_held_out_flights(tmp_path, capsys, t
     assert [line.split("|")[0].split() for line in audits] == [["steps", "300"], ["steps", "600"]]
     assert all("held-out collisions per 1000 steps" in line and "(5 maps x 500 steps)" in line for line in audits)
     assert "none: the cube holds one beam's events, and this model reads 3 beams" in printed
-    assert "10000 steps from random starts, in the training world" in printed and "forward fraction" in printed
+    assert "10000 steps from random starts, random 25 x 25 maps, 2 movers, sensor noise 0.0" in printed
+    assert f"the same flights again       sb3-adverse evaluate {out} --movers 2\n" in printed
     assert "misclassified" not in printed
     assert {"eval/collisions_per_1000_steps", "eval/forward_fraction"} <= tensorboard_tags(logs)
+    final = [line for line in printed.splitlines() if line.startswith("  collisions per 1000 steps")]
+    assert main(["evaluate", str(out), "--movers", "2"]) == 0  # the command the table gives: the same figure
+    assert (
+        final[0].split()[-1]
+        == [line for line in capsys.readouterr().out.splitlines() if line.startswith("  collisions per 1000 steps")][
+            0
+        ].split()[-1]
+    )
     from sb3_adverse import AdverseEventLearner
 
     assert AdverseEventLearner.load(out).policy.beams == 3
