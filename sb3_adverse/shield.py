@@ -85,10 +85,7 @@ class CollisionModel:
                 f"(low {event.low.tolist()}, high {event.high.tolist()}), as UavGridEnv(observation='window') "
                 f"gives; got {observation_space}"
             )
-        # A learner of several beams reads the windows that follow the speed: they must be its beams, not the first
-        # of more beams (beams=7's begin with the quarter turns, not the diagonals). Goal entries may follow.
-        extra = observation_space.shape[0] - size
-        if self.beams > 1 and extra not in (0, 2):
+        if not self.fits(observation_space.shape[0]):
             raise ValueError(
                 f"{name} must have the learner's {self.beams} beams (observations of {size} entries, or {size + 2} "
                 f"in goal mode); got {observation_space.shape[0]} entries, another number of beams"
@@ -104,11 +101,17 @@ class CollisionModel:
             )
         return int(action_space.n)
 
+    def fits(self, size: int) -> bool:
+        """Whether observations of ``size`` entries can begin with this learner's events. A learner of several
+        beams reads the windows that follow the speed: they must be its beams, not the first of more beams
+        (beams=7's begin with the quarter turns, not the diagonals); goal entries (2) may follow."""
+        extra = size - self.event_size
+        return extra >= 0 and (self.beams == 1 or extra in (0, 2))
+
     def check_observation_size(self, size: int, name: str) -> None:
         """Refuse observations of ``size`` entries that cannot begin with this learner's events (checked per
         call for an agent that declares no observation space)."""
-        extra = size - self.event_size
-        if extra < 0 or (self.beams > 1 and extra not in (0, 2)):
+        if not self.fits(size):
             raise ValueError(
                 f"{name} must begin with the learner's event of {self.event_size} entries ({self.beams} beam(s); "
                 f"goal entries may follow), got observations of {size}"
