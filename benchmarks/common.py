@@ -422,7 +422,7 @@ def write_scalars(out: Path, scalars: Iterable[tuple[str, float | None, int]]) -
 
     with SummaryWriter(str(out / "tensorboard")) as writer:
         for tag, value, step in scalars:
-            if value is not None and np.isfinite(value):
+            if value is not None and not np.isnan(value):  # an infinite median (most failed) is a value
                 writer.add_scalar(tag, float(value), step)
 
 

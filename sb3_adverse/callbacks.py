@@ -25,6 +25,8 @@ def write_now(logger: Logger, values: dict[str, float], step: int) -> None:
     if logger.level == DISABLED:
         return
     excluded = {key: Logger.to_tuple(None) for key in values}
+    # stdout, CSV and JSON keep no step of their own: the row says it, as SB3's EvalCallback's does.
+    values, excluded["time/total_timesteps"] = {**values, "time/total_timesteps": step}, ("tensorboard",)
     for output in logger.output_formats:
         if isinstance(output, KVWriter):
             output.write(values, excluded, step)

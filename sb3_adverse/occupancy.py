@@ -415,13 +415,14 @@ class OccupancyMemory:
 
     :param extent: cells the frames reach from the start in each direction at first; they widen as the flight
         needs (:meth:`Frame.ensure`), so a map of any size can be flown (on a map up to ``extent - max_range - 3``
-        cells across the UAV's own moves never widen them).
+        cells across the UAV's own moves never widen them, while ``max_range >= 2 * max_speed``).
     :param max_range: the sensor's range: a reading of it shows no blocked cell.
     :param track_horizon: steps for which each frame follows what it saw move (:meth:`Frame.track`; 0: never).
     :param suspect_range: cells from the UAV within which what is first seen may be moving (:meth:`Frame.track`).
     :param turn_unseen: whether a track moving into a cell never seen is guessed to turn back there as well
         (:meth:`Frame.track`).
     :param free_margin: cells before each reading's blocked cell not marked free (:meth:`Frame.look`).
+    :param max_speed: the UAV's top speed: two forward moves at it stay inside the frames too.
     """
 
     def __init__(
@@ -432,6 +433,7 @@ class OccupancyMemory:
         suspect_range: int = 0,
         turn_unseen: bool = False,
         free_margin: int = 0,
+        max_speed: int = 0,
     ) -> None:
         self.extent = extent
         self.free_margin = free_margin
@@ -439,9 +441,10 @@ class OccupancyMemory:
         self.turn_unseen = turn_unseen
         self.max_range = max_range
         self.track_horizon = track_horizon
-        #: Cells kept inside a frame around the UAV: a beam's reach, the neighbours of what it saw and the
-        #: planner's margin, so that a frame widened as the flight goes plans as one that was wide all along.
-        self.reach = max_range + MARGIN + 2
+        #: Cells kept inside a frame around the UAV: a beam's reach (or two forward moves at the top speed, which
+        #: keeping clear of a track looks along), the neighbours of what it saw and the planner's margin, so
+        #: that a frame widened as the flight goes plans as one that was wide all along.
+        self.reach = max(max_range, 2 * max_speed) + MARGIN + 2
         self.frames = [Frame(parity, extent) for parity in (0, 1)]
         self.turns = 0  # rotations flown, right positive: the frame heading is turns + parity
         self.step = 0

@@ -606,6 +606,22 @@ def test_the_flight_audit_refuses_a_world_the_model_cannot_fly_before_learning(e
     assert model.num_timesteps == 0 and len(model.memory) == 0
 
 
+def test_an_audit_row_in_csv_and_json_names_its_step(tmp_path):
+    """CSV, JSON and stdout keep no step of their own: each audit's row carries ``time/total_timesteps``."""
+    from stable_baselines3.common.logger import configure
+
+    model = learner()
+    model.set_logger(configure(str(tmp_path), ["csv", "json"]))
+    audit = FlightEvalCallback(eval_freq=300, **FLIGHTS)
+    model.learn(900, callback=audit, log_interval=100)  # the learner's own log only at the end
+    rows = [json.loads(line) for line in (tmp_path / "progress.json").read_text().splitlines()]
+    audits = [r for r in rows if "eval/forward_fraction" in r]
+    assert [r["time/total_timesteps"] for r in audits] == [300, 600, 900]
+    assert [r["eval/forward_fraction"] for r in audits] == pytest.approx([r["forward_fraction"] for r in audit.history])
+    assert rows[-1]["time/total_timesteps"] == 900 and "train/loss" in rows[-1]
+    assert "time/total_timesteps" in (tmp_path / "progress.csv").read_text().splitlines()[0]
+
+
 def test_a_pure_rl_baseline_carries_the_flight_audit_too():
     from stable_baselines3 import PPO
 

@@ -225,23 +225,46 @@ def test_bad_map_seeker_inputs_are_named(trained_learner):
         seeker.predict(obs[:1], state)
 
 
+def extents_flown(seeker, env, seed):
+    """One episode: the trajectory, and the extent of the memory's frame after every step."""
+    obs, info = env.reset(seed=seed)
+    state, flown, extents = None, [(info["position"], info["heading"])], []
+    for _ in range(300):
+        action, state = seeker.predict(obs[None], state)
+        extents.append(state[0][0].frame.extent)
+        obs, _, terminated, truncated, info = env.step(int(action[0]))
+        flown.append((info["position"], info["heading"], info["collision"]))
+        if terminated or truncated:
+            break
+    return flown, extents
+
+
 @pytest.mark.parametrize(
     "settings,world",
     [
         ({}, {}),
         ({"mover_clearance": 3, "mover_suspect": 2, "mover_turn_unseen": True, "forget_after": 30}, {"movers": 4}),
+        ({"mover_clearance": 3, "mover_lookahead": 2, "presume_gap": 2}, {"movers": 4, "beams": 7}),
     ],
 )
-def test_a_frame_widened_as_the_flight_goes_plans_as_one_wide_all_along(trained_learner, settings, world):
-    """A memory that begins 3 cells wide widens as the UAV flies, looks and follows tracks: on these maps the
-    seeker flies exactly as with the default 48, which never widens there."""
-    env = envs.UavGridEnv(
-        goal="random", randomize_map=True, speed_control=True, max_episode_steps=300, beams=3, **world
-    )
-    for seed in range(3):
-        wide, narrow = (fly(MapSeeker(trained_learner, extent=e, **settings), env, seed=seed) for e in (48, 3))
-        assert narrow.positions == wide.positions and narrow.headings == wide.headings
-        assert (narrow.success, narrow.collisions) == (wide.success, wide.collisions)
+def test_a_frame_widened_as_the_flight_goes_plans_as_one_wide_all_along(trained_learner, monkeypatch, settings, world):
+    """A memory that begins 3 cells wide and widens by one cell at a time, step after step, as the UAV flies,
+    looks and follows tracks (what it holds moved each time) flies exactly as the default 48, which never
+    widens on these maps."""
+    import sb3_adverse.occupancy
+
+    world = {"beams": 3} | world
+    env = envs.UavGridEnv(goal="random", randomize_map=True, speed_control=True, max_episode_steps=300, **world)
+    widened_later = 0
+    for seed in range(4):
+        wide, wide_extents = extents_flown(MapSeeker(trained_learner, **settings), env, seed)
+        with monkeypatch.context() as patch:
+            patch.setattr(sb3_adverse.occupancy, "WIDEN_BY", 1)
+            narrow, narrow_extents = extents_flown(MapSeeker(trained_learner, extent=3, **settings), env, seed)
+        assert narrow == wide
+        assert set(wide_extents) == {48}
+        widened_later += len(set(narrow_extents[1:]) - {narrow_extents[0]})
+    assert widened_later >= 4  # widened mid-flight, not only at the first look
 
 
 def test_widening_a_frame_moves_what_it_holds_and_plans_the_same_way(trained_learner):
@@ -253,6 +276,10 @@ def test_widening_a_frame_moves_what_it_holds_and_plans_the_same_way(trained_lea
     memory = steps[-1][0]
     frame = memory.frame
     assert len(frame.tracks) and len(frame.goals)
+    row, col = frame.position
+    # A suspect and a barred move too, were the flight to have none (row, col first, as the frame keeps them).
+    frame.suspects = np.concatenate([frame.suspects, [[row - 2, col + 1, memory.step, 99]]])
+    frame.barred = np.concatenate([frame.barred, [[row, col, 2, memory.step]]])
     before = frame.copy()
     plan = before.distances(memory.step, 30, mover_cost=0.5)
     frame.ensure(frame.position, frame.extent + 5)  # 5 cells short on every side: widened by WIDEN_BY
@@ -276,6 +303,20 @@ def test_widening_a_frame_moves_what_it_holds_and_plans_the_same_way(trained_lea
     assert np.array_equal(np.array(again.low), np.array(plan.low) + pad)
     frame.ensure(frame.position, 3)  # already inside: nothing changes
     assert frame.extent == before.extent + pad
+
+
+def test_a_frame_holds_two_forward_moves_at_the_top_speed_beyond_a_beams_reach(monkeypatch):
+    """Keeping clear of a track looks two forward moves ahead: with a short beam and a high top speed the frames
+    keep those cells inside too, as a frame wide all along has them."""
+    import sb3_adverse.occupancy
+
+    monkeypatch.setattr(sb3_adverse.occupancy, "WIDEN_BY", 1)  # widened by what is needed, no more
+    for max_speed, holds in ((7, True), (0, False)):  # 0: the beam's reach alone, 8 cells
+        memory = OccupancyMemory(extent=1, max_range=8, max_speed=max_speed)
+        memory.observe([0], [8], 0, 5.0)
+        frame = memory.frame
+        assert frame.inside(frame.position + 2 * 7 * HEADINGS).all() == holds
+        assert frame.inside(frame.position + 12 * HEADINGS).all()
 
 
 def test_a_map_wider_than_the_memory_is_flown_to_its_goal(trained_learner):

@@ -11,7 +11,7 @@ import pytest
 BENCHMARKS = Path(__file__).parent.parent / "benchmarks"
 sys.path.insert(0, str(BENCHMARKS))
 try:
-    from common import refuse_earlier_file, write_results_file
+    from common import refuse_earlier_file, write_results_file, write_scalars
 finally:
     sys.path.remove(str(BENCHMARKS))
 
@@ -38,6 +38,19 @@ def test_a_results_file_is_refused_before_the_run_and_at_its_end(tmp_path):
     assert sorted(p.name for p in out.parent.iterdir()) == ["results.json"]  # no temporary file left behind
     with pytest.raises(SystemExit, match="--out: .*sub is a directory; name the results file"):
         refuse_earlier_file(out.parent, overwrite=True)
+
+
+def test_tensorboard_scalars_leave_out_what_was_not_measured_and_keep_an_infinite_median(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    write_scalars(tmp_path, [("eval/inf", float("inf"), 0), ("eval/nan", float("nan"), 0), ("eval/none", None, 1)])
+    write_scalars(tmp_path, [("eval/ratio", 1.5, 2)])
+    found = {}
+    for events in (tmp_path / "tensorboard").glob("events.out.tfevents.*"):
+        accumulator = EventAccumulator(str(events))
+        accumulator.Reload()
+        found |= {tag: [(e.step, e.value) for e in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
+    assert found == {"eval/inf": [(0, float("inf"))], "eval/ratio": [(2, 1.5)]}
 
 
 def test_env_throughput_records_the_dynamic_rows_and_keeps_an_earlier_file(tmp_path):
