@@ -215,9 +215,9 @@ def train(args: argparse.Namespace) -> int:
     except PermissionError:
         message = f"--out: {out} was made read-only while this run learned; it was not replaced"
         raise CliError(message, FAILURE) from None
+    options = "".join(f" --{k.replace('_', '-')} {v}" for k, v in world.items() if k != "beams" and v)
     if args.beams > 1:
         flights = evaluate_flights(model, EVALUATE_MAPS, steps=EVALUATE_STEPS, env_kwargs=env_kwargs_for(model) | world)
-        options = "".join(f" --{k.replace('_', '-')} {v}" for k, v in world.items() if k != "beams" and v)
         among = f"{args.movers} movers, sensor noise {args.sensor_noise}" if options else "no movers, no noise"
         audit_rows = [
             ("cube audit", f"none: the cube holds one beam's events, and this model reads {args.beams} beams"),
@@ -240,6 +240,7 @@ def train(args: argparse.Namespace) -> int:
                 if perfect
                 else "not reached",
             ),
+            ("flights on unseen maps", f"sb3-adverse evaluate {out}{options}"),
         ]
     ran_out = events is not None and model.num_collision_events < events and model.num_timesteps >= timesteps
     if events is not None:

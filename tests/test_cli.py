@@ -22,6 +22,7 @@ def test_train_among_movers_and_behind_noise(tmp_path, capsys):
     assert main([*argv, "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "settings; 2 movers, sensor noise 0.05)" in printed and "crashes while learning" in printed
+    assert f"flights on unseen maps            sb3-adverse evaluate {out} --movers 2 --sensor-noise 0.05\n" in printed
     from sb3_adverse import AdverseEventLearner
 
     model = AdverseEventLearner.load(out)
