@@ -26,10 +26,21 @@ def write_now(logger: Logger, values: dict[str, float], step: int) -> None:
         return
     excluded = {key: Logger.to_tuple(None) for key in values}
     # stdout, CSV and JSON keep no step of their own: the row says it, as SB3's EvalCallback's does.
-    values, excluded["time/total_timesteps"] = {**values, "time/total_timesteps": step}, ("tensorboard",)
+    values = {**values, "time/total_timesteps": step}
+    excluded["time/total_timesteps"] = ("tensorboard",)
     for output in logger.output_formats:
         if isinstance(output, KVWriter):
             output.write(values, excluded, step)
+
+
+def step_audit_due(callback: EventClassifierEvalCallback | FlightEvalCallback) -> bool:
+    """The ``eval_freq`` schedule of both audits: True at the first step count at or past each new multiple of
+    ``callback.eval_freq`` (which it then remembers in ``callback._last_mark``), so any number of envs works."""
+    mark = callback.num_timesteps // callback.eval_freq
+    if mark <= callback._last_mark:
+        return False
+    callback._last_mark = mark
+    return True
 
 
 class StopTrainingOnCollisionEvents(BaseCallback):
@@ -171,11 +182,8 @@ class EventClassifierEvalCallback(BaseCallback):
         self._audit_events()
 
     def _on_step(self) -> bool:
-        if self.eval_freq is not None:
-            mark = self.num_timesteps // self.eval_freq
-            if mark > self._last_mark:
-                self._last_mark = mark
-                self._audit()
+        if self.eval_freq is not None and step_audit_due(self):
+            self._audit()
         return self._continue
 
     def _on_training_end(self) -> None:
@@ -262,8 +270,9 @@ class FlightEvalCallback(BaseCallback):
 
     def _audit(self) -> None:
         start = time.perf_counter()
-        kwargs = self._flight_kwargs
-        flights = evaluate_flights(self.model, self.n_maps, self.map_seed, self.steps, self.seed, env_kwargs=kwargs)
+        flights = evaluate_flights(
+            self.model, self.n_maps, self.map_seed, self.steps, self.seed, env_kwargs=self._flight_kwargs
+        )
         self.audit_seconds += time.perf_counter() - start
         row = {
             "collision_events": getattr(self.model, "num_collision_events", None),
@@ -289,9 +298,7 @@ class FlightEvalCallback(BaseCallback):
         )
 
     def _on_step(self) -> bool:
-        mark = self.num_timesteps // self.eval_freq
-        if mark > self._last_mark:
-            self._last_mark = mark
+        if step_audit_due(self):
             self._audit()
         return True
 
