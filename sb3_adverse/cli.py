@@ -185,7 +185,7 @@ def train(args: argparse.Namespace) -> int:
         audit = FlightEvalCallback(args.eval_freq, FLIGHT_AUDIT_MAPS, steps=FLIGHT_AUDIT_STEPS, env_kwargs=world)
         # The final flights' maps begin with the audits': checked on them before learning, not after it.
         try:
-            FlightEvalCallback(n_maps=EVALUATE_MAPS, env_kwargs=world).flight_env_kwargs(model)
+            flight_world = FlightEvalCallback(n_maps=EVALUATE_MAPS, env_kwargs=world).flight_env_kwargs(model)
         except ValueError as error:
             detail = str(error).removeprefix("env_kwargs: the held-out flights' maps: ")
             raise CliError(f"{render_option(detail)}: the held-out flights' random maps: {detail}") from None
@@ -217,7 +217,7 @@ def train(args: argparse.Namespace) -> int:
         raise CliError(message, FAILURE) from None
     options = "".join(f" --{k.replace('_', '-')} {v}" for k, v in world.items() if k != "beams" and v)
     if args.beams > 1:
-        flights = evaluate_flights(model, EVALUATE_MAPS, steps=EVALUATE_STEPS, env_kwargs=env_kwargs_for(model) | world)
+        flights = evaluate_flights(model, EVALUATE_MAPS, steps=EVALUATE_STEPS, env_kwargs=flight_world)
         among = f"{args.movers} movers, sensor noise {args.sensor_noise}" if options else "no movers, no noise"
         audit_rows = [
             ("cube audit", f"none: the cube holds one beam's events, and this model reads {args.beams} beams"),
