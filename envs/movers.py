@@ -18,7 +18,7 @@ import functools
 import numpy as np
 
 from envs.maps import Cell, Mover
-from envs.physics import HEADINGS, N_HEADINGS
+from envs.physics import HEADINGS, N_HEADINGS, ray_reach
 
 #: Placed movers keep at least this Chebyshev distance (cells) from the UAV's start.
 MIN_START_DISTANCE = 3
@@ -56,7 +56,7 @@ def ray_steps(height: int, width: int, max_range: int) -> np.ndarray:
     indexed ``heading * 2 * cells + cells + offset`` for ``cells = (height + 2) * (width + 2)``."""
     size = (height + 2) * (width + 2)
     table = np.full((N_HEADINGS, 2 * size), _FAR, dtype=np.int64)
-    reach = min(max_range, max(height, width) + 1)  # a reading never exceeds it (distance_table)
+    reach = ray_reach(height, width, max_range)  # a reading never exceeds it
     for heading, move in enumerate(flat_moves(width).tolist()):
         for k in range(reach, 0, -1):
             if abs(k * move) < size:

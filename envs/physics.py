@@ -28,6 +28,13 @@ def collides(distance: npt.ArrayLike, speed: npt.ArrayLike) -> np.ndarray | bool
     return distance <= speed
 
 
+def ray_reach(height: int, width: int, max_range: int) -> int:
+    """The longest reading on a map of ``height`` x ``width``: outside the map is wall, so every ray ends within
+    ``max(height, width) + 1`` cells, and a longer range reads the same (padding or stepping by it would only cost
+    memory and time: a range of 10**6 asked for terabytes)."""
+    return min(max_range, max(height, width) + 1)
+
+
 def distance_table(grid: np.ndarray, max_range: int) -> np.ndarray:
     """The sensor reading for every cell and heading of a map.
 
@@ -38,9 +45,7 @@ def distance_table(grid: np.ndarray, max_range: int) -> np.ndarray:
         indexed ``[heading, row, col]``.
     """
     height, width = grid.shape
-    # Outside the map is wall, so every ray ends within max(height, width) + 1 cells: a longer range reads the
-    # same, and padding by it would only cost memory (a range of 10**6 asked for terabytes).
-    reach = min(max_range, max(height, width) + 1)
+    reach = ray_reach(height, width, max_range)
     padded = np.ones((height + 2 * reach, width + 2 * reach), dtype=bool)
     padded[reach : reach + height, reach : reach + width] = grid
     table = np.full((N_HEADINGS, height, width), reach, dtype=np.int32 if reach > np.iinfo(np.int16).max else np.int16)
