@@ -215,10 +215,12 @@ def train(args: argparse.Namespace) -> int:
     except PermissionError:
         message = f"--out: {out} was made read-only while this run learned; it was not replaced"
         raise CliError(message, FAILURE) from None
-    options = "".join(f" --{k.replace('_', '-')} {v}" for k, v in world.items() if k != "beams" and v)
+    # The zip holds the world it learned in (training_world), which evaluate flies unless told otherwise.
+    again = f"sb3-adverse evaluate {out}"
     if args.beams > 1:
         flights = evaluate_flights(model, EVALUATE_MAPS, steps=EVALUATE_STEPS, env_kwargs=flight_world)
-        among = f"{args.movers} movers, sensor noise {args.sensor_noise}" if options else "no movers, no noise"
+        dynamic = args.movers or args.sensor_noise
+        among = f"{args.movers} movers, sensor noise {args.sensor_noise}" if dynamic else "no movers, no noise"
         audit_rows = [
             ("cube audit", f"none: the cube holds one beam's events, and this model reads {args.beams} beams"),
             (
@@ -227,7 +229,7 @@ def train(args: argparse.Namespace) -> int:
             ),
             ("collisions per 1000 steps", f"{flights.collisions_per_1000_steps:.2f}"),
             ("forward fraction", f"{flights.forward_fraction:.3f}"),
-            ("the same flights again", f"sb3-adverse evaluate {out}{options}"),
+            ("the same flights again", again),
         ]
     else:
         perfect = next((r for r in audit.history if r["misclassified"] == 0), None)
@@ -240,7 +242,7 @@ def train(args: argparse.Namespace) -> int:
                 if perfect
                 else "not reached",
             ),
-            ("flights on unseen maps", f"sb3-adverse evaluate {out}{options}"),
+            ("flights on unseen maps", again),
         ]
     ran_out = events is not None and model.num_collision_events < events and model.num_timesteps >= timesteps
     if events is not None:
@@ -463,13 +465,14 @@ def evaluate(args: argparse.Namespace) -> int:
         if beams == 1
         else [("cube audit", f"none: the cube holds one beam's events, and this model reads {beams} beams")]
     )
-    world = {"movers": args.movers, "sensor_noise": args.sensor_noise}
+    world, source = flight_world(model, args.movers, args.sensor_noise)
     try:
         flights = evaluate_flights(
             model, args.maps, args.map_seed, steps=args.steps, seed=args.seed, env_kwargs=env_kwargs_for(model) | world
         )
     except ValueError as error:
         raise CliError(f"{render_option(str(error))}: {error}") from None
+    speed = f" at speed {world['mover_speed']}" if world.get("mover_speed", 1) != 1 else ""
     print(f"{path}: {model.num_collision_events} collision events learned, memory {model.memory}")
     print_table(
         [
@@ -477,13 +480,33 @@ def evaluate(args: argparse.Namespace) -> int:
             (
                 f"flights on {args.maps} unseen maps",
                 f"{flights.steps} steps from random starts (map seeds from {args.map_seed}; "
-                f"{args.movers} movers, sensor noise {args.sensor_noise})",
+                f"{world['movers']} movers{speed}, sensor noise {world['sensor_noise']}: {source})",
             ),
             ("collisions per 1000 steps", f"{flights.collisions_per_1000_steps:.2f}"),
             ("forward fraction", f"{flights.forward_fraction:.3f}"),
         ]
     )
     return 0
+
+
+def flight_world(model: AdverseEventLearner, movers: int | None, sensor_noise: float | None):
+    """The movers and sensor noise ``evaluate`` flies in: those given, else those the model learned among (saved
+    in its zip since the model's ``training_world``; an older zip, or one of a model that learned on another
+    env, flies a static world); returns them and a note of where they came from."""
+    trained = getattr(model, "training_world", None) or {}
+    world = {"movers": 0, "sensor_noise": 0.0} | trained
+    if movers is not None:
+        world["movers"] = movers
+    if sensor_noise is not None:
+        world["sensor_noise"] = sensor_noise
+    given = movers is not None or sensor_noise is not None
+    if not trained:
+        source = "as given" if given else "a static world: the zip does not say which world the model learned in"
+    elif world == {"movers": 0, "sensor_noise": 0.0} | trained:
+        source = "the world it learned in"
+    else:
+        source = "as given; it learned among {movers} movers, sensor noise {sensor_noise}".format(**trained)
+    return world, source
 
 
 def package_version() -> str:
@@ -575,9 +598,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map-seed", type=integer(0), default=10_000, help="seed of the first unseen map")
     p.add_argument("--steps", type=integer(1), default=EVALUATE_STEPS, help="steps per flight")
     p.add_argument("--seed", type=seed, default=0, help="seed of the random starts")
-    p.add_argument("--movers", type=integer(0), default=0, help="moving obstacles placed at random in the flights")
     p.add_argument(
-        "--sensor-noise", type=float, default=0.0, help="probability that a reading is off by one cell in the flights"
+        "--movers",
+        type=integer(0),
+        help="moving obstacles placed at random in the flights (default: as many as the model learned among)",
+    )
+    p.add_argument(
+        "--sensor-noise",
+        type=float,
+        help="probability that a reading is off by one cell in the flights (default: the model's training noise)",
     )
     p.set_defaults(run=evaluate)
 

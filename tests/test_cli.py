@@ -22,11 +22,55 @@ def test_train_among_movers_and_behind_noise(tmp_path, capsys):
     assert main([*argv, "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "settings; 2 movers, sensor noise 0.05)" in printed and "crashes while learning" in printed
-    assert f"flights on unseen maps            sb3-adverse evaluate {out} --movers 2 --sensor-noise 0.05\n" in printed
+    assert f"flights on unseen maps            sb3-adverse evaluate {out}\n" in printed
     from sb3_adverse import AdverseEventLearner
 
     model = AdverseEventLearner.load(out)
     assert model.get_env() is None and model.num_timesteps == 600
+    assert model.training_world == {"movers": 2, "mover_speed": 1, "sensor_noise": 0.05}
+
+
+def flight_figures(printed: str) -> list[str]:
+    return [line for line in printed.splitlines() if line.startswith(("  collisions per", "  forward fraction"))]
+
+
+def test_evaluate_flies_the_world_the_model_learned_in_unless_told(tmp_path, capsys):
+    out = tmp_path / "movers.zip"
+    argv = ["train", "--timesteps", "400", "--movers", "3", "--sensor-noise", "0.1", "--tensorboard-log", ""]
+    assert main([*argv, "--out", str(out)]) == 0
+    capsys.readouterr()
+    flights = ["--maps", "2", "--steps", "200"]
+    assert main(["evaluate", str(out), *flights]) == 0
+    by_default = capsys.readouterr().out
+    assert "3 movers, sensor noise 0.1: the world it learned in)" in by_default
+    assert main(["evaluate", str(out), *flights, "--movers", "3", "--sensor-noise", "0.1"]) == 0
+    assert flight_figures(capsys.readouterr().out) == flight_figures(by_default)
+    assert main(["evaluate", str(out), *flights, "--movers", "0"]) == 0
+    static_movers = capsys.readouterr().out
+    assert "0 movers, sensor noise 0.1: as given; it learned among 3 movers, sensor noise 0.1)" in static_movers
+    assert main(["evaluate", str(out), *flights, "--movers", "0", "--sensor-noise", "0"]) == 0
+    assert "0 movers, sensor noise 0.0: as given; it learned among 3 movers" in capsys.readouterr().out
+
+
+def test_evaluate_flies_a_static_world_for_a_zip_that_does_not_say_its_world(tmp_path, capsys, trained_learner):
+    import json
+    import zipfile
+
+    trained_learner.save(tmp_path / "new.zip")
+    # A zip saved before the model kept its world: the same zip, its data without the entry.
+    with zipfile.ZipFile(tmp_path / "new.zip") as new, zipfile.ZipFile(tmp_path / "old.zip", "w") as old:
+        for item in new.infolist():
+            content = new.read(item)
+            if item.filename == "data":
+                data = json.loads(content)
+                assert data.pop("training_world") == {"movers": 0, "mover_speed": 1, "sensor_noise": 0.0}
+                content = json.dumps(data).encode()
+            old.writestr(item, content)
+    assert main(["evaluate", str(tmp_path / "old.zip"), "--maps", "1", "--steps", "20"]) == 0
+    printed = capsys.readouterr().out
+    assert "0 movers, sensor noise 0.0: a static world: the zip does not say which world the model learned in)" in (
+        printed
+    )
 
 
 def test_bad_paths(tmp_path):
@@ -145,11 +189,11 @@ def test_train_on_three_beams_is_audited_by_held_out_flights(tmp_path, capsys, t
     assert all("held-out collisions per 1000 steps" in line and "(5 maps x 500 steps)" in line for line in audits)
     assert "none: the cube holds one beam's events, and this model reads 3 beams" in printed
     assert "10000 steps from random starts, random 25 x 25 maps, 2 movers, sensor noise 0.0" in printed
-    assert f"the same flights again       sb3-adverse evaluate {out} --movers 2\n" in printed
+    assert f"the same flights again       sb3-adverse evaluate {out}\n" in printed
     assert "misclassified" not in printed
     assert {"eval/collisions_per_1000_steps", "eval/forward_fraction"} <= tensorboard_tags(logs)
     final = [line for line in printed.splitlines() if line.startswith("  collisions per 1000 steps")]
-    assert main(["evaluate", str(out), "--movers", "2"]) == 0  # the command the table gives: the same figure
+    assert main(["evaluate", str(out)]) == 0  # the command the table gives: the same figure
     assert (
         final[0].split()[-1]
         == [line for line in capsys.readouterr().out.splitlines() if line.startswith("  collisions per 1000 steps")][

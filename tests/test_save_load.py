@@ -144,6 +144,20 @@ def test_set_env():
         model.set_env(envs.UavGridVecEnv(2, grid=envs.DEFAULT_MAP, speed_control=True))
 
 
+def test_the_zip_keeps_the_world_the_model_last_learned_in(tmp_path):
+    model = learner()
+    assert model.training_world is None  # not yet learned
+    model.learn(50)
+    assert model.training_world == {"movers": 0, "mover_speed": 1, "sensor_noise": 0.0}
+    # A map's own movers count in, besides the random ones; batched or wrapped, the env's config says it.
+    world = {"grid": "S....>..\n..v.....\n........", "movers": 2, "mover_speed": 2, "sensor_noise": 0.25}
+    model.set_env(envs.UavGridVecEnv(1, speed_control=True, **world))
+    model.learn(50)
+    assert model.training_world == {"movers": 4, "mover_speed": 2, "sensor_noise": 0.25}
+    model.save(tmp_path / "model.zip")
+    assert AdverseEventLearner.load(tmp_path / "model.zip").training_world == model.training_world
+
+
 # Learning continued: learn(a) then learn(b, reset_num_timesteps=False) against learn(a + b) in one call.
 A, B = 1_500, 1_500
 

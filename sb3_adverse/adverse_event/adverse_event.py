@@ -63,6 +63,15 @@ def _check_speed_schedule(value: Any) -> bool | tuple[int, ...]:
     raise ValueError(f"speed_schedule must be True, False or a non-empty sequence of speeds >= 1, got {value!r}")
 
 
+def world_of(config: Any) -> dict[str, Any] | None:
+    """The movers and sensor noise of a ``UavGridConfig`` (the parts of a world its spaces do not show), None for
+    another env's config."""
+    if not all(hasattr(config, name) for name in ("movers", "fixed_movers", "mover_speed", "sensor_noise")):
+        return None
+    movers = int(config.movers) + len(config.fixed_movers)
+    return {"movers": movers, "mover_speed": int(config.mover_speed), "sensor_noise": float(config.sensor_noise)}
+
+
 class AdverseEventLearner(BaseAlgorithm):
     """
     Adverse-event-based self-learning collision avoidance.
@@ -250,6 +259,10 @@ class AdverseEventLearner(BaseAlgorithm):
         self.collision_event_timesteps: list[int] = []
         #: Wall time spent in training phases, in seconds.
         self.train_seconds = 0.0
+        #: The moving obstacles and sensor noise of the ``UavGridEnv`` the model last learned on
+        #: (``{"movers", "mover_speed", "sensor_noise"}``, a map's own movers counted in), saved with it so that
+        #: ``sb3-adverse evaluate`` flies it in that world; None before ``learn``, or after learning on another env.
+        self.training_world: dict[str, Any] | None = None
         self._rng: np.random.Generator | None = None
         if _init_setup_model:
             self._setup_model()
@@ -809,6 +822,7 @@ class AdverseEventLearner(BaseAlgorithm):
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
+        self.training_world = world_of(self._env_config())
         n_envs = self.env.num_envs
         if self._episodes is None or env_reset or len(self._episodes) != n_envs:
             self._episodes = np.zeros(n_envs, dtype=np.int64)
