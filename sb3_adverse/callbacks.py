@@ -323,6 +323,11 @@ class LearningProgressBar(BaseCallback):
         self._start = 0
 
     def _on_training_start(self) -> None:
+        if self.total_events is not None and not hasattr(self.model, "num_collision_events"):
+            raise ValueError(
+                f"total_events: counts the learner's collision events, and {type(self.model).__name__} has none; "
+                "leave it None for a bar over env steps"
+            )
         # disable=None: tqdm draws only on a terminal.
         if self.total_events is not None:
             self.bar = tqdm(total=self.total_events, unit="event", desc="collision events", disable=None)
@@ -335,10 +340,13 @@ class LearningProgressBar(BaseCallback):
         done = self.model.num_collision_events if self.total_events is not None else self.num_timesteps - self._start
         self.bar.update(done - self.bar.n)
         for row in self.audit.history[self._printed :]:
-            self.bar.write(
-                f"steps {row['timesteps']:7d} | events {row['collision_events']:3d} | crashes {row['crashes']:4d} | "
-                + self.audit.describe(row)
-            )
+            counts = [f"steps {row['timesteps']:7d}"]
+            # An SB3 algorithm's flight audit has no collision events or crashes to count (None).
+            if row.get("collision_events") is not None:
+                counts.append(f"events {row['collision_events']:3d}")
+            if row.get("crashes") is not None:
+                counts.append(f"crashes {row['crashes']:4d}")
+            self.bar.write(" | ".join([*counts, self.audit.describe(row)]))
         self._printed = len(self.audit.history)
 
     def _on_rollout_start(self) -> None:

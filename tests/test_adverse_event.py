@@ -634,6 +634,22 @@ def test_a_pure_rl_baseline_carries_the_flight_audit_too():
     assert all(row["crashes"] is None and row["steps"] == 100 for row in audit.history)
 
 
+def test_the_progress_bar_prints_a_pure_rl_baselines_audits_without_the_learners_counts(capsys):
+    from stable_baselines3 import PPO
+
+    from sb3_adverse.callbacks import LearningProgressBar
+
+    ppo = PPO("MlpPolicy", make_env(), n_steps=128, batch_size=64, n_epochs=1, seed=0)
+    audit = FlightEvalCallback(eval_freq=128, env_kwargs={"speed_control": True}, **FLIGHTS)
+    ppo.learn(256, callback=[audit, LearningProgressBar(audit)])
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("steps")]
+    assert [line.split(" | ")[0] for line in lines] == ["steps     128", "steps     256"]
+    assert all("events" not in line and "crashes" not in line for line in lines)
+    assert all(line.split(" | ")[1] == audit.describe(row) for line, row in zip(lines, audit.history))
+    with pytest.raises(ValueError, match="total_events: counts the learner's collision events, and PPO has none"):
+        ppo.learn(128, callback=LearningProgressBar(audit, total_events=3))
+
+
 def test_the_cube_audit_says_it_is_an_oracle():
     doc = " ".join(EventClassifierEvalCallback.__doc__.split())
     assert "it reads the cube's true labels, which the learner never sees" in doc
