@@ -75,6 +75,27 @@ def test_in_the_static_world_every_action_is_recorded_and_only_forward_is_modell
     assert model.num_crashes == collided.sum() and model.num_collision_events == (collided > 0).sum()
 
 
+def test_set_random_seed_repeats_a_model_built_with_that_seed_among_movers():
+    """The heads of the rotations hit in place are drawn mid-learning from PyTorch's global generator, which
+    ``set_random_seed`` leaves where building the model leaves it."""
+    reference = AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(**CROWDED), seed=0, **FAST)
+    built = th.get_rng_state()
+    initial = copy.deepcopy(reference.policy.state_dict())
+    reference.learn(1_500)
+    assert reference.risky_actions  # the heads were drawn
+    other = AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(**CROWDED), seed=1, **FAST)
+    other.policy.load_state_dict(initial)
+    other.set_random_seed(0)
+    assert th.equal(th.get_rng_state(), built)
+    other.learn(1_500)
+    assert other.risky_actions == reference.risky_actions
+    reference_weights, other_weights = reference.policy.state_dict(), other.policy.state_dict()
+    assert list(reference_weights) == list(other_weights)
+    assert all(th.equal(reference_weights[k], other_weights[k]) for k in reference_weights)
+    assert [np.array_equal(a, b) for a, b in zip(reference.memory.pairs(), other.memory.pairs())] == [True] * 4
+    assert (reference.num_timesteps, reference.num_crashes) == (other.num_timesteps, other.num_crashes)
+
+
 def test_movers_make_rotations_risky_and_the_heads_learn_their_collision_rates():
     model = crowded_learner()
     events, actions, flown, collided = model.memory.pairs()

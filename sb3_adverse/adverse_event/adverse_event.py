@@ -297,26 +297,8 @@ class AdverseEventLearner(BaseAlgorithm):
             # dynamic.py's 3-beam world); a loaded one keeps the beam model it was saved with ("joint" before).
             self.policy_kwargs.setdefault("beam_model", "per_beam")
         self._check_rate(1.0)  # the optimizer starts at the schedule's first value
-        try:
-            self.policy = self.policy_class(
-                self.observation_space,
-                self.action_space,
-                self.lr_schedule,
-                random_action_probs=self.random_action_probs,
-                # A loaded model's memory says which actions collided, so its policy gets their heads back.
-                risky_actions=self.memory.risky_actions() if self.memory is not None else (),
-                **self.policy_kwargs,
-            )
-        except TypeError as error:
-            if "unexpected keyword argument" not in str(error):
-                raise
-            given_by_learner = {"self", "kwargs", "observation_space", "action_space", "lr_schedule", "risky_actions"}
-            given_by_learner.add("random_action_probs")
-            known = sorted(set(inspect.signature(self.policy_class.__init__).parameters) - given_by_learner)
-            raise ValueError(
-                f"policy_kwargs: {str(error).split('argument ')[-1]} is not an argument of "
-                f"{self.policy_class.__name__} ({', '.join(known)})"
-            ) from None
+        # A loaded model's memory says which actions collided, so its policy gets their heads back.
+        self.policy = self._build_policy(self.memory.risky_actions() if self.memory is not None else ())
         if env_beams is not None and self.policy.beams != env_beams:
             raise ValueError(
                 f"policy_kwargs['beams'] must be the env's beams, {env_beams}, got {self.policy.beams!r} "
@@ -348,6 +330,29 @@ class AdverseEventLearner(BaseAlgorithm):
         self._reset_prediction_cache()
         if not hasattr(self, "_episodes"):  # a loaded model keeps its episodes (speed schedule, warm-up, window)
             self._episodes: np.ndarray | None = None
+
+    def _build_policy(self, risky_actions: Iterable[int]) -> LstmCollisionPolicy:
+        """A new policy of the model's spaces and ``policy_kwargs`` (on the CPU), its weights drawn from PyTorch's
+        global generator."""
+        try:
+            return self.policy_class(
+                self.observation_space,
+                self.action_space,
+                self.lr_schedule,
+                random_action_probs=self.random_action_probs,
+                risky_actions=tuple(risky_actions),
+                **self.policy_kwargs,
+            )
+        except TypeError as error:
+            if "unexpected keyword argument" not in str(error):
+                raise
+            given_by_learner = {"self", "kwargs", "observation_space", "action_space", "lr_schedule", "risky_actions"}
+            given_by_learner.add("random_action_probs")
+            known = sorted(set(inspect.signature(self.policy_class.__init__).parameters) - given_by_learner)
+            raise ValueError(
+                f"policy_kwargs: {str(error).split('argument ')[-1]} is not an argument of "
+                f"{self.policy_class.__name__} ({', '.join(known)})"
+            ) from None
 
     @property
     def risky_actions(self) -> list[int]:
@@ -409,13 +414,17 @@ class AdverseEventLearner(BaseAlgorithm):
         generator of movements, so that ``set_random_seed(s)`` then ``learn`` repeats a model built with
         ``seed=s`` from the same weights. ``None`` changes nothing, as in SB3.
 
-        That holds while no action but forward has collided (the static world). Among movers the two part at the
-        first rotation or speed change that is hit: the head that then models it (``add_risky_action``) draws its
-        initial weights from PyTorch's global generator, which building the first model had advanced and
-        ``set_random_seed`` has not."""
+        It leaves every generator where building the model with ``seed=s`` leaves it, PyTorch's global one too:
+        on a built model it draws, and drops, the initial weights of a new policy, as building one drew them
+        before learning. So the two stay alike among movers as well, where the head that models a rotation or
+        speed change first seen to collide (``add_risky_action``) draws its initial weights from that generator
+        mid-learning."""
         super().set_random_seed(seed)
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
+        if seed is None:
+            return
+        self._rng = np.random.default_rng(seed)
+        if getattr(self, "policy", None) is not None:  # else the model is being built (or loaded) right now
+            self._build_policy(())
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         # The optimizer too, as in SB3's algorithms, so that Adam's moments survive save and load.
