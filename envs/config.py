@@ -3,7 +3,8 @@ cannot drift apart: the action numbers, what a reset does, and the info dict."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import difflib
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -130,6 +131,21 @@ class UavGridConfig:
     beams: int = 1
     fixed_grid: np.ndarray | None = field(init=False, default=None, repr=False)
     fixed_movers: list[Mover] = field(init=False, default_factory=list, repr=False)
+
+    @classmethod
+    def of(cls, owner: str, kwargs: dict[str, Any], own: tuple[str, ...] = ()) -> UavGridConfig:
+        """The config of ``owner``'s keyword arguments, besides its ``own``; an unknown one is a TypeError
+        (Python's, for an unexpected keyword) naming ``owner``, the argument, the closest known one and every
+        argument ``owner`` takes."""
+        known = [*own, *(f.name for f in fields(cls) if f.init)]
+        unknown = [name for name in kwargs if name not in known]
+        if unknown:
+            close = difflib.get_close_matches(unknown[0], known, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise TypeError(
+                f"{owner} got an unexpected keyword argument {unknown[0]!r}{hint}; its arguments are {', '.join(known)}"
+            )
+        return cls(**kwargs)
 
     def __post_init__(self) -> None:
         for name in ("max_range", "max_speed", "window", "height", "width"):

@@ -223,7 +223,7 @@ class UavGridEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
-        self.config = UavGridConfig(**kwargs)
+        self.config = UavGridConfig.of("UavGridEnv", kwargs, own=("render_mode",))
         self.observation_space = self.config.observation_space
         self.action_space = self.config.action_space
         self.grid: np.ndarray | None = None

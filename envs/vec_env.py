@@ -133,7 +133,7 @@ class UavGridVecEnv(VecEnv):
         check_integer(num_envs, "num_envs", 1)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
-        self.config = UavGridConfig(**env_kwargs)
+        self.config = UavGridConfig.of("UavGridVecEnv", env_kwargs, own=("num_envs", "render_mode"))
         if self.config.goal_mode:
             raise ValueError(
                 "goal must be None for UavGridVecEnv (goal mode runs in UavGridEnv only): "

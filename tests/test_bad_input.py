@@ -78,6 +78,19 @@ def test_env_constructors_name_the_bad_argument(kwargs, message):
             UavGridVecEnv(2, **kwargs)
 
 
+def test_an_unknown_env_argument_names_the_env_the_closest_argument_and_all_of_them():
+    import gymnasium as gym
+
+    with pytest.raises(TypeError, match=r"^UavGridEnv got an unexpected keyword argument 'mover' \(did you mean "):
+        UavGridEnv(mover=4)
+    with pytest.raises(TypeError, match=r"^UavGridVecEnv got an unexpected keyword argument 'nope'; its arguments "):
+        UavGridVecEnv(2, nope=1)
+    with pytest.raises(TypeError, match=r"arguments are render_mode, grid, height, .*, sensor_noise, beams was raised"):
+        gym.make("UavGrid-v0", nope=1)
+    with pytest.raises(TypeError, match=r"its arguments are num_envs, render_mode, grid, "):
+        UavGridVecEnv(2, nope=1)
+
+
 @pytest.mark.parametrize("seed", [-1, 1.5, "0", True])
 def test_reset_and_the_batched_seed_name_a_bad_seed(seed):
     with pytest.raises(ValueError, match="seed must be None or an integer >= 0, got"):
