@@ -139,3 +139,28 @@ def tensorboard_tags():
         return found
 
     return tags
+
+
+def saved_before(new_zip, old_zip, *keys: str) -> dict:
+    """Write ``old_zip``: ``new_zip`` as a model saved before it kept ``keys`` (its data without them); returns
+    the values dropped."""
+    import json
+    import zipfile
+
+    dropped = {}
+    with zipfile.ZipFile(new_zip) as new, zipfile.ZipFile(old_zip, "w") as old:
+        for item in new.infolist():
+            content = new.read(item)
+            if item.filename == "data":
+                data = json.loads(content)
+                dropped = {key: data.pop(key) for key in keys}
+                content = json.dumps(data).encode()
+            old.writestr(item, content)
+    return dropped
+
+
+@pytest.fixture
+def zip_saved_before():
+    """``zip_saved_before(new_zip, old_zip, *keys)``: a model's zip as saved before it kept ``keys``
+    (:func:`saved_before`)."""
+    return saved_before

@@ -414,6 +414,24 @@ def test_the_policy_moves_at_random_with_the_learners_random_action_probs(tmp_pa
         learner(policy_kwargs={"random_action_probs": (1.0, 0.0, 0.0)})
 
 
+def test_collision_events_are_timed_over_every_learn_call_when_num_timesteps_begins_again(tmp_path, zip_saved_before):
+    model = learner(env=make_env(movers=2))
+    model.learn(2_000)
+    first = len(model.collision_event_timesteps)
+    model.learn(2_000)  # reset_num_timesteps=True: num_timesteps begins again, the movements go on
+    assert model.num_timesteps == 2_000 and model.total_movements == 4_000
+    assert len(model.collision_event_timesteps) > first and first > 0
+    assert (model.movements_per_event > 0).all()
+    assert model.collision_event_timesteps[first] > 2_000
+    model.save(tmp_path / "model.zip")
+    loaded = AdverseEventLearner.load(tmp_path / "model.zip")
+    assert loaded.total_movements == 4_000 and loaded.num_timesteps == 2_000
+    # A zip saved before the model counted them: at least its steps and its last event's.
+    assert zip_saved_before(tmp_path / "model.zip", tmp_path / "old.zip", "total_movements")
+    old = AdverseEventLearner.load(tmp_path / "old.zip")
+    assert old.total_movements == model.collision_event_timesteps[-1] > old.num_timesteps
+
+
 def test_set_random_seed_repeats_a_model_built_with_that_seed():
     reference = learner(max_collision_events=4)
     initial = {k: v.clone() for k, v in reference.policy.state_dict().items()}

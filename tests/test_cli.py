@@ -52,20 +52,12 @@ def test_evaluate_flies_the_world_the_model_learned_in_unless_told(tmp_path, cap
     assert "0 movers, sensor noise 0.0: as given; it learned among 3 movers" in capsys.readouterr().out
 
 
-def test_evaluate_flies_a_static_world_for_a_zip_that_does_not_say_its_world(tmp_path, capsys, trained_learner):
-    import json
-    import zipfile
-
+def test_evaluate_flies_a_static_world_for_a_zip_that_does_not_say_its_world(
+    tmp_path, capsys, trained_learner, zip_saved_before
+):
     trained_learner.save(tmp_path / "new.zip")
-    # A zip saved before the model kept its world: the same zip, its data without the entry.
-    with zipfile.ZipFile(tmp_path / "new.zip") as new, zipfile.ZipFile(tmp_path / "old.zip", "w") as old:
-        for item in new.infolist():
-            content = new.read(item)
-            if item.filename == "data":
-                data = json.loads(content)
-                assert data.pop("training_world") == {"movers": 0, "mover_speed": 1, "sensor_noise": 0.0}
-                content = json.dumps(data).encode()
-            old.writestr(item, content)
+    dropped = zip_saved_before(tmp_path / "new.zip", tmp_path / "old.zip", "training_world")
+    assert dropped == {"training_world": {"movers": 0, "mover_speed": 1, "sensor_noise": 0.0}}
     assert main(["evaluate", str(tmp_path / "old.zip"), "--maps", "1", "--steps", "20"]) == 0
     printed = capsys.readouterr().out
     assert "0 movers, sensor noise 0.0: a static world: the zip does not say which world the model learned in)" in (

@@ -255,7 +255,10 @@ class AdverseEventLearner(BaseAlgorithm):
         #: Collision events learned (the thesis's ``s_iter``) and every collision during learning.
         self.num_collision_events = 0
         self.num_crashes = 0
-        #: Env steps at which each collision event was found: the thesis's Figs 15-16 come from it.
+        #: Env steps over every ``learn`` call (the thesis's accumulated movements): ``num_timesteps`` begins again
+        #: at 0 in a call with ``reset_num_timesteps=True``, this does not. None until the model is set up.
+        self.total_movements: int | None = None
+        #: ``total_movements`` at each collision event found: the thesis's Figs 15-16 come from it.
         self.collision_event_timesteps: list[int] = []
         #: Wall time spent in training phases, in seconds.
         self.train_seconds = 0.0
@@ -271,6 +274,8 @@ class AdverseEventLearner(BaseAlgorithm):
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
         loaded_rng = self._rng  # a loaded model goes on with the generator it was saved with
+        if self.total_movements is None:  # a new model, or one saved before it counted them (then a lower bound)
+            self.total_movements = max([self.num_timesteps, *self.collision_event_timesteps])
         self.set_random_seed(self.seed)
         if loaded_rng is not None:
             self._rng = loaded_rng
@@ -637,6 +642,7 @@ class AdverseEventLearner(BaseAlgorithm):
             actions, flown = self._choose_actions(obs, events, event_keys)
             new_obs, rewards, dones, infos = env.step(actions)
             self.num_timesteps += env.num_envs
+            self.total_movements += env.num_envs
             # Any action can crash once movers fly (one is hit in place); in a static world only forward does.
             collided = [bool(info[key]) for info in infos]
             # Counted before the callbacks, so that what they see (an audit's crashes) includes this step.
@@ -659,7 +665,7 @@ class AdverseEventLearner(BaseAlgorithm):
                 if self.memory.record(event, action, hit):
                     new_collisions += 1
                     self.num_collision_events += 1
-                    self.collision_event_timesteps.append(self.num_timesteps)
+                    self.collision_event_timesteps.append(self.total_movements)
                     if action != FORWARD:
                         self.policy.add_risky_action(action)
             self._end_step(new_obs, dones, infos)
@@ -755,8 +761,8 @@ class AdverseEventLearner(BaseAlgorithm):
         self.logger.record("train/dataset_collisions", int(n_collisions))
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("rollout/collision_events", self.num_collision_events)
-        self.logger.record("rollout/movements_per_event", self.num_timesteps - previous)
-        self.logger.record("rollout/total_movements", self.num_timesteps)
+        self.logger.record("rollout/movements_per_event", self.total_movements - previous)
+        self.logger.record("rollout/total_movements", self.total_movements)
         self.logger.record("rollout/crashes", self.num_crashes)
 
     def _collision_weight(self, labels: th.Tensor, counts: th.Tensor) -> float | None:
