@@ -432,6 +432,16 @@ def test_collision_events_are_timed_over_every_learn_call_when_num_timesteps_beg
     assert old.total_movements == model.collision_event_timesteps[-1] > old.num_timesteps
 
 
+def test_a_model_without_a_seed_repeats_under_a_global_seed_as_sb3s_do():
+    from stable_baselines3.common.utils import set_random_seed
+
+    def run() -> dict[str, th.Tensor]:
+        set_random_seed(3)
+        return AdverseEventLearner("LstmCollisionPolicy", make_env(), **FAST).learn(1_500).policy.state_dict()
+
+    a, b = run(), run()
+    assert all(th.equal(a[k], b[k]) for k in a)
+
 def test_set_random_seed_repeats_a_model_built_with_that_seed():
     reference = learner(max_collision_events=4)
     initial = {k: v.clone() for k, v in reference.policy.state_dict().items()}
