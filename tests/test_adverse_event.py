@@ -442,6 +442,7 @@ def test_a_model_without_a_seed_repeats_under_a_global_seed_as_sb3s_do():
     a, b = run(), run()
     assert all(th.equal(a[k], b[k]) for k in a)
 
+
 def test_set_random_seed_repeats_a_model_built_with_that_seed():
     reference = learner(max_collision_events=4)
     initial = {k: v.clone() for k, v in reference.policy.state_dict().items()}
