@@ -12,7 +12,10 @@ from pathlib import Path
 def write_new(path: Path, write: Callable[[str], None], overwrite: bool, suffix: str = ".tmp") -> None:
     """Have ``write`` write the whole file to a temporary path beside ``path`` (ending in ``suffix``, for writers
     that choose the format by it), then :func:`publish` it there; the temporary file goes in any case. Raises
-    what ``write`` raises, and ``publish``'s ``FileExistsError`` and ``PermissionError``."""
+    what ``write`` raises, and ``publish``'s ``FileExistsError`` and ``PermissionError``. A symbolic link at
+    ``path`` is written through, as ``open`` would: the file it points to is the one written, and the link stays."""
+    if path.is_symlink():
+        path = Path(os.path.realpath(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
     os.close(handle)

@@ -238,3 +238,18 @@ def test_save_without_overwrite_never_replaces_a_file(tmp_path):
         model.save(path, overwrite=False)
     assert path.read_bytes() == b"another run's model"
     assert [p.name for p in tmp_path.iterdir()] == ["model.zip"]  # no temporary file left behind
+
+
+def test_save_writes_through_a_symbolic_link_as_sb3s_does(tmp_path):
+    model = AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv(grid=envs.DEFAULT_MAP), seed=0)
+    (tmp_path / "store").mkdir()
+    target, link = tmp_path / "store" / "real.zip", tmp_path / "link.zip"
+    link.symlink_to(target)  # dangling: the save creates the file it points to
+    model.save(link, overwrite=False)
+    assert link.is_symlink() and AdverseEventLearner.load(target).num_timesteps == 0
+    with pytest.raises(FileExistsError, match="exists; it was not replaced"):
+        model.save(link, overwrite=False)
+    model.learn(10)
+    model.save(link)
+    assert link.is_symlink() and AdverseEventLearner.load(target).num_timesteps == 10
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["link.zip", "real.zip", "store"]
