@@ -96,6 +96,50 @@ def test_set_random_seed_repeats_a_model_built_with_that_seed_among_movers():
     assert (reference.num_timesteps, reference.num_crashes) == (other.num_timesteps, other.num_crashes)
 
 
+def test_parameters_move_between_models_that_met_other_risky_actions(tmp_path):
+    """sb3-contrib's get/set_parameters test where the heads differ: one model has met rotations that collide,
+    the other has not, and the parameters go either way (as a dict and from a zip)."""
+    grown = crowded_learner(2_000)
+    assert grown.risky_actions and grown.policy.action_head is not None
+    events = grown.memory.pairs()[0]
+    fresh = AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(**CROWDED), seed=1, **FAST)
+    before = th.get_rng_state()
+    fresh.set_parameters(grown.get_parameters())
+    assert th.equal(th.get_rng_state(), before)  # the heads made to take the weights drew nothing
+    assert fresh.risky_actions == grown.risky_actions
+    np.testing.assert_array_equal(fresh.policy.predict_action_risks(events), grown.policy.predict_action_risks(events))
+    assert len(fresh.policy.optimizer.param_groups) == 2
+    grown.save(tmp_path / "grown.zip")
+    from_zip = AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(**CROWDED), seed=1, **FAST)
+    from_zip.set_parameters(str(tmp_path / "grown.zip"))
+    np.testing.assert_array_equal(
+        from_zip.policy.predict_action_risks(events), grown.policy.predict_action_risks(events)
+    )
+    # The other way: a new model's parameters drop the heads, and learning models the memory's rotations again.
+    risky = grown.risky_actions
+    grown.set_parameters(AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(**CROWDED), seed=1).get_parameters())
+    assert grown.risky_actions == [] and grown.policy.action_head is None
+    assert len(grown.policy.optimizer.param_groups) == 1
+    grown.learn(1)
+    assert set(risky) <= set(grown.risky_actions)
+
+
+def test_a_policy_state_saved_before_it_held_its_risky_actions_keeps_the_policys():
+    model = crowded_learner(2_000)
+    state = model.policy.state_dict()
+    del state["risky_mask"]
+    policy = LstmCollisionPolicy(
+        model.observation_space, model.action_space, lambda _: 0.01, risky_actions=model.risky_actions
+    )
+    policy.load_state_dict(state)
+    assert list(policy.risky_actions) == model.risky_actions
+    headless = model.policy.state_dict()
+    del headless["action_head.weight"], headless["action_head.bias"]
+    bare = LstmCollisionPolicy(model.observation_space, model.action_space, lambda _: 0.01)
+    with pytest.raises(ValueError, match=r"state_dict: models the risky actions \[1.* but has no heads of them"):
+        bare.load_state_dict(headless, strict=False)
+
+
 def test_movers_make_rotations_risky_and_the_heads_learn_their_collision_rates():
     model = crowded_learner()
     events, actions, flown, collided = model.memory.pairs()

@@ -58,13 +58,15 @@ def test_get_and_set_parameters():
     with pytest.raises(RuntimeError, match="size mismatch"):
         model.set_parameters(wrong_shape, exact_match=True)
 
-    # Random weights (all but the last tensor) change the classifier, and the learner's own verdicts follow.
-    random = OrderedDict((k, th.rand_like(v)) for k, v in list(original["policy"].items())[:-1])
+    # Random weights (all but the last; risky_mask, a bool buffer, stays) change the classifier, and the
+    # learner's own verdicts follow.
+    weights = [k for k, v in original["policy"].items() if v.is_floating_point()]
+    assert [k for k in original["policy"] if k not in weights] == ["risky_mask"]
+    random = OrderedDict((k, th.rand_like(original["policy"][k])) for k in weights[:-1])
     model.set_parameters({"policy": random}, exact_match=False)
     changed = model.get_parameters()["policy"]
-    last = list(original["policy"])[-1]
     for key in original["policy"]:
-        assert th.equal(changed[key], original["policy"][key]) == (key == last)
+        assert th.equal(changed[key], original["policy"][key]) == (key not in random)
     assert np.abs(model._classify(CUBE) - model.predict_collision(CUBE)).max() < 1e-5
 
     # The round trip restores the classifier exactly.
@@ -109,10 +111,10 @@ def test_save_load_policy(tmp_path, policy_kwargs):
     model.learn(5_000)
     policy = model.policy
     params = deepcopy(policy.state_dict())
-    random = {name: th.rand_like(value) for name, value in params.items()}
+    random = {name: th.rand_like(value) if value.is_floating_point() else value for name, value in params.items()}
     policy.load_state_dict(random)
     for name in params:
-        assert not th.allclose(params[name], policy.state_dict()[name])
+        assert th.allclose(params[name], policy.state_dict()[name]) == (name == "risky_mask")
     probabilities = policy.predict_collision(CUBE)
     actions, _ = policy.predict(CUBE.astype(np.float32), deterministic=True)
     policy.save(tmp_path / "policy.pkl")

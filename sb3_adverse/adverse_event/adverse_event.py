@@ -444,7 +444,12 @@ class AdverseEventLearner(BaseAlgorithm):
         device: th.device | str = "auto",
     ) -> None:
         """SB3's ``set_parameters``; while ``load`` restores a zip saved before the optimizer state was saved (it
-        has the policy alone), the optimizer starts afresh, with a warning, instead of the zip being refused."""
+        has the policy alone), the optimizer starts afresh, with a warning, instead of the zip being refused.
+
+        The parameters may come from a model of the same kwargs that modelled other actions than forward (its
+        heads grow as rotations are seen to collide): the policy takes its heads and ``risky_actions`` with
+        them, and predicts as that model does. The memory is not a parameter and stays; ``learn`` models again
+        every action it saw collide."""
         legacy = isinstance(load_path_or_dict, dict) and set(load_path_or_dict) == {"policy"}
         if _LOADING.get() and exact_match and legacy:
             warnings.warn(
@@ -840,6 +845,10 @@ class AdverseEventLearner(BaseAlgorithm):
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         self.training_world = world_of(self._env_config())
+        # The policy models every action its memory saw collide (parameters set from a model that had not met
+        # them may have dropped their heads); a no-op otherwise.
+        for action in self.memory.risky_actions():
+            self.policy.add_risky_action(action)
         n_envs = self.env.num_envs
         if self._episodes is None or env_reset or len(self._episodes) != n_envs:
             self._episodes = np.zeros(n_envs, dtype=np.int64)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -281,6 +281,9 @@ class LstmCollisionPolicy(BasePolicy):
         #: The other actions' heads, made when the first of them is seen to collide (None until then).
         self.action_head: nn.Linear | None = None
         self.risky_actions: tuple[int, ...] = ()
+        # The actions modelled, in the state dict too, so that parameters set on another model of the same
+        # kwargs (get_parameters / set_parameters) predict as the model they came from.
+        self.register_buffer("risky_mask", th.zeros(n_actions, dtype=th.bool))
         for action in risky:
             self.add_risky_action(action)
         self.backoff = backoff
@@ -303,11 +306,41 @@ class LstmCollisionPolicy(BasePolicy):
         if action in self.risky_actions:
             return
         if self.action_head is None:
-            n_out = (int(self.action_space.n) - 1) * self.terms
-            self.action_head = nn.Linear(self.hidden_size, n_out).to(self.device)
-            lr = self.optimizer.param_groups[0]["lr"]
-            self.optimizer.add_param_group({"params": list(self.action_head.parameters()), "lr": lr})
+            self._make_action_head()
+        self.risky_mask[int(action)] = True
         self.risky_actions = tuple(sorted({*self.risky_actions, int(action)}))
+
+    def _make_action_head(self) -> None:
+        n_out = (int(self.action_space.n) - 1) * self.terms
+        self.action_head = nn.Linear(self.hidden_size, n_out).to(self.device)
+        lr = self.optimizer.param_groups[0]["lr"]
+        self.optimizer.add_param_group({"params": list(self.action_head.parameters()), "lr": lr})
+
+    def load_state_dict(self, state_dict: Mapping[str, Any], strict: bool = True, assign: bool = False):
+        """PyTorch's ``load_state_dict``, first giving the policy the other actions' heads (and their optimizer
+        group) where ``state_dict`` has them and it has not, or, ``strict``, dropping its own where
+        ``state_dict`` has none: a policy grows them when it first sees a rotation collide, so two models of
+        the same kwargs may differ in them. A state dict saved before ``risky_mask`` was keeps the policy's."""
+        state_dict = dict(state_dict)
+        if "action_head.weight" in state_dict and self.action_head is None:
+            with th.random.fork_rng(devices=[]):  # its initial weights are replaced at once: draw none
+                self._make_action_head()
+        elif "action_head.weight" not in state_dict and self.action_head is not None and strict:
+            head = {id(parameter) for parameter in self.action_head.parameters()}
+            groups = self.optimizer.param_groups
+            self.optimizer.param_groups = [g for g in groups if not any(id(q) in head for q in g["params"])]
+            for parameter in self.action_head.parameters():
+                self.optimizer.state.pop(parameter, None)
+            self.action_head = None
+        state_dict.setdefault("risky_mask", self.risky_mask.clone())
+        result = super().load_state_dict(state_dict, strict=strict, assign=assign)
+        self.risky_actions = tuple(int(a) for a in th.nonzero(self.risky_mask.cpu()).flatten().tolist())
+        if self.risky_actions and self.action_head is None:
+            raise ValueError(
+                f"state_dict: models the risky actions {list(self.risky_actions)} but has no heads of them "
+                "(action_head.weight, action_head.bias)"
+            )
+        return result
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
