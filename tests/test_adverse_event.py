@@ -481,6 +481,29 @@ def test_log_interval_counts_training_phases_with_many_envs():
     assert counts["train"] % 5 != 0  # so the last write is the one at the end of learn
 
 
+def test_a_learn_call_that_learns_no_event_still_writes_its_run_once(tmp_path):
+    from stable_baselines3.common.logger import configure
+
+    # The project's defaults: the cube is right after 10 events, and the decayed tests find no more here.
+    model = AdverseEventLearner("LstmCollisionPolicy", make_env(), seed=0, max_collision_events=10).learn(50_000)
+    model.max_collision_events = None
+    crashes = model.num_crashes
+    for steps in (0, 3_000):
+        model.set_logger(configure(str(tmp_path / str(steps)), ["json"]))
+        events = model.num_collision_events
+        model.learn(steps, reset_num_timesteps=False)
+        rows = [json.loads(line) for line in (tmp_path / str(steps) / "progress.json").read_text().splitlines()]
+        if steps == 0:
+            assert rows == []  # a call of no step writes nothing
+            continue
+        assert model.num_collision_events == events  # the classifier is right: no new event
+        assert len(rows) == 1 and "train/loss" not in rows[0]
+        assert rows[0]["time/total_timesteps"] == model.num_timesteps
+        assert rows[0]["rollout/total_movements"] == model.total_movements
+        assert rows[0]["rollout/crashes"] == model.num_crashes >= crashes
+        assert rows[0]["rollout/ep_len_mean"] > 0
+
+
 def test_stop_callback_counts_from_its_own_start_after_load(tmp_path):
     model = learner(max_collision_events=3).learn(50_000)
     model.save(tmp_path / "model.zip")

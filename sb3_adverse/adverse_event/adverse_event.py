@@ -411,6 +411,7 @@ class AdverseEventLearner(BaseAlgorithm):
             "_classify",
             "_classify_actions",
             "_logs_pending",
+            "_logged_in_call",
             "_trainings_since_dump",
             "_cumulative_probs",
             "_speed_actions",
@@ -767,10 +768,7 @@ class AdverseEventLearner(BaseAlgorithm):
         self.logger.record("train/dataset_pairs", int(rows.sum()))
         self.logger.record("train/dataset_collisions", int(n_collisions))
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("rollout/collision_events", self.num_collision_events)
         self.logger.record("rollout/movements_per_event", self.total_movements - previous)
-        self.logger.record("rollout/total_movements", self.total_movements)
-        self.logger.record("rollout/crashes", self.num_crashes)
 
     def _collision_weight(self, labels: th.Tensor, counts: th.Tensor) -> float | None:
         """The loss weight of collisions among pairs of collision rates ``labels``, each counted ``counts``
@@ -788,12 +786,17 @@ class AdverseEventLearner(BaseAlgorithm):
         if self.ep_info_buffer:
             self.logger.record("rollout/ep_rew_mean", safe_mean([info["r"] for info in self.ep_info_buffer]))
             self.logger.record("rollout/ep_len_mean", safe_mean([info["l"] for info in self.ep_info_buffer]))
+        # The counts as they stand at the write (a phase's dump comes before any further step).
+        self.logger.record("rollout/collision_events", self.num_collision_events)
+        self.logger.record("rollout/total_movements", self.total_movements)
+        self.logger.record("rollout/crashes", self.num_crashes)
         self.logger.record("time/fps", fps)
         self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         self.logger.dump(step=self.num_timesteps)
         self._logs_pending = False
         self._trainings_since_dump = 0
+        self._logged_in_call = True
 
     def learn(
         self: SelfAdverseEventLearner,
@@ -813,7 +816,8 @@ class AdverseEventLearner(BaseAlgorithm):
         :param log_interval: write the log after every ``log_interval`` training phases (counted since the
             last write, like SB3's off-policy algorithms count episodes; one phase may learn several collision
             events when several envs collide in the same step), and at the end of ``learn`` when a phase is not
-            yet written: ``ceil(phases / log_interval)`` writes in all.
+            yet written: ``ceil(phases / log_interval)`` writes in all, or one at the end of a call that took
+            steps and learned no event (once the classifier is right, events are rare).
         :param tb_log_name: the name of the run for TensorBoard logging.
         :param reset_num_timesteps: whether to reset the current timestep number (used in logging). With
             False the learner goes on where it stopped: ``learn(a)`` then ``learn(b, reset_num_timesteps=False)``
@@ -858,6 +862,8 @@ class AdverseEventLearner(BaseAlgorithm):
             self._begin_episodes(np.arange(n_envs))
         self._logs_pending = False
         self._trainings_since_dump = 0
+        self._logged_in_call = False
+        start_timesteps = self.num_timesteps
         callback.on_training_start(locals(), globals())
         while self.num_timesteps < total_timesteps and not self._reached_max_events():
             new_collisions = self.collect_events(self.env, callback, total_timesteps)
@@ -870,7 +876,8 @@ class AdverseEventLearner(BaseAlgorithm):
                 self._trainings_since_dump += 1
                 self._logs_pending = self._trainings_since_dump >= log_interval
         callback.on_training_end()
-        if self._trainings_since_dump > 0:
+        # A call that learned no event writes once too, so that its run shows the episodes it flew.
+        if self._trainings_since_dump > 0 or (not self._logged_in_call and self.num_timesteps > start_timesteps):
             self.dump_logs()
         return self
 
