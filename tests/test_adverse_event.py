@@ -286,9 +286,16 @@ def test_memory_refuses_a_duplicate():
     assert buffer.getbuffer().nbytes > 0
 
 
-def test_warns_when_the_speed_schedule_has_no_speed_actions():
-    with pytest.warns(UserWarning, match="speed_schedule needs the speed actions"):
-        AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv())
+def test_warns_when_the_speed_schedule_has_no_speed_actions(tmp_path):
+    import warnings
+
+    with pytest.warns(UserWarning, match="speed_schedule needs the speed actions") as caught:
+        model = AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv())
+    assert [w.filename for w in caught] == [__file__]  # the line that built it, not the library's
+    model.save(tmp_path / "model.zip")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # said once, when it was built: not again at each load
+        AdverseEventLearner.load(tmp_path / "model.zip")
 
 
 class EpisodeSpeeds(BaseCallback):

@@ -197,6 +197,14 @@ def test_learning_continued_after_load_with_several_envs():
     assert_same_learning(loaded, one)
 
 
+def test_learning_continued_after_load_on_more_envs_starts_new_episodes(tmp_path):
+    learner().learn(300).save(tmp_path / "one.zip")
+    vec = envs.UavGridVecEnv(4, grid=envs.DEFAULT_MAP, speed_control=True)
+    loaded = AdverseEventLearner.load(tmp_path / "one.zip", env=vec, force_reset=False)
+    loaded.learn(400, reset_num_timesteps=False)  # the zip's last observation is of one env
+    assert loaded.num_timesteps == 700 and loaded._last_obs.shape[0] == 4
+
+
 def test_learning_continued_on_a_new_env_starts_new_episodes(tmp_path, in_one_go):
     """The env's state is not in the zip: with a new env (or force_reset) the episodes start again, so the run
     differs from learning in one call, and is exactly the run in which the same model's env was reset."""

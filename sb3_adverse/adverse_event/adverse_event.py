@@ -327,11 +327,11 @@ class AdverseEventLearner(BaseAlgorithm):
                 f"speed_schedule must hold speeds 1..{self._max_speed()} (the env's max_speed), "
                 f"got {self.speed_schedule!r}"
             )
-        if self.speed_schedule and not self._speed_actions:
+        if self.speed_schedule and not self._speed_actions and not _LOADING.get():  # said when it was built
             warnings.warn(
                 "speed_schedule needs the speed actions 3 faster and 4 slower (UavGridEnv(speed_control=True)); "
                 "without them the learner only meets the speeds the env starts at",
-                stacklevel=2,
+                stacklevel=3,  # the line that built the learner (this runs in __init__)
             )
         self._cumulative_probs = np.cumsum(self.random_action_probs)
         self._reset_prediction_cache()
@@ -843,6 +843,8 @@ class AdverseEventLearner(BaseAlgorithm):
         check_bool(progress_bar, "progress_bar")
         if self.env is None:  # SB3 asserts it, with no message
             raise RuntimeError("learn: the model has no env (loaded without one); call set_env(env) first")
+        if self._last_obs is not None and len(self._last_obs) != self.env.num_envs:
+            self._last_obs = None  # another number of envs (loaded with force_reset=False): new episodes
         # A new env episode (the env is reset when the model has no last observation) starts the learner's too.
         env_reset = reset_num_timesteps or self._last_obs is None
         total_timesteps, callback = self._setup_learn(
