@@ -276,6 +276,21 @@ def test_predict_names_the_bad_argument(model, observation, kwargs, message):
         model.predict(observation, **kwargs)
 
 
+@pytest.mark.parametrize(
+    ("state", "described"),
+    [((np.zeros((3, 3)),), r"a tuple of 1: shape \(3, 3\)"), (np.zeros((2, 3)), r"an array of shape \(2, 3\)")],
+)
+def test_predict_names_a_state_of_other_envs_in_reading_mode(state, described):
+    env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, observation="reading")
+    model = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, policy_kwargs={"event_window": 3})
+    observations = np.array([[5, 1], [6, 2]])
+    _, given = model.predict(observations)
+    model.predict(observations, state=given)  # the state predict returned is taken
+    message = r"state must be None or the state predict returned for these 2 envs, .* shape \(2, 3\); got "
+    with pytest.raises(ValueError, match=message + described):
+        model.predict(observations, state=state)
+
+
 def test_save_never_replaces_a_read_only_file(model, tmp_path):
     path = tmp_path / "model.zip"
     path.write_bytes(b"keep me")

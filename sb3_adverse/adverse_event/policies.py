@@ -136,6 +136,15 @@ def deterministic_actions(risks: np.ndarray, threshold: float = 0.5) -> np.ndarr
     return np.where(risks[:, FORWARD] < threshold, FORWARD, escape)
 
 
+def _shape_of(value: Any) -> str:
+    """What a value is, in a few words: a tuple's shapes, an array's shape, else its repr."""
+    if isinstance(value, tuple):
+        return f"a tuple of {len(value)}: " + ", ".join(f"shape {np.shape(v)}" for v in value)
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape}"
+    return repr(value)
+
+
 class LstmCollisionPolicy(BasePolicy):
     """
     The collision classifier of Han (2018), section 5.4: a many-to-one LSTM over an event
@@ -652,6 +661,13 @@ class LstmCollisionPolicy(BasePolicy):
                 f"{observation.shape}"
             )
         vectorized = observation.ndim == 2
+        n_envs = len(observation) if vectorized else 1
+        windows = state[0] if isinstance(state, tuple) and len(state) == 1 else None
+        if state is not None and np.shape(windows) != (n_envs, self.window):
+            raise ValueError(
+                f"state must be None or the state predict returned for these {n_envs} envs, a one-element tuple of "
+                f"their last readings, shape ({n_envs}, {self.window}); got {_shape_of(state)}"
+            )
         events, state = self.events_from_observations(observation.reshape(-1, 2), state, episode_start)
         self.set_training_mode(False)
         with th.no_grad():
