@@ -44,10 +44,10 @@ from common import claim_results_dir, first_seen, parse_args, release_results_di
 from envs.checks import integer
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="dynamic.py's reporting seeds")
+parser.add_argument("--seeds", type=integer(0), nargs="+", default=[1, 2, 3, 4, 5], help="dynamic.py's reporting seeds")
 parser.add_argument("--states", type=integer(1), default=50_000, help="states per sample (dynamic.py's --states)")
 parser.add_argument("--eval-maps", type=integer(1), default=10, help="held-out maps (dynamic.py's --eval-maps)")
-parser.add_argument("--movers", type=int, default=4, help="movers (dynamic.py's --movers)")
+parser.add_argument("--movers", type=integer(0), default=4, help="movers (dynamic.py's --movers)")
 parser.add_argument(
     "--runs",
     type=Path,

@@ -132,6 +132,19 @@ def hyperparam_pair(pair: str) -> tuple[str, Any]:
         raise argparse.ArgumentTypeError(f"the value of {key!r}, {text!r}, is not a Python literal") from None
 
 
+def check_hyperparam_values(parser: argparse.ArgumentParser, hyperparams: dict[str, Any]) -> None:
+    """A usage error (exit 2) naming ``--learner-hyperparams`` where the learner's constructor refuses a value,
+    before any run. ``policy_kwargs`` is left to the runs, since what it may hold depends on each world's beams."""
+    import envs
+    from sb3_adverse import AdverseEventLearner
+
+    given = {k: v for k, v in hyperparams.items() if k != "policy_kwargs"}
+    try:
+        AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv(speed_control=True), **given)
+    except (ValueError, TypeError) as error:
+        parser.error(f"argument --learner-hyperparams: {error}")
+
+
 def describe_hyperparams(hyperparams: dict[str, Any]) -> str:
     """How a run records its learner's extra settings (``""``: none), one canonical string per setting."""
     return json.dumps(hyperparams, sort_keys=True) if hyperparams else ""
@@ -243,6 +256,8 @@ def parse_args(
     ``quick`` takes its value there (a callable is given the option's value, as ``seeds[:1]``), unless the
     command line gives that option, which keeps what it was given."""
     args = parser.parse_args(argv)
+    if getattr(args, "learner_hyperparams", None):
+        check_hyperparam_values(parser, args.learner_hyperparams)
     if args.quick:
         given = given_options(parser, argv)
         for dest, value in quick.items():
@@ -273,11 +288,15 @@ def claim_results_dir(out: Path, overwrite: bool, earlier: Iterable[str] = ("sum
     """Make ``out`` this run's own: refuse (``SystemExit`` naming ``--out``) when it holds an earlier run's
     ``earlier`` entries and ``overwrite`` is False, or when another run holds it now. With ``overwrite`` the
     earlier entries are moved aside (to :data:`EARLIER_RUN`) and removed only when the run finishes
-    (:func:`release_results_dir`); a read-only file anywhere in ``out`` refuses the run before anything moves,
-    as a read-only file is never replaced. ``earlier`` names every entry the run writes (each script's
-    ``EARLIER``, which its smoke test checks), and nothing else: a file a user keeps in ``out`` (a rendered GIF
-    beside the summary) is neither refused nor moved. The claim is an exclusive create, so two runs started
-    together cannot both get it."""
+    (:func:`release_results_dir`); a read-only file among those entries (or inside one of them) refuses the
+    run before anything moves, as a read-only file is never replaced. ``earlier`` names every entry the run
+    writes (each script's ``EARLIER``, which its smoke test checks), and nothing else: a file a user keeps in
+    ``out`` (a rendered GIF beside the summary) is neither refused nor moved. The claim is an exclusive create,
+    so two runs started together cannot both get it. An ``out`` that is a file, or lies in one, is refused."""
+    above = next((p for p in [out, *out.parents] if p.exists()), None)
+    if above is not None and not above.is_dir():
+        where = "is a file" if above == out else f"lies in {above}, which is a file"
+        raise SystemExit(f"--out: {out} {where}; name the folder for the results (it is made if missing)")
     out.mkdir(parents=True, exist_ok=True)
     try:
         fd = os.open(out / CLAIM, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
@@ -299,7 +318,9 @@ def claim_results_dir(out: Path, overwrite: bool, earlier: Iterable[str] = ("sum
     elif found:
         from sb3_adverse.files import read_only
 
-        locked = [path for path in sorted(out.rglob("*")) if path.is_file() and read_only(path)]
+        entries = [out / name for name in found]
+        inside = [path for entry in entries if entry.is_dir() for path in sorted(entry.rglob("*"))]
+        locked = [path for path in [*entries, *inside] if path.is_file() and read_only(path)]
         if locked:
             refusal = f"--out: {locked[0]} is read-only; the earlier run is not replaced, even with --overwrite"
     if refusal:
@@ -332,11 +353,18 @@ def release_results_dir(out: Path) -> None:
 def refuse_earlier_file(out: Path, overwrite: bool) -> None:
     """Stop (``SystemExit`` naming ``--out``) before a run whose results file ``out`` already exists, unless
     ``overwrite``: checked at the start, so that a long run does not end in the refusal
-    :func:`write_results_file` would give."""
+    :func:`write_results_file` would give; nor, with it, one that is read-only, which is never replaced."""
+    from sb3_adverse.files import read_only
+
     if out.is_dir():
         raise SystemExit(f"--out: {out} is a directory; name the results file to write, e.g. {out / 'results.json'}")
     if out.exists() and not overwrite:
         raise SystemExit(f"--out: {out} exists; pass --overwrite to replace it, or another --out")
+    if out.exists() and read_only(out):
+        raise SystemExit(f"--out: {out} is read-only; it is not replaced, even with --overwrite")
+    above = next((p for p in out.parents if p.exists()), None)
+    if above is not None and not above.is_dir():
+        raise SystemExit(f"--out: {out} lies in {above}, which is a file, not a folder")
 
 
 def write_results_file(out: Path, text: str, overwrite: bool) -> None:
@@ -365,9 +393,12 @@ def path_ratios(rows: Iterable[dict[str, Any]]) -> np.ndarray:
 
 
 def write_csv(path: Path, rows: Iterable[dict[str, Any]], fieldnames: Sequence[str] | None = None) -> None:
-    """Write ``rows`` to ``path`` with a header; the columns are ``fieldnames``, or the first row's keys."""
+    """Write ``rows`` to ``path`` with a header; the columns are ``fieldnames``, or the first row's keys (no
+    rows and no ``fieldnames``: an empty file, as there is no header to write)."""
     rows = list(rows)
     with open(path, "w", newline="") as file:
+        if fieldnames is None and not rows:
+            return
         writer = csv.DictWriter(file, fieldnames=list(fieldnames or rows[0]))
         writer.writeheader()
         writer.writerows(rows)

@@ -68,13 +68,13 @@ HYPERPARAMS: dict[str, dict[str, Any]] = {
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
-parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+parser.add_argument("--seeds", type=integer(0), nargs="+", default=[0, 1, 2, 3, 4])
 parser.add_argument("--train-map", choices=("default", "seed"), default="default", help="the map methods train on")
 parser.add_argument("--steps", type=integer(1), default=50_000, help="env-step budget per method and seed")
 parser.add_argument("--eval-every", type=integer(1), default=2_000, help="env steps between evaluations")
 parser.add_argument("--eval-maps", type=integer(1), default=10, help="held-out maps per evaluation")
 parser.add_argument("--eval-steps", type=integer(1), default=1_000, help="steps per evaluation flight")
-parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
+parser.add_argument("--jobs", type=integer(1), default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument("--ray", metavar="ADDRESS", help="run the grid as Ray tasks on this cluster (extra [ray])")
 parser.add_argument(
     "--quick",

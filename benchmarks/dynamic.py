@@ -101,13 +101,13 @@ COLOURS = dict(zip(METHODS, ("C0", "C9", "C2", "C3", "C1", "C7", "C8")))
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
 parser.add_argument("--configs", nargs="+", choices=tuple(CONFIGS), default=list(CONFIGS))
-parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-parser.add_argument("--movers", type=int, default=4, help="moving obstacles in every world")
+parser.add_argument("--seeds", type=integer(0), nargs="+", default=[0, 1, 2, 3, 4])
+parser.add_argument("--movers", type=integer(0), default=4, help="moving obstacles in every world")
 parser.add_argument("--steps", type=integer(1), default=50_000, help="env-step budget per run")
 parser.add_argument("--eval-maps", type=integer(1), default=10, help="held-out maps flown at the end")
 parser.add_argument("--eval-steps", type=integer(1), default=1_000, help="steps per held-out flight")
 parser.add_argument("--states", type=integer(1), default=50_000, help="sampled states the learners are scored on")
-parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
+parser.add_argument("--jobs", type=integer(1), default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument("--ray", metavar="ADDRESS", help="run the grid as Ray tasks on this cluster (extra [ray])")
 add_learner_hyperparams(parser)
 parser.add_argument(
@@ -551,6 +551,12 @@ def main() -> None:
     from common import claim_results_dir, parse_args, release_results_dir, run_grid
 
     args = parse_args(parser, QUICK)
+    for directory in args.runs_from:
+        if directory.resolve() == args.out.resolve():
+            raise SystemExit(
+                f"--runs-from: {directory} is --out too; give --out another folder (this run would replace the runs "
+                "it reads)"
+            )
     claim_results_dir(args.out, args.overwrite, earlier=EARLIER)
     settings = {
         "steps": args.steps,

@@ -29,18 +29,23 @@ import numpy as np
 from common import measured_on, pin_to_cpu, refuse_earlier_file, write_results_file
 
 import envs
+from envs.checks import integer
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--steps", type=int, default=200_000, help="steps per timed run of the single envs")
-parser.add_argument("--batched-steps", type=int, default=2_000_000, help="env steps per batched run (<= 20k calls)")
-parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 256, 4096], help="batch sizes N")
-parser.add_argument("--dynamic-sizes", type=int, nargs="+", default=[256], help="batch sizes of the dynamic rows")
+parser.add_argument("--steps", type=integer(1), default=200_000, help="steps per timed run of the single envs")
 parser.add_argument(
-    "--memory-sizes", type=int, nargs="+", default=[256, 4096], help="batch sizes whose memory is recorded"
+    "--batched-steps", type=integer(1), default=2_000_000, help="env steps per batched run (<= 20k calls)"
 )
-parser.add_argument("--repeats", type=int, default=3, help="timed runs per figure; the best is kept")
-parser.add_argument("--seed", type=int, default=0)
-parser.add_argument("--cpu", type=int, default=0, help="pin the process to this core (-1: do not pin)")
+parser.add_argument("--sizes", type=integer(1), nargs="+", default=[1, 16, 256, 4096], help="batch sizes N")
+parser.add_argument(
+    "--dynamic-sizes", type=integer(1), nargs="+", default=[256], help="batch sizes of the dynamic rows"
+)
+parser.add_argument(
+    "--memory-sizes", type=integer(1), nargs="+", default=[256, 4096], help="batch sizes whose memory is recorded"
+)
+parser.add_argument("--repeats", type=integer(1), default=3, help="timed runs per figure; the best is kept")
+parser.add_argument("--seed", type=integer(0), default=0)
+parser.add_argument("--cpu", type=integer(-1), default=0, help="pin the process to this core (-1: do not pin)")
 parser.add_argument("--out", type=Path, default=Path("results/env_throughput.json"))
 parser.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
 

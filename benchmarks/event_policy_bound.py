@@ -53,7 +53,7 @@ from common import (
 )
 from dynamic import CONFIGS, check_same_settings, runs_in_csv
 
-from envs.checks import integer
+from envs.checks import integer, number
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument(
@@ -63,15 +63,17 @@ parser.add_argument(
     default=["b1", "b1_noise"],
     help="dynamic.py's worlds (b3, b3_noise: the reference)",
 )
-parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="dynamic.py's reporting seeds")
+parser.add_argument("--seeds", type=integer(0), nargs="+", default=[1, 2, 3, 4, 5], help="dynamic.py's reporting seeds")
 parser.add_argument("--states", type=integer(1), default=300_000, help="oracle-labelled states per world and seed")
-parser.add_argument("--thresholds", type=float, nargs="+", default=[0.5, 0.2, 0.1, 0.05, 0.02])
-parser.add_argument("--epochs", type=int, default=6, help="passes of the 3-beam worlds' reference over the states")
-parser.add_argument("--movers", type=int, default=4, help="dynamic.py's --movers")
+parser.add_argument("--thresholds", type=number(0, 1), nargs="+", default=[0.5, 0.2, 0.1, 0.05, 0.02])
+parser.add_argument(
+    "--epochs", type=integer(1), default=6, help="passes of the 3-beam worlds' reference over the states"
+)
+parser.add_argument("--movers", type=integer(0), default=4, help="dynamic.py's --movers")
 parser.add_argument("--eval-maps", type=integer(1), default=10, help="dynamic.py's --eval-maps")
 parser.add_argument("--eval-steps", type=integer(1), default=1_000, help="dynamic.py's --eval-steps")
 parser.add_argument("--runs", type=Path, default=Path("results/dynamic/runs.csv"), help="dynamic.py's runs.csv")
-parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
+parser.add_argument("--jobs", type=integer(1), default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument(
     "--quick",
     action="store_true",

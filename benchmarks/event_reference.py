@@ -27,12 +27,14 @@ from pathlib import Path
 import numpy as np
 from common import claim_results_dir, mean_std, release_results_dir, write_csv, write_scalars, write_summary
 
+from envs.checks import integer
+
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--runs", type=Path, default=Path("results/dynamic/runs.csv"), help="dynamic.py's runs.csv")
-parser.add_argument("--states", type=int, default=50_000, help="states per sample (dynamic.py's --states)")
-parser.add_argument("--eval-maps", type=int, default=10, help="held-out maps (dynamic.py's --eval-maps)")
-parser.add_argument("--movers", type=int, default=4, help="movers (dynamic.py's --movers)")
-parser.add_argument("--folds", type=int, default=5, help="folds of the cross-fitted reference")
+parser.add_argument("--states", type=integer(1), default=50_000, help="states per sample (dynamic.py's --states)")
+parser.add_argument("--eval-maps", type=integer(1), default=10, help="held-out maps (dynamic.py's --eval-maps)")
+parser.add_argument("--movers", type=integer(0), default=4, help="movers (dynamic.py's --movers)")
+parser.add_argument("--folds", type=integer(1), default=5, help="folds of the cross-fitted reference")
 parser.add_argument("--out", type=Path, default=Path("results/event_reference"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 

@@ -55,21 +55,25 @@ from common import (
 )
 
 import envs
-from envs.checks import integer
+from envs.checks import integer, number
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
-parser.add_argument("--episode-seed", type=int, default=200_000, help="first episode seed (tuning used 100000)")
-parser.add_argument("--map-starts", type=int, default=50, help="random starts per map (goal_seeker.py's)")
+parser.add_argument("--seeds", type=integer(0), nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
+parser.add_argument("--episode-seed", type=integer(0), default=200_000, help="first episode seed (tuning used 100000)")
+parser.add_argument("--map-starts", type=integer(1), default=50, help="random starts per map (goal_seeker.py's)")
 parser.add_argument("--maps", nargs="+", choices=sorted(envs.GOAL_MAPS), default=list(envs.CONCAVE_GOAL_MAPS))
 parser.add_argument(
     "--beams", type=int, choices=(1, 3, 5, 7), nargs="+", default=[1, 3], help="beams of the flying env"
 )
 parser.add_argument("--max-steps", type=integer(1), default=300, help="steps per episode")
-parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
-parser.add_argument("--reverse-after", type=int, default=120, help="BugSeeker: forward moves before turning back")
-parser.add_argument("--leave-margin", type=float, default=1.0, help="BugSeeker: progress needed to leave")
-parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes (one per seed)")
+parser.add_argument("--learner-steps", type=integer(1), default=50_000, help="env steps the learner learns for")
+parser.add_argument(
+    "--reverse-after", type=integer(1), default=120, help="BugSeeker: forward moves before turning back"
+)
+parser.add_argument("--leave-margin", type=number(0), default=1.0, help="BugSeeker: progress needed to leave")
+parser.add_argument(
+    "--jobs", type=integer(1), default=os.cpu_count() or 1, help="parallel worker processes (one per seed)"
+)
 parser.add_argument(
     "--quick",
     action="store_true",

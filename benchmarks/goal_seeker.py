@@ -88,36 +88,38 @@ from common import (
     write_summary,
 )
 
-from envs.checks import integer
+from envs.checks import integer, number
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
-parser.add_argument("--episode-seed", type=int, default=200_000, help="first episode seed (tuning used 100000)")
-parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
+parser.add_argument("--seeds", type=integer(0), nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
+parser.add_argument("--episode-seed", type=integer(0), default=200_000, help="first episode seed (tuning used 100000)")
+parser.add_argument("--learner-steps", type=integer(1), default=50_000, help="env steps the learner learns for")
 parser.add_argument("--episodes", type=integer(1), default=200, help="random-map episodes per agent")
-parser.add_argument("--map-starts", type=int, default=50, help="random starts per GOAL_MAPS map")
+parser.add_argument("--map-starts", type=integer(1), default=50, help="random starts per GOAL_MAPS map")
 parser.add_argument("--max-steps", type=integer(1), default=300, help="steps per episode")
 parser.add_argument(
     "--beams", type=int, choices=(1, 3, 5, 7), nargs="+", default=[1, 3], help="beams of the flying env"
 )
-parser.add_argument("--reverse-after", type=int, default=120, help="BugSeeker: forward moves before turning back")
-parser.add_argument("--leave-margin", type=float, default=1.0, help="BugSeeker: progress needed to leave")
-parser.add_argument("--presume-gap", type=int, default=0, help="MapSeeker: cells of a wall gap presumed closed")
+parser.add_argument(
+    "--reverse-after", type=integer(1), default=120, help="BugSeeker: forward moves before turning back"
+)
+parser.add_argument("--leave-margin", type=number(0), default=1.0, help="BugSeeker: progress needed to leave")
+parser.add_argument("--presume-gap", type=integer(0), default=0, help="MapSeeker: cells of a wall gap presumed closed")
 parser.add_argument(
     "--forget-after",
-    type=int,
+    type=integer(1),
     default=MAP_SEEKER_AMONG_MOVERS["forget_after"],
     help="MapSeeker among movers: steps a cell seen blocked is remembered",
 )
 parser.add_argument(
     "--mover-cost",
-    type=float,
+    type=number(0),
     default=MAP_SEEKER_AMONG_MOVERS["mover_cost"],
     help="MapSeeker among movers: extra cost of passing near a change",
 )
 parser.add_argument(
     "--mover-clearance",
-    type=int,
+    type=integer(0),
     default=MAP_SEEKER_AMONG_MOVERS["mover_clearance"],
     help="MapSeeker among movers: steps it follows what it saw move",
 )
@@ -130,20 +132,20 @@ parser.add_argument(
 )
 parser.add_argument(
     "--mover-suspect",
-    type=int,
+    type=integer(0),
     default=None,
     help="MapSeeker among movers: cells from the UAV within which what it first sees alone may be moving "
     f"(default: {MAP_SEEKER_AMONG_MOVERS['mover_suspect']} with {GUESS_MIN_BEAMS} beams or more, 0 with fewer)",
 )
-parser.add_argument("--movers", type=int, default=0, help="moving obstacles, while learning and while flying")
-parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise, while learning and flying")
+parser.add_argument("--movers", type=integer(0), default=0, help="moving obstacles, while learning and while flying")
+parser.add_argument("--sensor-noise", type=number(0, 1), default=0.0, help="sensor noise, while learning and flying")
 parser.add_argument(
     "--per-beam-learner",
     action="store_true",
     help="also learn on 3 beams (beam_model='per_beam') and fly BugSeeker with it where the env has 3 beams",
 )
 add_learner_hyperparams(parser)
-parser.add_argument("--jobs", type=int, default=1, help="learner seeds run at once, in worker processes")
+parser.add_argument("--jobs", type=integer(1), default=1, help="learner seeds run at once, in worker processes")
 parser.add_argument(
     "--quick",
     action="store_true",

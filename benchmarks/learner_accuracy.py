@@ -33,18 +33,23 @@ from common import measured_on, pin_to_cpu, refuse_earlier_file, write_results_f
 from stable_baselines3.common.vec_env import VecMonitor
 
 import envs
+from envs.checks import integer
 from sb3_adverse import THESIS_HYPERPARAMS, AdverseEventLearner, EventClassifierEvalCallback
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
+parser.add_argument("--seeds", type=integer(0), nargs="+", default=list(range(10)))
 parser.add_argument("--settings", nargs="+", default=["default", "thesis"], help="names from SETTINGS below")
 parser.add_argument("--protocol", choices=("events", "timesteps"), help="default: events for thesis, else timesteps")
 parser.add_argument("--map", choices=("default", "seed"), default="default", help="the embedded map, or each seed's")
-parser.add_argument("--events", type=int, default=50, help="events protocol: collision events to learn per run")
-parser.add_argument("--timesteps", type=int, default=50_000, help="timesteps protocol: env steps per run")
-parser.add_argument("--audit-every", type=int, default=1_000, help="timesteps protocol: env steps between audits")
-parser.add_argument("--n-envs", type=int, default=1, help="1: one UavGridEnv; more: a UavGridVecEnv of that size")
-parser.add_argument("--cpu", type=int, default=0, help="pin to this core (-1: do not pin)")
+parser.add_argument("--events", type=integer(1), default=50, help="events protocol: collision events to learn per run")
+parser.add_argument("--timesteps", type=integer(1), default=50_000, help="timesteps protocol: env steps per run")
+parser.add_argument(
+    "--audit-every", type=integer(1), default=1_000, help="timesteps protocol: env steps between audits"
+)
+parser.add_argument(
+    "--n-envs", type=integer(1), default=1, help="1: one UavGridEnv; more: a UavGridVecEnv of that size"
+)
+parser.add_argument("--cpu", type=integer(-1), default=0, help="pin to this core (-1: do not pin)")
 parser.add_argument("--out", type=Path, default=Path("results/learner_accuracy.json"))
 parser.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
 parser.add_argument("--tensorboard-log", default="runs/learner_accuracy")

@@ -53,6 +53,8 @@ from common import (
     write_summary,
 )
 
+from envs.checks import integer
+
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--agent", choices=("bug_seeker", "map_seeker"), default="bug_seeker", help="the seeker flown")
 parser.add_argument(
@@ -64,12 +66,14 @@ parser.add_argument(
 parser.add_argument(
     "--beams", type=int, choices=(3, 5, 7), default=3, help="beams of the flying env (the seekers read them all)"
 )
-parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="learner seeds (goal_seeker's tuning set)")
-parser.add_argument("--episode-seed", type=int, default=100_000, help="first episode seed (the tuning episodes)")
-parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
-parser.add_argument("--episodes", type=int, default=200, help="random-map episodes per learner")
-parser.add_argument("--max-steps", type=int, default=300, help="steps per episode")
-parser.add_argument("--movers", type=int, default=4, help="moving obstacles, while learning and while flying")
+parser.add_argument(
+    "--seeds", type=integer(0), nargs="+", default=[0, 1], help="learner seeds (goal_seeker's tuning set)"
+)
+parser.add_argument("--episode-seed", type=integer(0), default=100_000, help="first episode seed (the tuning episodes)")
+parser.add_argument("--learner-steps", type=integer(1), default=50_000, help="env steps the learner learns for")
+parser.add_argument("--episodes", type=integer(1), default=200, help="random-map episodes per learner")
+parser.add_argument("--max-steps", type=integer(1), default=300, help="steps per episode")
+parser.add_argument("--movers", type=integer(0), default=4, help="moving obstacles, while learning and while flying")
 parser.add_argument(
     "--quick",
     action="store_true",

@@ -52,28 +52,38 @@ from typing import Any
 import numpy as np
 from common import claim_results_dir, parse_args, release_results_dir, run_grid, write_csv, write_summary
 
+from envs.checks import integer, number
+
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--beams", type=int, default=3, help="beams of the env (odd, >= 3)")
-parser.add_argument("--movers", type=int, default=4, help="moving obstacles")
-parser.add_argument("--states", type=int, default=600_000, help="oracle-labelled states the reference is fitted on")
-parser.add_argument("--test-states", type=int, default=100_000, help="held-out states it is scored on")
-parser.add_argument("--map-seed", type=int, default=20_000, help="first map seed of the fitting sample")
-parser.add_argument("--epochs", type=int, default=6, help="passes over the fitting sample")
-parser.add_argument("--thresholds", type=float, nargs="+", default=[0.5, 0.2, 0.1, 0.05, 0.02])
+parser.add_argument("--beams", type=integer(1), default=3, help="beams of the env (odd, >= 3)")
+parser.add_argument("--movers", type=integer(0), default=4, help="moving obstacles")
 parser.add_argument(
-    "--lookahead", type=int, nargs="+", default=[1, 2], help="steps the oracle veto looks ahead (one flight each)"
+    "--states", type=integer(1), default=600_000, help="oracle-labelled states the reference is fitted on"
+)
+parser.add_argument("--test-states", type=integer(1), default=100_000, help="held-out states it is scored on")
+parser.add_argument("--map-seed", type=integer(0), default=20_000, help="first map seed of the fitting sample")
+parser.add_argument("--epochs", type=integer(1), default=6, help="passes over the fitting sample")
+parser.add_argument("--thresholds", type=number(0, 1), nargs="+", default=[0.5, 0.2, 0.1, 0.05, 0.02])
+parser.add_argument(
+    "--lookahead",
+    type=integer(1),
+    nargs="+",
+    default=[1, 2],
+    help="steps the oracle veto looks ahead (one flight each)",
 )
 parser.add_argument("--reference", type=Path, help="an earlier run's reference.pt to fly instead of fitting one")
-parser.add_argument("--episodes", type=int, default=600, help="random-map goal episodes per flight")
-parser.add_argument("--episode-seed", type=int, default=200_000, help="first episode seed (goal_seeker's report)")
-parser.add_argument("--max-steps", type=int, default=300, help="steps per episode")
+parser.add_argument("--episodes", type=integer(1), default=600, help="random-map goal episodes per flight")
+parser.add_argument(
+    "--episode-seed", type=integer(0), default=200_000, help="first episode seed (goal_seeker's report)"
+)
+parser.add_argument("--max-steps", type=integer(1), default=300, help="steps per episode")
 parser.add_argument(
     "--ppo-runs",
     type=Path,
     default=Path("results/shielded_navigation_movers/runs.csv"),
     help="shielded_navigation.py's runs.csv among the same movers (PPO behind the shield: the target's figure)",
 )
-parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
+parser.add_argument("--jobs", type=integer(1), default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument(
     "--quick",
     action="store_true",

@@ -27,14 +27,15 @@ import numpy as np
 import torch as th
 
 import envs
+from envs.checks import integer
 from sb3_adverse import THESIS_HYPERPARAMS, AdverseEventLearner, EventClassifierEvalCallback
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="one trial per seed")
-parser.add_argument("--events", type=int, default=100, help="collision events per thesis trial (s_max_iter)")
-parser.add_argument("--default-timesteps", type=int, default=50_000, help="env steps per trial of the defaults")
+parser.add_argument("--seeds", type=integer(0), nargs="+", default=[0, 1, 2], help="one trial per seed")
+parser.add_argument("--events", type=integer(1), default=100, help="collision events per thesis trial (s_max_iter)")
+parser.add_argument("--default-timesteps", type=integer(1), default=50_000, help="env steps per trial of the defaults")
 parser.add_argument("--settings", nargs="+", choices=["thesis", "default"], default=["thesis", "default"])
-parser.add_argument("--cpu", type=int, default=0, help="pin to this core (-1: do not pin)")
+parser.add_argument("--cpu", type=integer(-1), default=0, help="pin to this core (-1: do not pin)")
 parser.add_argument("--out", type=Path, default=Path("results/thesis"))
 parser.add_argument("--from-csv", action="store_true", help="redraw table and figures from --out's per_event.csv")
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")

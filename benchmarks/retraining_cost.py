@@ -53,11 +53,11 @@ parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.R
 parser.add_argument(
     "--worlds", nargs="+", choices=tuple(CONFIGS), default=["b1", "b3", "b3_noise"], help="dynamic.py's worlds"
 )
-parser.add_argument("--seed", type=int, default=0, help="the learner's seed")
+parser.add_argument("--seed", type=integer(0), default=0, help="the learner's seed")
 parser.add_argument("--steps", type=integer(1), default=20_000, help="env steps the learner learns before the timing")
-parser.add_argument("--movers", type=int, default=4, help="moving obstacles")
+parser.add_argument("--movers", type=integer(0), default=4, help="moving obstacles")
 parser.add_argument("--repeats", type=integer(1), default=2, help="timed retrainings per way; the best is kept")
-parser.add_argument("--cpu", type=int, default=0, help="pin the process to this core (-1: do not pin)")
+parser.add_argument("--cpu", type=integer(-1), default=0, help="pin the process to this core (-1: do not pin)")
 parser.add_argument(
     "--quick",
     action="store_true",

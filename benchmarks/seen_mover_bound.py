@@ -58,17 +58,19 @@ from common import (
     write_summary,
 )
 
+from envs.checks import integer
+
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
-parser.add_argument("--episode-seed", type=int, default=200_000, help="first episode seed (tuning used 100000)")
-parser.add_argument("--episodes", type=int, default=1_000, help="random-map episodes per learner and mode")
-parser.add_argument("--max-steps", type=int, default=300, help="steps per episode")
+parser.add_argument("--seeds", type=integer(0), nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
+parser.add_argument("--episode-seed", type=integer(0), default=200_000, help="first episode seed (tuning used 100000)")
+parser.add_argument("--episodes", type=integer(1), default=1_000, help="random-map episodes per learner and mode")
+parser.add_argument("--max-steps", type=integer(1), default=300, help="steps per episode")
 parser.add_argument("--beams", type=int, choices=(3, 5, 7), default=7, help="beams of the flying env")
-parser.add_argument("--movers", type=int, default=4, help="moving obstacles, while learning and while flying")
-parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
-parser.add_argument("--depth", type=int, default=2, help="steps the oracle veto looks ahead")
+parser.add_argument("--movers", type=integer(0), default=4, help="moving obstacles, while learning and while flying")
+parser.add_argument("--learner-steps", type=integer(1), default=50_000, help="env steps the learner learns for")
+parser.add_argument("--depth", type=integer(1), default=2, help="steps the oracle veto looks ahead")
 parser.add_argument(
-    "--within", type=int, nargs="+", default=[3, 6, 12], help="observations of the veto's memories of sightings"
+    "--within", type=integer(1), nargs="+", default=[3, 6, 12], help="observations of the veto's memories of sightings"
 )
 parser.add_argument(
     "--ppo-runs",
@@ -76,7 +78,9 @@ parser.add_argument(
     default=Path("results/shielded_navigation_movers_groups/runs.csv"),
     help="shielded_navigation.py's runs.csv among the same movers (PPO behind the shield: the target's figure)",
 )
-parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes (one per seed)")
+parser.add_argument(
+    "--jobs", type=integer(1), default=os.cpu_count() or 1, help="parallel worker processes (one per seed)"
+)
 parser.add_argument(
     "--quick",
     action="store_true",

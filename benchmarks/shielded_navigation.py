@@ -76,22 +76,28 @@ from common import (
     write_summary,
 )
 
-from envs.checks import integer
+from envs.checks import integer, number
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument(
-    "--seeds", type=int, nargs="+", default=[2, 3, 4, 6, 7], help="seeds of every method (seekers tuned on 0 1 5)"
+    "--seeds",
+    type=integer(0),
+    nargs="+",
+    default=[2, 3, 4, 6, 7],
+    help="seeds of every method (seekers tuned on 0 1 5)",
 )
-parser.add_argument("--eval-seed", type=int, default=200_000, help="first held-out episode seed (tuning: 100000)")
-parser.add_argument("--ppo-steps", type=int, default=100_000, help="env steps of PPO training per seed")
-parser.add_argument("--n-envs", type=int, default=8, help="PPO's parallel training envs")
-parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
+parser.add_argument(
+    "--eval-seed", type=integer(0), default=200_000, help="first held-out episode seed (tuning: 100000)"
+)
+parser.add_argument("--ppo-steps", type=integer(1), default=100_000, help="env steps of PPO training per seed")
+parser.add_argument("--n-envs", type=integer(1), default=8, help="PPO's parallel training envs")
+parser.add_argument("--learner-steps", type=integer(1), default=50_000, help="env steps the learner learns for")
 parser.add_argument("--max-steps", type=integer(1), default=300, help="steps per goal-reaching episode")
 parser.add_argument("--eval-episodes", type=integer(1), default=200, help="held-out goal-reaching episodes per agent")
-parser.add_argument("--simple-starts", type=int, default=50, help="seekers' random starts on each goal map")
-parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes (seeds)")
-parser.add_argument("--movers", type=int, default=0, help="moving obstacles in every env")
-parser.add_argument("--sensor-noise", type=float, default=0.0, help="sensor noise in every env")
+parser.add_argument("--simple-starts", type=integer(1), default=50, help="seekers' random starts on each goal map")
+parser.add_argument("--jobs", type=integer(1), default=os.cpu_count() or 1, help="parallel worker processes (seeds)")
+parser.add_argument("--movers", type=integer(0), default=0, help="moving obstacles in every env")
+parser.add_argument("--sensor-noise", type=number(0, 1), default=0.0, help="sensor noise in every env")
 parser.add_argument(
     "--per-beam-learner",
     action="store_true",

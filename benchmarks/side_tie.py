@@ -53,16 +53,18 @@ import envs
 from envs.checks import integer
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
-parser.add_argument("--episode-seed", type=int, default=200_000, help="first episode seed (tuning used 100000)")
+parser.add_argument("--seeds", type=integer(0), nargs="+", default=[2, 3, 4], help="learner seeds (tuning used 0 1)")
+parser.add_argument("--episode-seed", type=integer(0), default=200_000, help="first episode seed (tuning used 100000)")
 parser.add_argument("--episodes", type=integer(1), default=200, help="random-map episodes per learner, beams and tie")
-parser.add_argument("--map-starts", type=int, default=50, help="starts per concave map (goal_seeker.py's)")
-parser.add_argument("--held-out-starts", type=int, default=100, help="starts per held-out map")
-parser.add_argument("--held-out-seed", type=int, default=300_000, help="seed of the held-out maps' starts")
+parser.add_argument("--map-starts", type=integer(1), default=50, help="starts per concave map (goal_seeker.py's)")
+parser.add_argument("--held-out-starts", type=integer(1), default=100, help="starts per held-out map")
+parser.add_argument("--held-out-seed", type=integer(0), default=300_000, help="seed of the held-out maps' starts")
 parser.add_argument("--beams", type=int, choices=(1, 3, 5, 7), nargs="+", default=[7], help="beams of the flying env")
 parser.add_argument("--max-steps", type=integer(1), default=300, help="steps per episode")
-parser.add_argument("--learner-steps", type=int, default=50_000, help="env steps the learner learns for")
-parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes (one per seed)")
+parser.add_argument("--learner-steps", type=integer(1), default=50_000, help="env steps the learner learns for")
+parser.add_argument(
+    "--jobs", type=integer(1), default=os.cpu_count() or 1, help="parallel worker processes (one per seed)"
+)
 parser.add_argument(
     "--quick",
     action="store_true",

@@ -74,7 +74,7 @@ TABLE_IV_LEAST_MISCLASSIFIED = (37, 2, 21)
 MILESTONES = (50, 100, 150, 300)
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+parser.add_argument("--seeds", type=integer(0), nargs="+", default=[0, 1, 2])
 parser.add_argument("--protocols", nargs="+", choices=list(PROTOCOLS), default=list(PROTOCOLS))
 parser.add_argument("--events", type=integer(1), help="collision events per run instead of each protocol's own")
 parser.add_argument(

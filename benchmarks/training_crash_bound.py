@@ -48,18 +48,20 @@ from common import (
 from dynamic import CONFIGS
 from event_policy_bound import EventTablePolicy, check_runs, dynamic_figures, fitted_decision, rl_labels
 
-from envs.checks import integer
+from envs.checks import integer, number
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--configs", nargs="+", choices=tuple(CONFIGS), default=["b1", "b3"], help="dynamic.py's worlds")
-parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="dynamic.py's reporting seeds")
+parser.add_argument("--seeds", type=integer(0), nargs="+", default=[1, 2, 3, 4, 5], help="dynamic.py's reporting seeds")
 parser.add_argument("--states", type=integer(1), default=100_000, help="oracle-labelled states per world and seed")
-parser.add_argument("--thresholds", type=float, nargs="+", default=[0.5, 0.2, 0.1, 0.05, 0.02])
-parser.add_argument("--epochs", type=int, default=6, help="passes of the 3-beam worlds' reference over the states")
-parser.add_argument("--movers", type=int, default=4, help="dynamic.py's --movers")
+parser.add_argument("--thresholds", type=number(0, 1), nargs="+", default=[0.5, 0.2, 0.1, 0.05, 0.02])
+parser.add_argument(
+    "--epochs", type=integer(1), default=6, help="passes of the 3-beam worlds' reference over the states"
+)
+parser.add_argument("--movers", type=integer(0), default=4, help="dynamic.py's --movers")
 parser.add_argument("--steps", type=integer(1), default=50_000, help="dynamic.py's --steps: the training budget")
 parser.add_argument("--runs", type=Path, default=Path("results/dynamic/runs.csv"), help="dynamic.py's runs.csv")
-parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
+parser.add_argument("--jobs", type=integer(1), default=os.cpu_count() or 1, help="parallel worker processes")
 parser.add_argument(
     "--quick",
     action="store_true",

@@ -51,12 +51,16 @@ from common import (
 )
 from dynamic import CONFIGS, method_hyperparams, world
 
+from envs.checks import integer
+
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--configs", nargs="+", choices=tuple(CONFIGS), default=["b1", "b3"], help="dynamic.py's worlds")
-parser.add_argument("--seeds", type=int, nargs="+", default=[0, 6, 7], help="map and learner seeds (0 6 7: tuning)")
-parser.add_argument("--movers", type=int, default=4, help="moving obstacles")
-parser.add_argument("--steps", type=int, default=50_000, help="env steps the learner learns for")
-parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
+parser.add_argument(
+    "--seeds", type=integer(0), nargs="+", default=[0, 6, 7], help="map and learner seeds (0 6 7: tuning)"
+)
+parser.add_argument("--movers", type=integer(0), default=4, help="moving obstacles")
+parser.add_argument("--steps", type=integer(1), default=50_000, help="env steps the learner learns for")
+parser.add_argument("--jobs", type=integer(1), default=os.cpu_count() or 1, help="parallel worker processes")
 add_learner_hyperparams(parser)
 parser.add_argument(
     "--quick",
@@ -165,7 +169,8 @@ def learn_sorted(config: str, seed: int, settings: dict[str, Any]) -> tuple[Any,
 
 
 def write_results(records: list[dict[str, Any]], args: argparse.Namespace, settings: dict[str, Any]) -> None:
-    write_csv(args.out / "crashes.csv", [row for r in records for row in r["crashes_rows"]])
+    columns = ["config", "seed", "timestep", "kind", "cause", "action", "avoidable", "event"]  # SortCrashes' rows
+    write_csv(args.out / "crashes.csv", [row for r in records for row in r["crashes_rows"]], columns)
     runs = [{k: v for k, v in r.items() if k != "crashes_rows"} for r in records]
     write_csv(args.out / "runs.csv", runs)
     header = ["crashes", *KINDS, "mover", "avoidable", "collision_events"]

@@ -78,3 +78,21 @@ def integer(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
 
     parse.__name__ = "integer"
     return parse
+
+
+def number(minimum: float, maximum: float | None = None) -> Callable[[str], float]:
+    """An argparse type: a finite number in ``minimum..maximum``; anything else is a usage error naming the
+    option (the benchmarks' probabilities and margins)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = None
+        if value is None or not np.isfinite(value) or value < minimum or (maximum is not None and value > maximum):
+            allowed = f">= {minimum:g}" if maximum is None else f"in [{minimum:g}, {maximum:g}]"
+            raise argparse.ArgumentTypeError(f"must be a number {allowed}, got {text!r}")
+        return value
+
+    parse.__name__ = "number"
+    return parse

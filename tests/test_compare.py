@@ -94,13 +94,35 @@ def test_overwrite_keeps_the_earlier_run_until_the_new_one_finishes_and_never_re
         release_results_dir(out)
     assert (out / "summary.md").read_text() == "second" and (out / "summary.md").stat().st_mode & 0o777 == 0o640
     assert sorted(p.name for p in out.iterdir()) == ["PLAN.md", "summary.md"]
-    # A read-only file is never replaced, even with --overwrite: refused before anything moves.
+    # A read-only result is never replaced, even with --overwrite: refused before anything moves. A read-only
+    # file of the user's, which the run does not write, refuses nothing.
     (out / "PLAN.md").chmod(0o444)
+    claim_results_dir(out, overwrite=True)
+    release_results_dir(out)
+    (out / "tensorboard" / "run").mkdir(parents=True)
+    (out / "tensorboard" / "run" / "events").write_text("earlier")
+    (out / "tensorboard" / "run" / "events").chmod(0o444)
     with pytest.raises(
-        SystemExit, match=r"PLAN.md is read-only; the earlier run is not replaced, even with --overwrite"
+        SystemExit, match=r"events is read-only; the earlier run is not replaced, even with --overwrite"
     ):
         claim_results_dir(out, overwrite=True)
-    assert sorted(p.name for p in out.iterdir()) == ["PLAN.md", "summary.md"]
+    (out / "tensorboard" / "run" / "events").chmod(0o644)
+    (out / "summary.md").write_text("third")
+    (out / "summary.md").chmod(0o444)
+    with pytest.raises(SystemExit, match=r"summary.md is read-only; the earlier run is not replaced"):
+        claim_results_dir(out, overwrite=True)
+    assert sorted(p.name for p in out.iterdir()) == ["PLAN.md", "summary.md", "tensorboard"]
+
+
+def test_a_results_folder_that_is_a_file_is_named(tmp_path):
+    from common import claim_results_dir
+
+    (tmp_path / "afile").write_text("mine")
+    with pytest.raises(SystemExit, match=r"--out: .*afile is a file; name the folder for the results"):
+        claim_results_dir(tmp_path / "afile", overwrite=True)
+    with pytest.raises(SystemExit, match=r"--out: .*afile/sub lies in .*afile, which is a file"):
+        claim_results_dir(tmp_path / "afile" / "sub", overwrite=True)
+    assert (tmp_path / "afile").read_text() == "mine"
 
 
 def test_the_tables_are_written_with_their_header_and_the_summary_is_printed(tmp_path, capsys):

@@ -38,6 +38,11 @@ def test_a_results_file_is_refused_before_the_run_and_at_its_end(tmp_path):
     assert sorted(p.name for p in out.parent.iterdir()) == ["results.json"]  # no temporary file left behind
     with pytest.raises(SystemExit, match="--out: .*sub is a directory; name the results file"):
         refuse_earlier_file(out.parent, overwrite=True)
+    # Before the run, not after it: a read-only file is not replaced even with --overwrite.
+    with pytest.raises(SystemExit, match="--out: .*results.json is read-only; it is not replaced, even with"):
+        refuse_earlier_file(out, overwrite=True)
+    with pytest.raises(SystemExit, match="--out: .*results.json/x.json lies in .*results.json, which is a file"):
+        refuse_earlier_file(out / "x.json", overwrite=True)
 
 
 def test_tensorboard_scalars_leave_out_what_was_not_measured_and_keep_an_infinite_median(tmp_path):

@@ -76,3 +76,10 @@ def test_quick_run(tmp_path, assert_claimed):
     summary = (tmp_path / "summary.md").read_text()
     assert "| b1 | " in summary and '`--learner-hyperparams` {"test_decay": 0.5}' in summary
     assert any((tmp_path / "tensorboard").iterdir())
+
+
+def test_a_run_without_crashes_writes_a_crash_table_of_its_header_alone(tmp_path):
+    out = tmp_path / "out"
+    command = [sys.executable, str(SCRIPT), "--quick", "--steps", "3", "--out", str(out)]
+    subprocess.run(command, check=True, capture_output=True)
+    assert (out / "crashes.csv").read_text().splitlines() == ["config,seed,timestep,kind,cause,action,avoidable,event"]
