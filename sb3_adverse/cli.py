@@ -233,12 +233,22 @@ def train(args: argparse.Namespace) -> int:
         ]
     else:
         perfect = next((r for r in audit.history if r["misclassified"] == 0), None)
+        final = evaluate_event_classifier(model)
+        if perfect is None and final.misclassified == 0:  # perfect only at the end, after the last audit
+            perfect = {
+                "crashes": model.num_crashes,
+                "timesteps": model.num_timesteps,
+                "collision_events": model.num_collision_events,
+            }
+            when = " (the final audit)"
+        else:
+            when = ""
         audit_rows = [
-            *cube_rows(evaluate_event_classifier(model)),
+            *cube_rows(final),
             (
                 "first audit with 0 misclassified",
                 f"after {perfect['crashes']} crashes, {perfect['timesteps']:,} env steps, "
-                f"{perfect['collision_events']} collision events"
+                f"{perfect['collision_events']} collision events{when}"
                 if perfect
                 else "not reached",
             ),
@@ -391,8 +401,8 @@ def render(args: argparse.Namespace) -> int:
         raise CliError(f"{render_option(str(error))}: {error}") from None
     if args.algo not in LEARNER_AGENTS and space.shape != env.observation_space.shape:
         raise CliError(
-            f"MODEL expects observations of shape {space.shape}, the env built from --map and --goal gives "
-            f"{env.observation_space.shape}: pass --goal for a model trained on goal reaching, or leave it out"
+            f"MODEL expects observations of shape {space.shape}, the env built from --map, --goal and --beams gives "
+            f"{env.observation_space.shape}: {fitting_options(space.shape, kwargs)}"
         )
     flown = env.observation_space
     if args.algo not in LEARNER_AGENTS and not (
@@ -436,6 +446,23 @@ def render(args: argparse.Namespace) -> int:
         ]
     )
     return 0
+
+
+def fitting_options(shape: tuple[int, ...], kwargs: dict[str, Any]) -> str:
+    """Which ``--beams`` and ``--goal`` give an env of observations of ``shape`` (an SB3 model's zip does not
+    say which env it learned on, only its spaces)."""
+    fits = []
+    for beams in (1, 3, 5, 7):
+        for goal in (None, "random"):
+            try:
+                flown = envs.UavGridEnv(**{**kwargs, "beams": beams}, goal=goal).observation_space.shape
+            except ValueError:
+                continue
+            if flown == shape:
+                fits.append(f"--beams {beams}" + (" --goal random (or ROW COL)" if goal else " without --goal"))
+    if not fits:
+        return "no --beams and --goal fit it: it was trained on another env (or another window)"
+    return "pass " + ", or ".join(fits)
 
 
 def render_option(message: str) -> str:

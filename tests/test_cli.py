@@ -150,9 +150,18 @@ def test_render_bad_arguments(saved_models, tmp_path, monkeypatch, args, message
         main(["render", str(saved_models / "learner.zip"), *args])
 
 
-def test_render_refuses_a_model_of_other_observations(saved_models, tmp_path):
-    with pytest.raises(SystemExit, match="pass --goal for a model trained on goal reaching"):
+def test_render_refuses_a_model_of_other_observations_and_says_which_options_fit(saved_models, tmp_path, capsys):
+    from stable_baselines3 import PPO
+
+    import envs
+
+    with pytest.raises(SystemExit, match=r"gives \(4,\): pass --beams 1 --goal random \(or ROW COL\)$"):
         main(["render", str(saved_models / "ppo.zip"), "--algo", "ppo", "--out", str(tmp_path / "x.png")])
+    PPO("MlpPolicy", envs.UavGridEnv(beams=3, speed_control=True), n_steps=64, batch_size=32).save(tmp_path / "b3")
+    argv = ["render", str(tmp_path / "b3.zip"), "--algo", "ppo", "--out", str(tmp_path / "b3.png")]
+    with pytest.raises(SystemExit, match=r"shape \(10,\), .* gives \(4,\): pass --beams 3 without --goal$"):
+        main(argv)
+    assert main([*argv, "--beams", "3"]) == 0
 
 
 def test_train_by_timesteps_prints_the_audits_and_the_crashes_to_a_perfect_cube(tmp_path, capsys):
@@ -195,6 +204,17 @@ def test_train_on_three_beams_is_audited_by_held_out_flights(tmp_path, capsys, t
     from sb3_adverse import AdverseEventLearner
 
     assert AdverseEventLearner.load(out).policy.beams == 3
+
+
+def test_train_counts_a_cube_perfect_only_at_the_final_audit(tmp_path, capsys):
+    argv = ["train", "--timesteps", "4000", "--eval-freq", "3000", "--tensorboard-log", ""]
+    assert main([*argv, "--out", str(tmp_path / "m.zip")]) == 0
+    printed = capsys.readouterr().out
+    assert "(0 of 24000 misclassified)" in printed and "steps    3000 |" in printed  # the audit at 3000 was not
+    assert (
+        "first audit with 0 misclassified  after 10 crashes, 4,000 env steps, 10 collision events (the final audit)"
+        in (printed)
+    )
 
 
 def test_train_thesis_learns_the_presets_events_unless_told(monkeypatch, tmp_path):
