@@ -1,7 +1,7 @@
-"""Pictures of flights in the style of the thesis's Fig. 20: the map, the path as triangles pointing along the
+"""Pictures of flights in the style of the thesis's Fig. 20: the map, the path as arrowheads pointing along the
 UAV's heading, coloured by time (light early, dark late: a loop shows as overlapping colours), the start as a
 green square, the number of visits on every cell the UAV passed more than once, the goal as a red dot, where a
-shield intervened, and the movers (magenta squares with a white triangle along their heading) where they are at
+shield intervened, and the movers (magenta squares with a white arrowhead along their heading) where they are at
 the last step drawn. :func:`flight_title` names the agent and the outcome (reached, crashed, truncated, steps)."""
 
 from __future__ import annotations
@@ -12,11 +12,25 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only: no display is needed or expected
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
+from matplotlib.markers import MarkerStyle  # noqa: E402
+from matplotlib.path import Path as MplPath  # noqa: E402
 
 from sb3_adverse.flights import Flight  # noqa: E402
 
 FIGURE_FORMATS = (".png", ".gif")
+
+#: An arrowhead pointing up (north): a narrow triangle with a notched back, so that its tip shows the heading at
+#: every one of the 8 angles (an equilateral triangle turned by 45 degrees has no tip to read).
+ARROW = np.array([(0.0, 1.0), (-0.55, -0.75), (0.0, -0.4), (0.55, -0.75), (0.0, 1.0)])
+
+
+def heading_marker(heading: int) -> MarkerStyle:
+    """The arrowhead of ``heading`` (0 north, then 45 degrees clockwise per step), as a marker."""
+    angle = -np.pi / 4 * heading  # clockwise on the page
+    rotation = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    return MarkerStyle(MplPath(ARROW @ rotation.T, closed=True))
 
 
 def outcome(flight: Flight) -> str:
@@ -56,14 +70,14 @@ def draw_flight(ax: plt.Axes, flight: Flight, upto: int | None = None, title: st
     cols = [p[1] for p in flight.positions[: end + 1]]
     ax.plot(cols, rows, color="#9ab8f0", linewidth=1, zorder=1)
     colours = plt.get_cmap("viridis_r")
-    # One triangle per cell left (and the last), pointing along the heading it left in: heading h is 45 h
+    # One arrowhead per cell left (and the last), pointing along the heading it left in: heading h is 45 h
     # degrees clockwise from north (up). Rotations in place would otherwise pile up into stars. The colour is
     # the step (light yellow at the start, dark blue at the end), so a loop overlaps colours.
     for i in range(end + 1):
         if i == end or flight.positions[i + 1] != flight.positions[i]:
-            marker = (3, 0, -45 * flight.headings[i])
             colour = colours(0.15 + 0.85 * i / max(flight.steps, 1))
-            ax.plot(cols[i], rows[i], marker=marker, color=colour, markersize=7, linestyle="", zorder=3)
+            marker = heading_marker(flight.headings[i])
+            ax.plot(cols[i], rows[i], marker=marker, color=colour, markersize=8, linestyle="", zorder=3)
     ax.plot(
         cols[0],
         rows[0],
@@ -76,11 +90,13 @@ def draw_flight(ax: plt.Axes, flight: Flight, upto: int | None = None, title: st
         zorder=4,
         label="start",
     )
+    height, width = flight.grid.shape
     for (row, col), n in revisits(flight, end).items():
         ax.annotate(
             str(n),
             (col, row),
-            xytext=(4, 4),
+            # Up and right of the cell, but inside the frame on its last column and first row.
+            xytext=(-10 if col == width - 1 else 4, -10 if row == 0 else 4),
             textcoords="offset points",
             fontsize=6,
             color="#b00000",
@@ -110,12 +126,12 @@ def draw_flight(ax: plt.Axes, flight: Flight, upto: int | None = None, title: st
     for k, (row, col, heading) in enumerate(movers):
         label = f"movers ({len(movers)})" if k == 0 else None
         ax.plot(col, row, marker="s", color="#c828c8", markersize=8, linestyle="", zorder=2, label=label)
-        ax.plot(col, row, marker=(3, 0, -45 * heading), color="white", markersize=4, linestyle="", zorder=2)
-    height, width = flight.grid.shape
+        ax.plot(col, row, marker=heading_marker(heading), color="white", markersize=5, linestyle="", zorder=2)
     ax.set(xlim=(-0.5, width - 0.5), ylim=(height - 0.5, -0.5), xticks=[], yticks=[])
     if title:
         ax.set_title(title, fontsize=9)
-    ax.legend(loc="lower right", fontsize=6, framealpha=0.8)
+    # Below the map, not over its cells.
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=3, fontsize=6, frameon=False)
 
 
 def save_flight(flight: Flight, path: str | Path, title: str | None = None, fps: int = 8) -> Path:
@@ -133,7 +149,8 @@ def save_flight(flight: Flight, path: str | Path, title: str | None = None, fps:
 
             def frame(step: int) -> None:
                 ax.clear()
-                draw_flight(ax, flight, upto=step, title=f"{title or ''} step {step}".strip())
+                at = f"step {step} of {flight.steps}"
+                draw_flight(ax, flight, upto=step, title=f"{title}\n{at}" if title else at)
 
             FuncAnimation(fig, frame, frames=flight.steps + 1).save(path, writer=PillowWriter(fps=fps))
     finally:

@@ -47,3 +47,12 @@ def test_flight_pictures_mark_the_start_title_and_revisits(tmp_path):
     assert sorted(t.get_text() for t in ax.texts) == ["2", "2"]
     plt.close(fig)
     assert save_flight(flight, tmp_path / "loop.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("heading", range(8))
+def test_the_heading_arrow_points_along_the_heading(heading):
+    from sb3_adverse.plotting import heading_marker
+
+    tip = heading_marker(heading).get_path().vertices[0]  # marker space: x right, y up on the page
+    angle = np.deg2rad(45 * heading)  # clockwise from north
+    np.testing.assert_allclose(tip, [np.sin(angle), np.cos(angle)], atol=1e-12)
