@@ -130,11 +130,14 @@ def check_log_dir(log_dir: str | None) -> None:
 
 
 def probe_directory(path: Path, option: str) -> None:
-    """Make ``path`` and write a temporary file in it, or fail naming ``option``: permissions alone do not say
-    whether a write will succeed (a read-only mount, a full disk, root's bypass)."""
+    """Write a temporary file in ``path``, or in the nearest folder above it that exists (the write makes the
+    missing ones, so a run refused later leaves none behind), or fail naming ``option``: permissions alone do not
+    say whether a write will succeed (a read-only mount, a full disk, root's bypass)."""
+    existing = next(p for p in [path, *path.parents] if p.exists())
+    if not existing.is_dir():
+        raise CliError(f"{option}: cannot write to {path} ({existing} is a file, not a folder)")
     try:
-        path.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=path):
+        with tempfile.TemporaryFile(dir=existing):
             pass
     except OSError as error:
         raise CliError(f"{option}: cannot write to {path} ({error.strerror})") from None

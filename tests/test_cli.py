@@ -255,6 +255,15 @@ def test_train_checks_that_out_is_writable_before_learning(tmp_path):
         main(["train", "--out", str(blocker / "sub" / "model.zip"), "--tensorboard-log", ""])
 
 
+def test_a_refused_run_leaves_no_folder_it_would_have_written_in(tmp_path):
+    out, logs = tmp_path / "new" / "a" / "m.zip", tmp_path / "tb" / "x"
+    with pytest.raises(SystemExit, match="--sensor-noise: sensor_noise must be a probability"):
+        main(["train", "--out", str(out), "--tensorboard-log", str(logs), "--sensor-noise", "5"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    main(["train", "--timesteps", "10", "--out", str(out), "--tensorboard-log", str(logs)])
+    assert out.is_file() and logs.is_dir()  # made by the writes, when there is something to write
+
+
 def test_render_draws_a_flight_among_random_movers(tmp_path, trained_learner, capsys):
     trained_learner.save(tmp_path / "learner.zip")
     out = tmp_path / "movers.png"
