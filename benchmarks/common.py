@@ -320,7 +320,8 @@ def claim_results_dir(out: Path, overwrite: bool, earlier: Iterable[str] = ("sum
 
         entries = [out / name for name in found]
         inside = [path for entry in entries if entry.is_dir() for path in sorted(entry.rglob("*"))]
-        locked = [path for path in [*entries, *inside] if path.is_file() and read_only(path)]
+        # A read-only folder too: its entries could not be removed when the run ends.
+        locked = [path for path in [*entries, *inside] if read_only(path)]
         if locked:
             refusal = f"--out: {locked[0]} is read-only; the earlier run is not replaced, even with --overwrite"
     if refusal:

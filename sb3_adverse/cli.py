@@ -100,7 +100,8 @@ def check_writable(out: Path, overwrite: bool) -> None:
     if out.is_dir():
         raise CliError(f"--out: {out} is a directory; name the file to write")
     if out.is_symlink():
-        # A dangling link looks free, but the write would fail at the end; a live one would be replaced by a file.
+        # The CLI writes files it names, not what a link points to, which may lie anywhere (a dangling link's
+        # target, with its folders, would be made wherever it points).
         raise CliError(f"--out: {out} is a symbolic link; name the file itself")
     if out.exists() and not overwrite:
         raise CliError(f"--out: {out} exists; pass --overwrite to replace it, or another --out")
@@ -133,7 +134,9 @@ def probe_directory(path: Path, option: str) -> None:
     """Write a temporary file in ``path``, or in the nearest folder above it that exists (the write makes the
     missing ones, so a run refused later leaves none behind), or fail naming ``option``: permissions alone do not
     say whether a write will succeed (a read-only mount, a full disk, root's bypass)."""
-    existing = next(p for p in [path, *path.parents] if p.exists())
+    existing = next(p for p in [path, *path.parents] if os.path.lexists(p))
+    if existing.is_symlink() and not existing.exists():
+        raise CliError(f"{option}: cannot write to {path} ({existing} is a symbolic link to nothing)")
     if not existing.is_dir():
         raise CliError(f"{option}: cannot write to {path} ({existing} is a file, not a folder)")
     try:
@@ -218,8 +221,13 @@ def train(args: argparse.Namespace) -> int:
     except PermissionError:
         message = f"--out: {out} was made read-only while this run learned; it was not replaced"
         raise CliError(message, FAILURE) from None
-    # The zip holds the world it learned in (training_world), which evaluate flies unless told otherwise.
+    # The zip holds the world it learned in (training_world), which evaluate flies unless told otherwise; a
+    # map's own movers count in there, and the random maps flown here have none of them.
+    trained = model.training_world or {}
+    differs = (trained.get("movers"), trained.get("sensor_noise")) != (args.movers, args.sensor_noise)
     again = f"sb3-adverse evaluate {out}"
+    if differs:
+        again += f" --movers {args.movers} --sensor-noise {args.sensor_noise}"
     if args.beams > 1:
         flights = evaluate_flights(model, EVALUATE_MAPS, steps=EVALUATE_STEPS, env_kwargs=flight_world)
         dynamic = args.movers or args.sensor_noise

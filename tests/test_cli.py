@@ -31,7 +31,9 @@ def test_train_among_movers_and_behind_noise(tmp_path, capsys):
 
 
 def flight_figures(printed: str) -> list[str]:
-    return [line for line in printed.splitlines() if line.startswith(("  collisions per", "  forward fraction"))]
+    """The flights' figures in a printed table, spaces aside (train's and evaluate's columns differ in width)."""
+    rows = [line for line in printed.splitlines() if line.startswith(("  collisions per", "  forward fraction"))]
+    return [" ".join(row.split()) for row in rows]
 
 
 def test_evaluate_flies_the_world_the_model_learned_in_unless_told(tmp_path, capsys):
@@ -312,3 +314,25 @@ def test_render_flies_a_seeker_to_the_goal_its_map_marks(saved_models, tmp_path,
     )
     goal_line = next(line for line in capsys.readouterr().out.splitlines() if line.strip().startswith("goal "))
     assert goal_line.split()[-2:] == ["(3,", "5)"]  # the map's G, not a random cell
+
+
+def test_train_on_a_map_with_movers_prints_the_evaluate_command_of_its_own_flights(tmp_path, capsys):
+    grid = tmp_path / "movers.txt"
+    grid.write_text("\n".join(["S" + "." * 19, ".>" + "." * 18, *(["." * 20] * 8), ".v" + "." * 18, *(["." * 20] * 9)]))
+    out = tmp_path / "fm.zip"
+    argv = ["train", "--map", str(grid), "--timesteps", "300", "--beams", "3", "--tensorboard-log", ""]
+    assert main([*argv, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert f"the same flights again       sb3-adverse evaluate {out} --movers 0 --sensor-noise 0.0\n" in printed
+    assert main(["evaluate", str(out), "--movers", "0", "--sensor-noise", "0.0"]) == 0
+    assert len(flight_figures(printed)) == 2 and flight_figures(capsys.readouterr().out) == flight_figures(printed)
+    assert main(["evaluate", str(out)]) == 0  # the world it learned in: the map's two movers
+    assert "2 movers, sensor noise 0.0: the world it learned in)" in capsys.readouterr().out
+
+
+def test_a_dangling_link_on_the_way_to_out_is_refused_before_learning(tmp_path):
+    (tmp_path / "dl").symlink_to(tmp_path / "nowhere")
+    with pytest.raises(SystemExit, match=r"--out: cannot write to .*dl \(.*dl is a symbolic link to nothing\)"):
+        main(["train", "--out", str(tmp_path / "dl" / "m.zip"), "--tensorboard-log", ""])
+    with pytest.raises(SystemExit, match=r"--tensorboard-log: cannot write to .*dl \(.*symbolic link to nothing\)"):
+        main(["train", "--out", str(tmp_path / "m.zip"), "--tensorboard-log", str(tmp_path / "dl")])

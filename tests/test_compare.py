@@ -107,6 +107,10 @@ def test_overwrite_keeps_the_earlier_run_until_the_new_one_finishes_and_never_re
     ):
         claim_results_dir(out, overwrite=True)
     (out / "tensorboard" / "run" / "events").chmod(0o644)
+    (out / "tensorboard" / "run").chmod(0o555)  # its entries could not be removed at the end
+    with pytest.raises(SystemExit, match=r"run is read-only; the earlier run is not replaced, even with --overwrite"):
+        claim_results_dir(out, overwrite=True)
+    (out / "tensorboard" / "run").chmod(0o755)
     (out / "summary.md").write_text("third")
     (out / "summary.md").chmod(0o444)
     with pytest.raises(SystemExit, match=r"summary.md is read-only; the earlier run is not replaced"):

@@ -122,6 +122,11 @@ def test_parameters_move_between_models_that_met_other_risky_actions(tmp_path):
     assert len(grown.policy.optimizer.param_groups) == 1
     grown.learn(1)
     assert set(risky) <= set(grown.risky_actions)
+    # exact_match=False too: the parameters say, by their risky_mask, that they model no other action.
+    grown.set_parameters(
+        AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(**CROWDED), seed=1).get_parameters(), False
+    )
+    assert grown.risky_actions == [] and len(grown.policy.optimizer.param_groups) == 1
 
 
 def test_a_policy_state_saved_before_it_held_its_risky_actions_keeps_the_policys():

@@ -282,7 +282,9 @@ class AdverseEventLearner(BaseAlgorithm):
         elif self._rng is None:
             # Without a seed, from NumPy's global generator, as SB3's algorithms draw: a run seeded globally
             # (stable_baselines3.common.utils.set_random_seed) repeats.
-            self._rng = np.random.default_rng(self.seed if self.seed is not None else np.random.randint(2**32))
+            self._rng = np.random.default_rng(
+                self.seed if self.seed is not None else np.random.randint(2**32, dtype=np.int64)
+            )
         if not hasattr(self, "test_probability"):  # a new model, or one saved before test_decay existed
             if self.memory is not None:  # loaded from such a zip: it learned without the decay
                 self.test_decay = 1.0

@@ -327,14 +327,21 @@ class LstmCollisionPolicy(BasePolicy):
 
     def load_state_dict(self, state_dict: Mapping[str, Any], strict: bool = True, assign: bool = False):
         """PyTorch's ``load_state_dict``, first giving the policy the other actions' heads (and their optimizer
-        group) where ``state_dict`` has them and it has not, or, ``strict``, dropping its own where
-        ``state_dict`` has none: a policy grows them when it first sees a rotation collide, so two models of
-        the same kwargs may differ in them. A state dict saved before ``risky_mask`` was keeps the policy's."""
+        group) where ``state_dict`` has them and it has not, or dropping its own where ``state_dict`` has none
+        (``strict``, or not but with a ``risky_mask``, which says so): a policy grows them when it first sees a
+        rotation collide, so two models of the same kwargs may differ in them. A state dict saved before
+        ``risky_mask`` was keeps the policy's."""
         state_dict = dict(state_dict)
         if "action_head.weight" in state_dict and self.action_head is None:
             with th.random.fork_rng(devices=[]):  # its initial weights are replaced at once: draw none
                 self._make_action_head()
-        elif "action_head.weight" not in state_dict and self.action_head is not None and strict:
+        elif (
+            "action_head.weight" not in state_dict
+            and self.action_head is not None
+            and (
+                strict or "risky_mask" in state_dict  # a partial state that says it models no other action
+            )
+        ):
             head = {id(parameter) for parameter in self.action_head.parameters()}
             groups = self.optimizer.param_groups
             self.optimizer.param_groups = [g for g in groups if not any(id(q) in head for q in g["params"])]
