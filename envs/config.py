@@ -379,13 +379,21 @@ class UavGridConfig:
         return goal
 
     def begin_episode(
-        self, options: dict, grid: np.ndarray | None, start: Cell | None, rng: np.random.Generator
+        self,
+        options: dict,
+        grid: np.ndarray | None,
+        start: Cell | None,
+        rng: np.random.Generator,
+        redraw: bool = False,
     ) -> tuple[np.ndarray | None, Cell, Cell, int, int, list[Mover] | None]:
         """What a reset does, shared by both envs so that they start every episode identically.
 
         :param options: checked ``reset`` options.
         :param grid: the current map and ``start`` its start cell (``None`` before the first map).
         :param rng: the env's RNG, used only when a random map is drawn.
+        :param redraw: the env was reseeded, and keeps a map it drew from its RNG: the map is drawn again and
+            dropped, so that the RNG is where the first reset with that seed left it, and the same seed gives
+            the same episode (goal, movers, noise) again.
         :return: ``(new_grid, start, position, heading, speed, new_movers)``, where ``new_grid`` is ``None``
             when the map is kept, and ``new_movers`` the new map's movers (``None`` when the map is kept).
         """
@@ -396,6 +404,8 @@ class UavGridConfig:
         elif grid is None or self.randomize_map:
             new_grid, start = self.draw_map(rng)
             new_movers = []
+        elif redraw:
+            self.draw_map(rng)
         position = start
         if "start" in options:
             position = check_start(grid if new_grid is None else new_grid, options["start"])

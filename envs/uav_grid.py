@@ -139,13 +139,15 @@ class UavGridEnv(gym.Env):
     The UAV is on the start cell (``start``, the map's ``S``, or else the free cell nearest the centre by
     Manhattan distance, ties in row-major order; the centre itself on a random map) facing ``start_heading`` at
     ``start_speed``. ``reset(seed=s)`` reseeds the RNG but keeps a map already drawn (``map_seed``'s, or the
-    first reset's random map without ``randomize_map``). ``reset(options=...)`` accepts ``grid`` (a new map,
-    kept until a reset draws one: with ``randomize_map`` the next reset without ``grid`` does; in goal mode its
-    ``G`` is this episode's goal, and it may be no larger than the map the env was built for, whose diagonal
-    bounds the goal's distance in the observation space; a ``G`` outside goal mode is a ``ValueError``),
-    ``start``, ``heading``, ``speed`` and, in goal mode, ``goal`` (a cell or ``"random"``, for this episode);
-    any other key is a ``ValueError``. ``goal="random"`` draws the goal at every reset from the env's RNG: a free cell
-    the UAV can fly to from its start, at least ``goal_min_distance`` cells away.
+    first reset's random map without ``randomize_map``); the first reset's map is drawn again from the new RNG
+    and dropped, so that the same seed gives the same episode (goal, movers, noise) every time.
+    ``reset(options=...)`` accepts ``grid`` (a new map, kept until a reset draws one: with ``randomize_map`` the
+    next reset without ``grid`` does; in goal mode its ``G`` is this episode's goal, and it may be no larger than
+    the map the env was built for, whose diagonal bounds the goal's distance in the observation space; a ``G``
+    outside goal mode is a ``ValueError``), ``start``, ``heading``, ``speed`` and, in goal mode, ``goal`` (a cell or
+    ``"random"``, for this episode); any other key is a ``ValueError``. ``goal="random"`` draws the goal at every
+    reset from the env's RNG: a free cell the UAV can fly to from its start, at least ``goal_min_distance`` cells
+    away.
 
     ## Episode End
 
@@ -239,6 +241,8 @@ class UavGridEnv(gym.Env):
         self._cells = np.zeros((0, 1), dtype=np.int64)  # the movers' flat cells in the padded map
         self._mover_headings = np.zeros((0, 1), dtype=np.int64)
         self._beam_windows: list[list[float]] = []
+        #: Whether the map was drawn from the env's RNG (a reseeded reset that keeps it draws it again).
+        self._map_drawn = False
         if self.config.fixed_grid is not None:
             self._set_map(self.config.fixed_grid, self.config.start, self.config.fixed_movers)
         self._max_speed = self.config.max_speed
@@ -282,11 +286,13 @@ class UavGridEnv(gym.Env):
             # A new RNG: the blocks drawn from the old one are dropped.
             self._noise_row, self._placement_row = NOISE_BLOCK, MOVER_BLOCK
         options = self.config.check_options(options)
+        redraw = seed is not None and self._map_drawn and "grid" not in options
         grid, start, position, self._heading, self._speed, map_movers = self.config.begin_episode(
-            options, self.grid, self.start, self.np_random
+            options, self.grid, self.start, self.np_random, redraw
         )
         if grid is not None:
             self._set_map(grid, start, map_movers)
+            self._map_drawn = "grid" not in options  # else from the option, not from the RNG
         self._row, self._col = position
         if self.config.goal_mode:
             self.goal = self.config.episode_goal(options, self.grid, position, self.np_random)

@@ -148,6 +148,8 @@ class UavGridVecEnv(VecEnv):
         self._grids = np.zeros((num_envs, *shape), dtype=bool)
         self._starts = np.zeros((num_envs, 2), dtype=np.int64)
         self._has_map = np.zeros(num_envs, dtype=bool)
+        #: Whether each env's map was drawn from its RNG (a reseeded reset that keeps it draws it again).
+        self._map_drawn = np.zeros(num_envs, dtype=bool)
         self._rngs: list[np.random.Generator | None] = [None] * num_envs
         self._forward_reward = np.float32(config.forward_reward)
         self._collision_penalty = np.float32(config.collision_penalty)
@@ -436,11 +438,13 @@ class UavGridVecEnv(VecEnv):
         options = self.config.check_options(options)
         grid = self._grids[i] if self._has_map[i] else None
         start = tuple(int(v) for v in self._starts[i])
+        redraw = seed is not None and bool(self._map_drawn[i]) and "grid" not in options
         new_grid, start, position, heading, speed, movers = self.config.begin_episode(
-            options, grid, start, self._rngs[i]
+            options, grid, start, self._rngs[i], redraw
         )
         if new_grid is not None:
             self._set_map(i, new_grid, start, movers)
+            self._map_drawn[i] = "grid" not in options  # else from the option, not from the RNG
         envs = np.array([i])
         rows = self._copy_start(envs)
         self._heading[i], self._speed[i] = heading, speed

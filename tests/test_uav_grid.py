@@ -107,6 +107,33 @@ def test_same_seed_same_map_and_trajectory():
     assert not np.array_equal(flight(1)[0], flight(2)[0])
 
 
+@pytest.mark.parametrize("kwargs", [{"goal": "random"}, {"movers": 3, "sensor_noise": 0.3, "speed_control": True}])
+def test_the_same_seed_repeats_the_episode_on_the_same_env_that_keeps_its_drawn_map(kwargs):
+    """The first reset draws the map from the env's RNG and the later ones keep it; a reseeded one draws it again
+    (and drops it), so that the goal, the movers and the noise come from the same point of the RNG."""
+
+    def episode(env, seed):
+        obs, info = env.reset(seed=seed)
+        steps = [obs.tolist(), info.get("goal")]
+        for action in np.random.default_rng(0).integers(0, env.action_space.n, 30):
+            obs, _, terminated, truncated, _ = env.step(int(action))
+            steps.append(obs.tolist())
+            if terminated or truncated:
+                break
+        return steps, env.grid.copy()
+
+    env = UavGridEnv(**kwargs)
+    first, grid = episode(env, 7)
+    assert episode(env, 3)[1].tolist() == grid.tolist()  # another seed keeps the map
+    again, same_grid = episode(env, 7)
+    assert again == first and same_grid.tolist() == grid.tolist()
+    assert episode(UavGridEnv(**kwargs), 7)[0] == first  # as a new env with that seed
+    # A map given as a reset option was not drawn: a reseed keeps the RNG as it is.
+    given = UavGridEnv(**kwargs)
+    given.reset(seed=7, options={"grid": "\n".join(["S" + "." * 9] + ["." * 10] * 9)})
+    assert episode(given, 7)[0] == episode(given, 7)[0]
+
+
 def test_map_seed_fixes_the_map_at_construction():
     a, b = UavGridEnv(map_seed=5), UavGridEnv(map_seed=5)
     assert np.array_equal(a.grid, b.grid)

@@ -190,3 +190,19 @@ def test_images():
     vec.step(np.array([0, 0]))
     images = vec.get_images()
     assert len(images) == 2 and images[0].shape == (400, 400, 3)
+
+
+def test_the_batched_env_reseeded_repeats_its_episodes_as_the_single_envs_do():
+    kwargs = {"movers": 3, "sensor_noise": 0.3, "speed_control": True}
+    vec, single = UavGridVecEnv(3, **kwargs), DummyVecEnv([lambda: UavGridEnv(**kwargs)] * 3)
+    actions = np.random.default_rng(0).integers(0, 5, (20, 3))
+
+    def episodes(env):
+        env.seed(11)
+        steps = [env.reset().tolist()]
+        steps += [env.step(a)[0].tolist() for a in actions]
+        return steps
+
+    first = episodes(vec)
+    assert episodes(vec) == first  # the kept maps are drawn again from the reseeded RNGs
+    assert episodes(single) == episodes(single) == first
