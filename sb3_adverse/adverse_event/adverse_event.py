@@ -867,7 +867,6 @@ class AdverseEventLearner(BaseAlgorithm):
         self._logs_pending = False
         self._trainings_since_dump = 0
         self._logged_in_call = False
-        start_timesteps = self.num_timesteps
         callback.on_training_start(locals(), globals())
         while self.num_timesteps < total_timesteps and not self._reached_max_events():
             new_collisions = self.collect_events(self.env, callback, total_timesteps)
@@ -881,7 +880,8 @@ class AdverseEventLearner(BaseAlgorithm):
                 self._logs_pending = self._trainings_since_dump >= log_interval
         callback.on_training_end()
         # A call that learned no event writes once too, so that its run shows the episodes it flew.
-        if self._trainings_since_dump > 0 or (not self._logged_in_call and self.num_timesteps > start_timesteps):
+        stepped = self.num_timesteps > self._num_timesteps_at_start  # SB3's _setup_learn set it
+        if self._trainings_since_dump > 0 or (not self._logged_in_call and stepped):
             self.dump_logs()
         return self
 
