@@ -532,15 +532,12 @@ def flight_world(model: AdverseEventLearner, movers: int | None, sensor_noise: f
     in its zip since the model's ``training_world``; an older zip, or one of a model that learned on another
     env, flies a static world); returns them and a note of where they came from."""
     trained = getattr(model, "training_world", None) or {}
-    world = {"movers": 0, "sensor_noise": 0.0} | trained
-    if movers is not None:
-        world["movers"] = movers
-    if sensor_noise is not None:
-        world["sensor_noise"] = sensor_noise
-    given = movers is not None or sensor_noise is not None
+    default = {"movers": 0, "sensor_noise": 0.0} | trained
+    given = {k: v for k, v in (("movers", movers), ("sensor_noise", sensor_noise)) if v is not None}
+    world = default | given
     if not trained:
         source = "as given" if given else "a static world: the zip does not say which world the model learned in"
-    elif world == {"movers": 0, "sensor_noise": 0.0} | trained:
+    elif world == default:
         source = "the world it learned in"
     else:
         source = "as given; it learned among {movers} movers, sensor noise {sensor_noise}".format(**trained)
