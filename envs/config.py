@@ -391,9 +391,9 @@ class UavGridConfig:
         :param options: checked ``reset`` options.
         :param grid: the current map and ``start`` its start cell (``None`` before the first map).
         :param rng: the env's RNG, used only when a random map is drawn.
-        :param redraw: the env was reseeded, and keeps a map it drew from its RNG: the map is drawn again and
-            dropped, so that the RNG is where the first reset with that seed left it, and the same seed gives
-            the same episode (goal, movers, noise) again.
+        :param redraw: the env was reseeded, and has a map it drew from its RNG: where it keeps it (no ``grid``
+            option, no ``randomize_map``) the map is drawn again and dropped, so that the RNG is where the first
+            reset with that seed left it, and the same seed gives the same episode (goal, movers, noise) again.
         :return: ``(new_grid, start, position, heading, speed, new_movers)``, where ``new_grid`` is ``None``
             when the map is kept, and ``new_movers`` the new map's movers (``None`` when the map is kept).
         """

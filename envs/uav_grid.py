@@ -286,7 +286,7 @@ class UavGridEnv(gym.Env):
             # A new RNG: the blocks drawn from the old one are dropped.
             self._noise_row, self._placement_row = NOISE_BLOCK, MOVER_BLOCK
         options = self.config.check_options(options)
-        redraw = seed is not None and self._map_drawn and "grid" not in options
+        redraw = seed is not None and self._map_drawn
         grid, start, position, self._heading, self._speed, map_movers = self.config.begin_episode(
             options, self.grid, self.start, self.np_random, redraw
         )

@@ -438,7 +438,7 @@ class UavGridVecEnv(VecEnv):
         options = self.config.check_options(options)
         grid = self._grids[i] if self._has_map[i] else None
         start = tuple(int(v) for v in self._starts[i])
-        redraw = seed is not None and bool(self._map_drawn[i]) and "grid" not in options
+        redraw = seed is not None and bool(self._map_drawn[i])
         new_grid, start, position, heading, speed, movers = self.config.begin_episode(
             options, grid, start, self._rngs[i], redraw
         )
