@@ -293,8 +293,10 @@ def claim_results_dir(out: Path, overwrite: bool, earlier: Iterable[str] = ("sum
     writes (each script's ``EARLIER``, which its smoke test checks), and nothing else: a file a user keeps in
     ``out`` (a rendered GIF beside the summary) is neither refused nor moved. The claim is an exclusive create,
     so two runs started together cannot both get it. An ``out`` that is a file, or lies in one, is refused."""
-    above = next((p for p in [out, *out.parents] if p.exists()), None)
-    if above is not None and not above.is_dir():
+    from sb3_adverse.files import file_in_the_way, read_only
+
+    above = file_in_the_way([out, *out.parents])
+    if above is not None:
         where = "is a file" if above == out else f"lies in {above}, which is a file"
         raise SystemExit(f"--out: {out} {where}; name the folder for the results (it is made if missing)")
     out.mkdir(parents=True, exist_ok=True)
@@ -316,8 +318,6 @@ def claim_results_dir(out: Path, overwrite: bool, earlier: Iterable[str] = ("sum
             "into place (or remove them) first"
         )
     elif found:
-        from sb3_adverse.files import read_only
-
         entries = [out / name for name in found]
         inside = [path for entry in entries if entry.is_dir() for path in sorted(entry.rglob("*"))]
         # A read-only folder too: its entries could not be removed when the run ends.
@@ -355,7 +355,7 @@ def refuse_earlier_file(out: Path, overwrite: bool) -> None:
     """Stop (``SystemExit`` naming ``--out``) before a run whose results file ``out`` already exists, unless
     ``overwrite``: checked at the start, so that a long run does not end in the refusal
     :func:`write_results_file` would give; nor, with it, one that is read-only, which is never replaced."""
-    from sb3_adverse.files import read_only
+    from sb3_adverse.files import file_in_the_way, read_only
 
     if out.is_dir():
         raise SystemExit(f"--out: {out} is a directory; name the results file to write, e.g. {out / 'results.json'}")
@@ -363,8 +363,8 @@ def refuse_earlier_file(out: Path, overwrite: bool) -> None:
         raise SystemExit(f"--out: {out} exists; pass --overwrite to replace it, or another --out")
     if out.exists() and read_only(out):
         raise SystemExit(f"--out: {out} is read-only; it is not replaced, even with --overwrite")
-    above = next((p for p in out.parents if p.exists()), None)
-    if above is not None and not above.is_dir():
+    above = file_in_the_way(out.parents)
+    if above is not None:
         raise SystemExit(f"--out: {out} lies in {above}, which is a file, not a folder")
 
 

@@ -5,8 +5,15 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
+
+
+def file_in_the_way(paths: Iterable[Path]) -> Path | None:
+    """The first of ``paths`` (a path, then the folders above it) that exists, when it is a file rather than a
+    folder: making the folders below it would fail as "exists". None where there is none."""
+    above = next((p for p in paths if p.exists()), None)
+    return above if above is not None and not above.is_dir() else None
 
 
 def write_new(path: Path, write: Callable[[str], None], overwrite: bool, suffix: str = ".tmp") -> None:

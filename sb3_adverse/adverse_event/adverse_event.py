@@ -32,7 +32,7 @@ from envs.config import FASTER, FORWARD, LEFT, RIGHT, SLOWER, has_speed_actions
 from envs.physics import N_HEADINGS
 from sb3_adverse.adverse_event.memory import EventMemory
 from sb3_adverse.adverse_event.policies import LstmCollisionPolicy, escape_actions
-from sb3_adverse.files import write_new
+from sb3_adverse.files import file_in_the_way, write_new
 
 SelfAdverseEventLearner = TypeVar("SelfAdverseEventLearner", bound="AdverseEventLearner")
 
@@ -917,8 +917,8 @@ class AdverseEventLearner(BaseAlgorithm):
             path = path.with_suffix(".zip")
         if path.is_dir():
             raise IsADirectoryError(f"path: {path} is a directory; name the zip to write, e.g. {path / 'model.zip'}")
-        above = next((p for p in path.parents if p.exists()), None)
-        if above is not None and not above.is_dir():  # else making the folders fails as "exists"
+        above = file_in_the_way(path.parents)
+        if above is not None:
             raise NotADirectoryError(f"path: {path} lies in {above}, which is a file, not a folder")
 
         def write(tmp: str) -> None:
