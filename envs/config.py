@@ -101,7 +101,9 @@ def build_step_infos(
 
 @dataclass
 class UavGridConfig:
-    """All constructor arguments of :class:`envs.UavGridEnv`; see its docstring for their meaning."""
+    """All constructor arguments of :class:`envs.UavGridEnv` but ``render_mode``, checked; its docstring's
+    ``:param`` lines, one per field in this order, say what each means (``tests/test_docstrings.py`` keeps them
+    matched), and ``UavGridVecEnv(env_kwargs=...)`` takes the same but goal mode's."""
 
     grid: GridLike | None = None
     height: int = 25

@@ -89,6 +89,8 @@ class StateEvaluation:
     :ivar events: ``(n, event_size)`` the learner's event in each state.
     :ivar outcomes: ``(n, n_actions)`` bool, True where taking that action there collides (the oracle).
     :ivar predicted: ``(n, n_actions)`` bool, True where the learner predicts a collision.
+    :ivar window: the readings of each beam in an event, so ``events[:, window - 1]`` is the latest forward reading
+        and ``events[:, window]`` the speed.
     """
 
     events: np.ndarray
