@@ -16,12 +16,11 @@ from envs.maps import (
     Cell,
     GridLike,
     Mover,
+    ParsedMap,
     check_start,
     default_start,
-    marked_goal,
-    marked_movers,
-    parse_grid,
     random_grid,
+    read_map,
 )
 from envs.movers import MIN_START_DISTANCE, candidate_cells
 from envs.physics import BEAMS, N_HEADINGS
@@ -103,7 +102,7 @@ def build_step_infos(
 class UavGridConfig:
     """All constructor arguments of :class:`envs.UavGridEnv` but ``render_mode``, checked; its docstring's
     ``:param`` lines, one per field in this order, say what each means (``tests/test_docstrings.py`` keeps them
-    matched), and ``UavGridVecEnv(env_kwargs=...)`` takes the same but goal mode's."""
+    matched); ``UavGridVecEnv`` takes the same keyword arguments but goal mode's."""
 
     grid: GridLike | None = None
     height: int = 25
@@ -204,13 +203,14 @@ class UavGridConfig:
         if self.grid is not None:
             if self.randomize_map:
                 raise ValueError("randomize_map cannot be used with a fixed grid: pass only one of them")
-            self.fixed_grid, self.start = self.parse(self.grid, self.start)
-            self.fixed_movers = self.map_movers(self.grid, self.fixed_grid, self.start)
+            parsed = read_map(self.grid)
+            self.fixed_grid, self.start = self.parse(parsed, self.start)
+            self.fixed_movers = self.map_movers(parsed, self.start)
             self.check_mover_room(self.fixed_grid, self.start, self.fixed_movers)
+            if self.goal is None:
+                self.goal = parsed.goal
         elif self.start is not None:
             check_start(np.zeros((self.height, self.width), dtype=bool), self.start)  # bounds and integers
-        if isinstance(self.grid, str) and self.goal is None:
-            self.goal = marked_goal(self.grid)
         if not (self.goal is None or self.goal == RANDOM_GOAL):
             self.goal = self.check_goal_cell(self.goal)
         if self.forward_reward is None:
@@ -244,9 +244,9 @@ class UavGridConfig:
         """Whether any of movers, sensor noise or extra beams is on (all off: the thesis's static world)."""
         return self.movers > 0 or bool(self.fixed_movers) or self.sensor_noise > 0 or self.beams > 1
 
-    def map_movers(self, grid: GridLike, array: np.ndarray, start: Cell) -> list[Mover]:
+    def map_movers(self, parsed: ParsedMap, start: Cell) -> list[Mover]:
         """The ``^ > v <`` movers of an ASCII map; none may start on the UAV's start cell."""
-        movers = marked_movers(grid)
+        movers = parsed.movers
         for row, col, _ in movers:
             if (row, col) == tuple(start):
                 raise ValueError(f"start must not hold a mover, but a mover starts on {(row, col)}")
@@ -300,12 +300,11 @@ class UavGridConfig:
     def action_space(self) -> spaces.Discrete:
         return spaces.Discrete(self.n_actions)
 
-    def parse(self, grid: GridLike, start: Any = None) -> tuple[np.ndarray, Cell]:
-        """A validated custom map and its start: ``start``, else the map's ``S``, else the cell nearest the centre."""
-        array, marked = parse_grid(grid)
+    def parse(self, parsed: ParsedMap, start: Any = None) -> tuple[np.ndarray, Cell]:
+        """A read custom map and its start: ``start``, else the map's ``S``, else the cell nearest the centre."""
         if start is None:
-            start = marked if marked is not None else default_start(array)
-        return array, check_start(array, start)
+            start = parsed.start if parsed.start is not None else default_start(parsed.grid)
+        return parsed.grid, check_start(parsed.grid, start)
 
     def draw_map(self, rng: np.random.Generator) -> tuple[np.ndarray, Cell]:
         grid, start = random_grid(rng, self.height, self.width, self.n_obstacles, self.obstacle_size, self.start)
@@ -351,9 +350,10 @@ class UavGridConfig:
     def check_option_grid(self, checked: dict) -> None:
         """A ``grid`` reset option's own checks: its ``G`` is this episode's goal (unless the ``goal`` option gives
         one), only in goal mode; and in goal mode it may not be larger than the map the observation space was
-        built for, whose diagonal bounds the goal's distance there."""
-        grid, _ = parse_grid(checked["grid"])
-        marked = marked_goal(checked["grid"])
+        built for, whose diagonal bounds the goal's distance there. The option becomes the map as read
+        (:class:`ParsedMap`), so that the reset reads it once."""
+        checked["grid"] = read_map(checked["grid"])
+        grid, marked = checked["grid"].grid, checked["grid"].goal
         if marked is not None and not self.goal_mode:
             raise ValueError(
                 "the reset option grid has a goal G, but the env is not in goal mode: construct it with goal= "
@@ -402,7 +402,7 @@ class UavGridConfig:
         new_grid = new_movers = None
         if "grid" in options:
             new_grid, start = self.parse(options["grid"], options.get("start"))
-            new_movers = self.map_movers(options["grid"], new_grid, start)
+            new_movers = self.map_movers(options["grid"], start)
         elif grid is None or self.randomize_map:
             new_grid, start = self.draw_map(rng)
             new_movers = []

@@ -8,6 +8,7 @@ free cell, ``S`` for the (free) start cell, ``G`` for a (free) goal cell and ``^
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -262,8 +263,22 @@ def random_grid(
     return grid, start
 
 
-def parse_grid(grid: GridLike) -> tuple[np.ndarray, Cell | None]:
-    """Turn an ASCII map or a 2D bool/int array (0 free, 1 obstacle) into a bool grid and its ``S`` cell.
+class ParsedMap(NamedTuple):
+    """A map read once (:func:`read_map`): its obstacles and what its characters mark."""
+
+    #: ``(height, width)`` bool, True on obstacles.
+    grid: np.ndarray
+    #: The ``S`` cell, or ``None``.
+    start: Cell | None
+    #: The ``G`` cell, or ``None``.
+    goal: Cell | None
+    #: The ``^ > v <`` movers as ``(row, col, heading)``, in row-major order.
+    movers: list[Mover]
+
+
+def read_map(grid: GridLike | ParsedMap) -> ParsedMap:
+    """Read an ASCII map or a 2D bool/int array (0 free, 1 obstacle) once: its bool grid, its ``S``, its ``G``
+    and its movers (arrays mark none of them). A map read already is returned as it is.
 
     Each row of an ASCII map may be indented and followed by spaces, and the map by blank lines; a blank line
     between rows is an error.
@@ -272,7 +287,10 @@ def parse_grid(grid: GridLike) -> tuple[np.ndarray, Cell | None]:
         characters other than ``#``, ``.``, ``S``, ``G`` (a goal) and ``^ > v <`` (movers) (or values other
         than 0/1), more than one start or goal, or no free cell.
     """
-    start = None
+    if isinstance(grid, ParsedMap):
+        return grid
+    start = goal = None
+    movers: list[Mover] = []
     if isinstance(grid, str):
         lines = [line.strip() for line in grid.strip().splitlines()]
         if not lines or not lines[0]:
@@ -291,7 +309,13 @@ def parse_grid(grid: GridLike) -> tuple[np.ndarray, Cell | None]:
             )
         chars = np.array([list(line) for line in lines])
         start = _marked(chars, START, "start")
-        _marked(chars, GOAL, "goal")
+        goal = _marked(chars, GOAL, "goal")
+        movers = [
+            (row, col, MOVER_CHARS[char])
+            for row, line in enumerate(lines)
+            for col, char in enumerate(line)
+            if char in MOVER_CHARS
+        ]
         array = chars == OBSTACLE
     else:
         try:
@@ -308,29 +332,26 @@ def parse_grid(grid: GridLike) -> tuple[np.ndarray, Cell | None]:
         array = raw.astype(bool)
     if array.all():
         raise ValueError("grid must have at least one free cell")
-    return array, start
+    return ParsedMap(array, start, goal, movers)
+
+
+def parse_grid(grid: GridLike) -> tuple[np.ndarray, Cell | None]:
+    """An ASCII map or a 2D bool/int array (0 free, 1 obstacle) as a bool grid and its ``S`` cell
+    (:func:`read_map`, which checks it)."""
+    parsed = read_map(grid)
+    return parsed.grid, parsed.start
 
 
 def marked_goal(grid: GridLike) -> Cell | None:
-    """The ``G`` cell of an ASCII map (``None`` for arrays and maps without one)."""
-    if not isinstance(grid, str):
-        return None
-    parse_grid(grid)  # the same validation as the map itself
-    lines = [line.strip() for line in grid.strip("\n").splitlines() if line.strip()]
-    return _marked(np.array([list(line) for line in lines]), GOAL, "goal")
+    """The ``G`` cell of an ASCII map (``None`` for arrays and maps without one); the map is checked as
+    :func:`read_map` checks it."""
+    return read_map(grid).goal
 
 
 def marked_movers(grid: GridLike) -> list[Mover]:
-    """The movers ``^ > v <`` of an ASCII map as ``(row, col, heading)``, in row-major order (none for arrays)."""
-    if not isinstance(grid, str):
-        return []
-    lines = [line.strip() for line in grid.strip("\n").splitlines() if line.strip()]
-    return [
-        (row, col, MOVER_CHARS[char])
-        for row, line in enumerate(lines)
-        for col, char in enumerate(line)
-        if char in MOVER_CHARS
-    ]
+    """The movers ``^ > v <`` of an ASCII map as ``(row, col, heading)``, in row-major order (none for arrays);
+    the map is checked as :func:`read_map` checks it."""
+    return read_map(grid).movers
 
 
 def _marked(chars: np.ndarray, symbol: str, name: str) -> Cell | None:

@@ -126,7 +126,8 @@ class UavGridVecEnv(VecEnv):
 
     :param num_envs: number of envs.
     :param render_mode: ``"rgb_array"`` or ``None``; ``get_images()`` then draws every env.
-    :param env_kwargs: the constructor arguments of :class:`envs.UavGridEnv`, goal mode's excepted.
+    :param env_kwargs: keyword arguments, those of :class:`envs.UavGridEnv` but goal mode's
+        (``UavGridVecEnv(256, movers=4, beams=3)``).
     """
 
     def __init__(self, num_envs: int, render_mode: str | None = None, **env_kwargs: Any) -> None:

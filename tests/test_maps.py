@@ -51,3 +51,22 @@ def test_arrays_of_bool_and_int():
 def test_malformed_maps_are_refused(grid, message):
     with pytest.raises(ValueError, match=message):
         parse_grid(grid)
+
+
+def test_a_reset_with_a_map_option_reads_the_map_once(monkeypatch) -> None:
+    import envs.config
+    from envs import UavGridEnv, UavGridVecEnv
+
+    text = "S....\n.#...\n....G\n..>..\n....."
+    reads = []
+    real = envs.config.read_map
+    monkeypatch.setattr(envs.config, "read_map", lambda grid: reads.append(grid) or real(grid))
+    env = UavGridEnv(grid=text.replace("G", "."), goal=(0, 4))
+    assert len(reads) == 1  # construction: its grid, start, goal and movers
+    env.reset(seed=0, options={"grid": text})
+    assert len(reads) == 2 and env.goal == (2, 4) and env.movers == [(3, 2, 2)]
+    vec = UavGridVecEnv(2, grid=text.replace("G", "."))
+    vec.set_options({"grid": text.replace("G", ".").replace(">", "<")})
+    vec.reset()
+    assert len(reads) == 2 + 1 + 2  # one per env's reset option
+    assert vec.get_attr("movers") == [[(3, 2, 6)], [(3, 2, 6)]]
