@@ -204,11 +204,19 @@ def test_reading_observations_keep_the_window_in_the_state():
             obs_w, _ = window_env.reset()
 
 
-def test_batched_env_of_any_size():
-    vec = VecMonitor(envs.UavGridVecEnv(8, grid=envs.DEFAULT_MAP, speed_control=True))
-    model = AdverseEventLearner("LstmCollisionPolicy", vec, seed=0, max_collision_events=6, **FAST).learn(50_000)
-    assert model.num_collision_events >= 6
-    assert len(model.ep_info_buffer) > 0
+def test_the_batched_env_learns_exactly_as_a_dummy_vec_env_of_single_envs():
+    def learned(vec):
+        return AdverseEventLearner("LstmCollisionPolicy", vec, seed=0, max_collision_events=6, **FAST).learn(50_000)
+
+    kwargs = {"grid": envs.DEFAULT_MAP, "speed_control": True, "max_episode_steps": 200}
+    batched = learned(VecMonitor(envs.UavGridVecEnv(8, **kwargs)))
+    singles = learned(VecMonitor(DummyVecEnv([lambda: envs.UavGridEnv(**kwargs)] * 8)))
+    assert batched.num_collision_events >= 6 and batched.num_timesteps == singles.num_timesteps
+    assert batched.num_collision_events == singles.num_collision_events
+    assert len(batched.ep_info_buffer) > 0
+    assert [(e["r"], e["l"]) for e in batched.ep_info_buffer] == [(e["r"], e["l"]) for e in singles.ep_info_buffer]
+    for name, weights in batched.policy.state_dict().items():
+        assert th.equal(weights, singles.policy.state_dict()[name]), name
 
 
 def test_sb3_callbacks_progress_bar_and_evaluate_policy(tmp_path):
@@ -217,14 +225,33 @@ def test_sb3_callbacks_progress_bar_and_evaluate_policy(tmp_path):
     callbacks = CallbackList(
         [
             CheckpointCallback(save_freq=20, save_path=str(tmp_path), name_prefix="ckpt"),
-            EvalCallback(eval_env, eval_freq=30, n_eval_episodes=2, verbose=0),
+            EvalCallback(eval_env, eval_freq=30, n_eval_episodes=2, log_path=str(tmp_path / "eval"), verbose=0),
             EventClassifierEvalCallback(),
         ]
     )
     model.learn(5_000, callback=callbacks, progress_bar=True)
     assert any(p.name.startswith("ckpt") for p in tmp_path.iterdir())
-    mean, std = evaluate_policy(model, make_env(max_episode_steps=50), n_eval_episodes=2)
-    assert np.isfinite(mean)
+    evaluation = callbacks.callbacks[1]
+    assert evaluation.evaluations_timesteps == list(range(30, model.num_timesteps + 1, 30)) != []
+    assert np.shape(evaluation.evaluations_results) == (len(evaluation.evaluations_timesteps), 2)
+    assert np.load(tmp_path / "eval" / "evaluations.npz")["timesteps"].tolist() == evaluation.evaluations_timesteps
+    # evaluate_policy's returns are those of the learner's greedy flights, episode by episode.
+    episode_returns, _ = evaluate_policy(
+        model, make_env(max_episode_steps=50), n_eval_episodes=2, return_episode_rewards=True
+    )
+    env, returns = make_env(max_episode_steps=50), []
+    obs, _ = env.reset()
+    state, start, total = None, np.ones(1, dtype=bool), 0.0
+    while len(returns) < 2:
+        action, state = model.predict(obs, state, start, deterministic=True)
+        obs, reward, terminated, truncated, _ = env.step(int(action))
+        total += reward
+        start = np.array([terminated or truncated])
+        if terminated or truncated:
+            returns.append(total)
+            total = 0.0
+            obs, _ = env.reset()
+    assert episode_returns == pytest.approx(returns)
     history = callbacks.callbacks[2].history
     assert [row["collision_events"] for row in history] == list(range(1, model.num_collision_events + 1))
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from envs import UavGridEnv, event_space
+from envs import UavGridEnv, collides, event_space
 
 
 def test_thesis_cube_size_and_collisions():
@@ -29,20 +29,22 @@ def corridor_for(reading: int, max_range: int) -> str:
     return "".join(row)
 
 
-def test_cube_labels_are_what_a_forward_move_does():
-    """Each (newest reading, speed) of the cube is flown in the env: the label must be the env's outcome."""
-    max_range, max_speed = 20, 3
-    events, labels = event_space(max_range, max_speed)
+@pytest.mark.parametrize("max_range,max_speed,window", [(20, 3, 3), (5, 2, 2), (7, 3, 1), (6, 4, 3)])
+def test_cube_labels_are_what_a_forward_move_does(max_range, max_speed, window):
+    """Each (newest reading, speed) of the cube is flown in the env: the label must be the env's outcome, and
+    ``envs.collides`` the same rule."""
+    events, labels = event_space(max_range, max_speed, window)
+    kwargs = {"max_range": max_range, "max_speed": max_speed, "window": window, "start_heading": 2}
     for reading in range(1, max_range + 1):
         for speed in range(1, max_speed + 1):
-            env = UavGridEnv(grid=corridor_for(reading, max_range), max_range=max_range, start_heading=2)
+            env = UavGridEnv(grid=corridor_for(reading, max_range), **kwargs)
             obs, info = env.reset(options={"speed": speed})
-            assert info["distance"] == reading
+            assert info["distance"] == reading and obs[window - 1 : window + 1].tolist() == [reading, speed]
             _, _, terminated, _, info = env.step(0)
-            rows = (events[:, 2] == reading) & (events[:, 3] == speed)
-            assert rows.sum() == max_range**2
+            rows = (events[:, window - 1] == reading) & (events[:, window] == speed)
+            assert rows.sum() == max_range ** (window - 1)
             assert (labels[rows] == info["collision"]).all()
-            assert terminated == info["collision"]
+            assert terminated == info["collision"] == collides(reading, speed)
 
 
 def test_bad_arguments():

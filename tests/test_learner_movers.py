@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import envs
-from envs import FORWARD, LEFT, RIGHT, UavGridEnv
+from envs import FORWARD, LEFT, RIGHT, UavGridEnv, UavGridVecEnv
 from sb3_adverse import AdverseEventLearner, EventMemory, LstmCollisionPolicy, evaluate_on_states
 from sb3_adverse.adverse_event.policies import ENCODINGS, escape_actions, noisy_or_logit
 from sb3_adverse.states import (
@@ -330,7 +330,8 @@ def test_the_policy_flies_forward_below_the_threshold_and_escapes_above_it():
     risks = policy.predict_action_risks(obs)
     actions, _ = policy.predict(obs, deterministic=True)
     danger = risks[:, FORWARD] >= policy.threshold
-    assert (actions[~danger] == FORWARD).all()
+    assert danger.any() and (~danger).any()  # both halves are checked
+    assert (actions[~danger] == FORWARD).all() and not (actions[danger] == FORWARD).any()
     assert np.array_equal(
         actions[danger], escape_actions(risks[danger], np.zeros(danger.sum(), dtype=bool), policy.threshold)
     )
@@ -389,18 +390,48 @@ def test_sample_states_are_the_states_evaluate_on_states_scores():
     events, outcomes = sample_states(300, seed=3, n_maps=3, **kwargs)
     evaluation = evaluate_on_states(model, 300, seed=3, n_maps=3, **kwargs)
     assert np.array_equal(events, evaluation.events) and np.array_equal(outcomes, evaluation.outcomes)
-    crossfit = evaluation.cross_fitted_errors(where=evaluation.band())
-    assert 0.0 <= crossfit["balanced_error"] <= 1.0 or np.isnan(crossfit["balanced_error"])
+    band = evaluation.band()
+    crossfit = evaluation.cross_fitted_errors(where=band)
+    in_sample = evaluation.errors(where=band)
+    assert crossfit["states"] == in_sample["states"] == band.sum() > 0 and crossfit["collisions"] > 0
+    # Fitted on other folds, no classifier of the event beats the best one fitted on the scored states.
+    assert crossfit["balanced_error"] >= in_sample["best_balanced_error"] - 1e-12
 
 
-def test_evaluate_on_states_labels_every_action_by_stepping_and_scores_the_learner():
+def test_evaluate_on_states_labels_every_action_by_stepping_and_scores_the_learner(monkeypatch):
     model = crowded_learner(beams=1)
     kwargs = {k: v for k, v in CROWDED.items() if k != "grid"}
+    observations, flown = [], []  # what the behaviour flight saw, and each step's actions and collisions
+    reset, step = UavGridVecEnv.reset, UavGridVecEnv.step
+    flight = []  # the env flown; the oracle steps copies of it, which are not recorded
+
+    def recorded_reset(vec):
+        obs = reset(vec)
+        flight[:], observations[:] = [vec], [obs.copy()]  # the last reset puts the UAVs at their starts
+        return obs
+
+    def recorded_step(vec, actions):
+        obs, rewards, dones, infos = step(vec, actions)
+        if vec is flight[0]:
+            observations.append(obs.copy())  # the env's buffer: the next step writes over it
+            flown.append((np.array(actions), np.array([info["collision"] for info in infos])))
+        return obs, rewards, dones, infos
+
+    monkeypatch.setattr(UavGridVecEnv, "reset", recorded_reset)
+    monkeypatch.setattr(UavGridVecEnv, "step", recorded_step)
     evaluation = evaluate_on_states(model, 400, seed=0, n_maps=4, **kwargs)
+    monkeypatch.undo()
     assert evaluation.events.shape == (400, 4) and evaluation.outcomes.shape == (400, 5)
-    expected = model.policy.predict_action_risks(evaluation.events) >= model.policy.threshold
-    assert np.array_equal(evaluation.predicted, expected)
-    assert evaluation.outcomes.any()  # movers hit something
+    # State t of map i is the observation the flight saw, and the label of the action it then took is what
+    # that step did.
+    assert np.array_equal(evaluation.events, np.concatenate(observations[:100]))
+    assert len(flown) == 100
+    for t, (actions, collided) in enumerate(flown):
+        assert evaluation.outcomes[4 * t + np.arange(4), actions].tolist() == collided.tolist()
+    assert sum(collided.sum() for _, collided in flown) > 0  # movers hit the flights
+    # The verdict on forward is the learner's: it flies forward exactly where it predicts no collision.
+    actions, _ = model.policy.predict(evaluation.events, deterministic=True)
+    assert np.array_equal(actions == FORWARD, ~evaluation.predicted[:, FORWARD])
     band = evaluation.band()
     assert np.array_equal(band, evaluation.events[:, 2] == evaluation.events[:, 3] + 1)
     summary = evaluation.as_dict()

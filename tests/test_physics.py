@@ -2,7 +2,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from envs import UavGridEnv, distance_table, random_grid, sense
+from envs import UavGridEnv, collides, distance_table, random_grid, sense
 from envs.physics import HEADINGS
 
 
@@ -43,10 +43,10 @@ def test_collision_rule_matches_simulated_forward_moves(seed, speed, heading, da
     env.reset(seed=0)
     free = np.argwhere(~env.grid)
     row, col = (int(v) for v in free[data.draw(st.integers(0, len(free) - 1))])
-    env.reset(options={"start": (row, col), "heading": heading, "speed": speed})
+    _, start = env.reset(options={"start": (row, col), "heading": heading, "speed": speed})
     _, reward, terminated, truncated, info = env.step(0)
     blocked = walk_blocked(env.grid, row, col, heading, speed)
-    assert info["collision"] == blocked == terminated
+    assert info["collision"] == blocked == terminated == collides(start["distance"], speed)  # the rule envs exports
     if blocked:
         assert info["position"] == (row, col) and reward == -10.0
     else:

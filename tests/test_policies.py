@@ -38,9 +38,17 @@ def test_thesis_encoding_is_raw_cells_one_per_time_step():
 def test_deterministic_actions_follow_the_classifier():
     p = policy()
     events = np.array([[1, 1, 1, 3], [20, 20, 20, 1]], dtype=np.float32)
-    danger = p.predict_collision(events) >= p.threshold
+    with th.no_grad():
+        p.head.bias.fill_(100.0)  # every event a collision: rotate (right, the default rotation)
     actions, state = p.predict(events, deterministic=True)
-    assert actions.tolist() == np.where(danger, 2, 0).tolist() and state is None
+    assert actions.tolist() == [envs.RIGHT, envs.RIGHT] and state is None
+    with th.no_grad():
+        p.head.bias.fill_(-100.0)  # none: fly on
+    assert p.predict(events, deterministic=True)[0].tolist() == [envs.FORWARD, envs.FORWARD]
+    # Each event by its own risk: forward below the threshold, the rotation from it up.
+    risks = th.tensor([[0.9, 0.0, 0.0], [0.1, 0.0, 0.0], [0.5, 0.0, 0.0], [0.4999, 0.0, 0.0]])
+    assert p.threshold == 0.5
+    assert p.actions_for(risks, deterministic=True).tolist() == [envs.RIGHT, envs.FORWARD, envs.RIGHT, envs.FORWARD]
 
 
 def test_stochastic_actions_rotate_on_danger():

@@ -119,19 +119,20 @@ def test_the_class_weights(monkeypatch, class_weight, expected):
 )
 def test_learning_rate_schedules(schedule):
     model = AdverseEventLearner("LstmCollisionPolicy", make_env(), seed=0, learning_rate=schedule, **FAST)
-    used, logged, train = [], [], model.train
+    used, logged, expected, train = [], [], [], model.train
 
     def recording_train():
         train()
         used.append(model.policy.optimizer.param_groups[0]["lr"])
         logged.append(model.logger.name_to_value["train/learning_rate"])
+        # SB3's progress: 1 at the first step of learn, falling to 0 at total_timesteps.
+        expected.append(schedule(1.0 - model.num_timesteps / model._total_timesteps))
 
     model.train = recording_train
     model.learn(1_500)
     assert len(used) >= 3
     assert all(b < a for a, b in zip(used, used[1:]))  # the lr the optimizer uses decreases
-    assert logged == pytest.approx(used)
-    assert used[0] <= 1e-2 and used[-1] >= 1e-4
+    assert used == pytest.approx(expected, rel=1e-12) and logged == pytest.approx(used)
 
 
 def test_a_constant_learning_rate_stays_constant():

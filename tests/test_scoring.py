@@ -37,6 +37,24 @@ def test_confusion_counts():
     assert m.precision == pytest.approx(2 / 3) and m.recall == pytest.approx(2 / 3) and m.accuracy == 0.6
 
 
+def test_given_events_are_scored_with_their_labels_and_labels_are_required():
+    cube, labels = envs.event_space()
+    every_third = FixedClassifier(lambda ev: np.arange(len(ev)) % 3 == 0)
+    some = slice(0, 3000)
+    m = evaluate_event_classifier(every_third, cube[some], labels[some])
+    assert m == confusion(np.arange(3000) % 3 == 0, labels[some]) and m.total == 3000
+    with pytest.raises(ValueError, match="labels must be given with events"):
+        evaluate_event_classifier(every_third, cube[some])
+
+
+def test_rates_with_an_empty_class_and_as_dict():
+    none_collide = confusion([False, True, False], [False, False, False])
+    assert (none_collide.recall, none_collide.precision, none_collide.accuracy) == (0.0, 0.0, 2 / 3)
+    assert none_collide.as_dict() == {
+        "tp": 0, "fp": 1, "fn": 0, "tn": 2, "precision": 0.0, "recall": 0.0, "accuracy": 2 / 3, "misclassified": 1
+    }  # fmt: skip
+
+
 def test_policy_audit_of_constant_policies(constant_agent):
     assert audit_policy_actions(constant_agent(0)).as_dict() == {
         "unsafe_forward": 2400,

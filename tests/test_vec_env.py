@@ -184,12 +184,22 @@ def test_bad_actions_and_sizes():
         vec.get_attr("wind")
 
 
-def test_images():
-    vec = UavGridVecEnv(2, render_mode="rgb_array")
+def test_images_are_the_single_envs_frames_pixel_for_pixel():
+    kwargs = {"movers": 2, "speed_control": True}
+    vec = UavGridVecEnv(2, render_mode="rgb_array", **kwargs)
+    singles = DummyVecEnv([lambda: UavGridEnv(render_mode="rgb_array", **kwargs)] * 2)
+    vec.seed(4)
+    singles.seed(4)
     vec.reset()
-    vec.step(np.array([0, 0]))
-    images = vec.get_images()
-    assert len(images) == 2 and images[0].shape == (400, 400, 3)
+    singles.reset()
+    for actions in ([0, 0], [1, 3], [0, 0]):
+        vec.step(np.array(actions))
+        singles.step(np.array(actions))
+        images, expected = vec.get_images(), singles.get_images()
+        assert len(images) == 2 and images[0].shape == (400, 400, 3) and images[0].dtype == np.uint8
+        for image, frame in zip(images, expected):
+            assert np.array_equal(image, frame)
+    assert not np.array_equal(images[0], images[1])  # two maps, two pictures
 
 
 def test_the_batched_env_reseeded_repeats_its_episodes_as_the_single_envs_do():
