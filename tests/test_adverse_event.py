@@ -310,7 +310,11 @@ def test_memory_refuses_a_duplicate():
         model.memory.add(model.memory.events[0], False)
     buffer = io.BytesIO()
     model.save(buffer)
-    assert buffer.getbuffer().nbytes > 0
+    buffer.seek(0)
+    loaded = AdverseEventLearner.load(buffer)  # saved to a buffer, the memory comes back whole
+    assert np.array_equal(loaded.memory.events, model.memory.events) and len(loaded.memory) == len(model.memory)
+    with pytest.raises(ValueError, match="already in the memory"):
+        loaded.memory.add(model.memory.events[0], False)
 
 
 def test_warns_when_the_speed_schedule_has_no_speed_actions(tmp_path):

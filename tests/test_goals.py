@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -11,6 +11,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from envs import FORWARD, LEFT, RIGHT, UavGridEnv, UavGridVecEnv
 from envs.goals import reachable
 from envs.maps import marked_goal, parse_grid
+from envs.physics import HEADINGS
 
 CORRIDOR = """
 .........
@@ -66,16 +67,20 @@ def test_goal_adds_bearing_and_distance_after_the_event():
     heading=st.integers(0, 7),
 )
 def test_turning_by_the_bearing_faces_the_goal(start, goal, heading):
-    if start == goal:
-        return
+    assume(start != goal)
     env = UavGridEnv(grid=np.zeros((9, 9), dtype=bool), start=start, goal=goal, start_heading=heading)
-    obs, _ = env.reset()
+    obs, info = env.reset()
     bearing = int(obs[-2])
     assert -3 <= bearing <= 4
     for _ in range(abs(bearing)):
-        obs = env.step(RIGHT if bearing > 0 else LEFT)[0]
+        obs, _, _, _, info = env.step(RIGHT if bearing > 0 else LEFT)
     assert obs[-2] == 0
-    # Facing the goal, a forward move brings the UAV nearer, and no single turn would face it better.
+    # Facing the goal: of the 8 headings, this one points within half a turn step (22.5 degrees) of the goal's
+    # direction, and a forward move brings the UAV nearer.
+    d_row, d_col = HEADINGS[info["heading"]]
+    to_goal = np.subtract(goal, start)
+    cosine = (d_row * to_goal[0] + d_col * to_goal[1]) / (np.hypot(d_row, d_col) * np.hypot(*to_goal))
+    assert cosine >= np.cos(np.radians(22.5)) - 1e-9
     ahead = env.step(FORWARD)[0]
     assert ahead[-1] < obs[-1]
 
