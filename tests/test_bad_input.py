@@ -15,7 +15,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import VecFrameStack, VecNormalize
 
 import envs
 from envs import UavGridEnv, UavGridVecEnv
@@ -173,6 +173,13 @@ class BoxActions(gym.Env):
     action_space = spaces.Box(-1, 1, (1,))
 
 
+class OneReading(gym.Env):
+    """An env of one entry: the speed, or a reading, not both."""
+
+    observation_space = spaces.Box(1, 20, (1,))
+    action_space = spaces.Discrete(3)
+
+
 LEARNER_ARGUMENTS = [
     ({"learning_rate": -0.01}, "learning_rate must be a number > 0 or a schedule, got -0.01"),
     ({"learning_rate": lambda progress: -1.0}, r"learning_rate: the schedule gave -1.0 at progress_remaining 1.000"),
@@ -212,6 +219,10 @@ LEARNER_ARGUMENTS = [
     ({"env": UavGridEnv(goal="random")}, r"env: the learner learns the collision task, .* a goal-mode UavGridEnv"),
     ({"env": UavGridEnv(goal="random", beams=3)}, "env: the learner learns the collision task"),
     ({"env": VecNormalize(UavGridVecEnv(2))}, r"env: VecNormalize\(norm_obs=True\) rescales the observations"),
+    # Wrappers that rescale, normalise or stack them.
+    ({"env": gym.wrappers.NormalizeObservation(UavGridEnv())}, "env: a wrapper changes the UavGridEnv's observations"),
+    ({"env": VecFrameStack(UavGridVecEnv(2), 2)}, r"env: a wrapper changes .* \(8,\), float32\); the learner reads"),
+    ({"env": OneReading()}, "observation_space must be a 1D Box of at least one reading and the speed in whole cells"),
 ]
 
 

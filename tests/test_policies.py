@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 import torch as th
+from gymnasium import spaces
 
 import envs
 from sb3_adverse import ENCODINGS, LstmCollisionPolicy
@@ -242,9 +243,24 @@ def test_backoff_is_saved_with_the_policy(tmp_path):
 def test_backoff_needs_bounded_cells():
     from gymnasium import spaces
 
-    box = spaces.Box(0, np.inf, shape=(4,))
+    box = spaces.Box(1, 20_000, shape=(4,))
     with pytest.raises(ValueError, match="backoff needs an observation space"):
         LstmCollisionPolicy(box, spaces.Discrete(3), lambda _: 1e-3, backoff=True)
     env = envs.UavGridEnv()
     with pytest.raises(ValueError, match="backoff"):
         LstmCollisionPolicy(env.observation_space, env.action_space, lambda _: 1e-3, backoff="yes")
+
+
+@pytest.mark.parametrize(
+    "box",
+    [
+        spaces.Box(0, np.inf, shape=(4,)),  # unbounded
+        spaces.Box(0.0, 1.0, shape=(4,)),  # rescaled
+        spaces.Box(1.0, 20.5, shape=(4,)),  # not whole cells
+        spaces.Box(1, 20, shape=(1,)),  # no reading besides the speed
+    ],
+    ids=["unbounded", "rescaled", "fractional", "one_entry"],
+)
+def test_observations_not_in_raw_cells_are_refused(box):
+    with pytest.raises(ValueError, match="observation_space must be a 1D Box of at least one reading and the speed"):
+        LstmCollisionPolicy(box, spaces.Discrete(3), lambda _: 1e-3)

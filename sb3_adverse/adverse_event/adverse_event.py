@@ -404,6 +404,15 @@ class AdverseEventLearner(BaseAlgorithm):
                 "env: VecNormalize(norm_obs=True) rescales the observations, and the learner's memory keys "
                 "events by their raw cells; use VecNormalize(norm_obs=False) or no VecNormalize"
             )
+        config = self._env_config(env)
+        own = getattr(config, "observation_space", None)
+        if isinstance(own, spaces.Box) and env.observation_space != own:
+            raise ValueError(
+                f"env: a wrapper changes the UavGridEnv's observations {own} into {env.observation_space}; the "
+                "learner reads them as raw readings and the speed (a rescaled, normalised or stacked observation "
+                "would be misread), so learn on the env's own observations (UavGridEnv(window=...) gives more "
+                "readings)"
+            )
 
     def _excluded_save_params(self) -> list[str]:
         return [

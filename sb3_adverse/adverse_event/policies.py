@@ -237,6 +237,16 @@ class LstmCollisionPolicy(BasePolicy):
         )
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
             raise ValueError(f"observation_space must be a 1D Box of readings and speed, got {observation_space}")
+        bounds = np.concatenate([observation_space.low, observation_space.high])
+        if observation_space.shape[0] < 2 or not np.isfinite(bounds).all() or (bounds < 1).any() or (
+            bounds != np.round(bounds)
+        ).any():
+            # The memory keys events by their cells: a rescaled, normalised or unbounded observation would be
+            # misread, not refused, further on.
+            raise ValueError(
+                "observation_space must be a 1D Box of at least one reading and the speed in whole cells, with "
+                f"finite bounds >= 1 (UavGridEnv's raw observations), got {observation_space}"
+            )
         if not isinstance(action_space, spaces.Discrete) or action_space.n < 3:
             raise ValueError(f"action_space must be Discrete(n >= 3) (0 forward, 1 left, 2 right), got {action_space}")
         if input_encoding not in ENCODINGS:
