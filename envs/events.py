@@ -15,6 +15,11 @@ if TYPE_CHECKING:
     from envs.vec_env import UavGridVecEnv
 
 
+#: The most events :func:`event_space` builds: every window of 4 readings of 20 cells at 3 speeds (480,000) and
+#: of 5 (9.6M) fits, the 192M of a window of 6 would take about 11 GB per array.
+MAX_EVENTS = 10_000_000
+
+
 def event_space(max_range: int = 20, max_speed: int = 3, window: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Every event ``(x1, ..., x_window, speed)`` with readings in ``1..max_range`` and speeds in ``1..max_speed``.
 
@@ -27,6 +32,13 @@ def event_space(max_range: int = 20, max_speed: int = 3, window: int = 3) -> tup
     """
     if max_range < 1 or max_speed < 1 or window < 1:
         raise ValueError(f"max_range, max_speed and window must be >= 1, got {max_range}, {max_speed}, {window}")
+    size = int(max_range) ** int(window) * int(max_speed)
+    if size > MAX_EVENTS:
+        raise ValueError(
+            f"window: the cube of max_range={max_range}, max_speed={max_speed}, window={window} holds {size:,} "
+            f"events, more than the {MAX_EVENTS:,} it builds ({size * (window + 1) * 8 / 1e9:,.1f} GB of events); "
+            "score a learner of so long a window on sampled states (sb3_adverse.evaluate_on_states)"
+        )
     axes = [np.arange(1, max_range + 1)] * window + [np.arange(1, max_speed + 1)]
     events = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, window + 1).astype(np.int64)
     labels = collides(events[:, window - 1], events[:, window])

@@ -33,6 +33,15 @@ def write_now(logger: Logger, values: dict[str, float], step: int) -> None:
             output.write(values, excluded, step)
 
 
+def check_learner(model: Any, callback: str) -> None:
+    """A callback that reads what only the adverse-event learner has (its collision events, its classifier)
+    refuses any other model when ``learn`` starts, naming it, instead of failing on a missing attribute."""
+    from sb3_adverse.adverse_event import AdverseEventLearner
+
+    if not isinstance(model, AdverseEventLearner):
+        raise ValueError(f"model must be an AdverseEventLearner for {callback}, got {type(model).__name__}")
+
+
 def step_audit_due(callback: EventClassifierEvalCallback | FlightEvalCallback) -> bool:
     """The ``eval_freq`` schedule of both audits: True at the first step count at or past each new multiple of
     ``callback.eval_freq`` (which it then remembers in ``callback._last_mark``), so any number of envs works."""
@@ -56,13 +65,12 @@ class StopTrainingOnCollisionEvents(BaseCallback):
 
     def __init__(self, max_events: int, verbose: int = 0) -> None:
         super().__init__(verbose=verbose)
-        if max_events < 1:
-            raise ValueError(f"max_events must be >= 1, got {max_events}")
-        self.max_events = max_events
+        self.max_events = check_integer(max_events, "max_events", 1, what="collision events")
         #: The model's collision events when this callback started.
         self.events_at_start: int | None = None
 
     def _init_callback(self) -> None:
+        check_learner(self.model, type(self).__name__)
         # Set once: a callback given to several learn calls counts across them, as SB3's does.
         if self.events_at_start is None:
             self.events_at_start = self.model.num_collision_events
@@ -112,10 +120,8 @@ class EventClassifierEvalCallback(BaseCallback):
         super().__init__(verbose=verbose)
         if eval_every is None and eval_freq is None:
             raise ValueError("eval_every and eval_freq are both None: give at least one of them")
-        if eval_every is not None and eval_every < 1:
-            raise ValueError(f"eval_every must be >= 1 or None, got {eval_every}")
-        if eval_freq is not None and eval_freq < 1:
-            raise ValueError(f"eval_freq must be >= 1 or None, got {eval_freq}")
+        check_integer(eval_every, "eval_every", 1, none=True, what="collision events")
+        check_integer(eval_freq, "eval_freq", 1, none=True, what="env steps")
         self.eval_every = eval_every
         self.eval_freq = eval_freq
         self.stop_when_perfect = stop_when_perfect
@@ -128,6 +134,7 @@ class EventClassifierEvalCallback(BaseCallback):
         self._cube = None
 
     def _init_callback(self) -> None:
+        check_learner(self.model, type(self).__name__)
         self._cube = cube_for(self.model)
         if self.eval_freq is not None:
             self._last_mark = self.model.num_timesteps // self.eval_freq

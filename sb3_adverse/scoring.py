@@ -74,6 +74,11 @@ def cube_for(model) -> tuple[np.ndarray, np.ndarray]:
     """The event cube matching a model's observation space (its sensor range, top speed and window); one beam
     only: a learner of several beams is scored on sampled states (:func:`sb3_adverse.evaluate_on_states`)."""
     policy = model.policy if hasattr(model, "policy") else model
+    if not hasattr(policy, "predict_collision"):
+        raise ValueError(
+            f"model must be an AdverseEventLearner or a collision classifier (predict_collision), got "
+            f"{type(model).__name__}"
+        )
     if getattr(policy, "beams", 1) > 1:
         raise ValueError(
             f"model: the event cube holds one beam's events; this learner reads {policy.beams} beams "
@@ -101,6 +106,11 @@ def evaluate_event_classifier(
     elif labels is None:
         raise ValueError("labels must be given with events")
     policy = model.policy if hasattr(model, "policy") else model
+    if not hasattr(policy, "predict_collision"):
+        raise ValueError(
+            f"model must be an AdverseEventLearner or a collision classifier (predict_collision), got "
+            f"{type(model).__name__}"
+        )
     predicted = policy.predict_collision(events) >= policy.threshold
     return confusion(predicted, labels)
 

@@ -580,8 +580,10 @@ def test_cube_audit_on_both_schedules():
     "kwargs,message",
     [
         ({"eval_every": None}, "eval_every and eval_freq are both None"),
-        ({"eval_every": 0}, "eval_every must be >= 1 or None, got 0"),
-        ({"eval_freq": 0}, "eval_freq must be >= 1 or None, got 0"),
+        ({"eval_every": 0}, r"eval_every must be an integer >= 1 or None \(collision events\), got 0"),
+        ({"eval_freq": 0}, r"eval_freq must be an integer >= 1 or None \(env steps\), got 0"),
+        ({"eval_freq": 2.5}, "eval_freq must be an integer >= 1 or None .* got 2.5"),
+        ({"eval_freq": "a"}, "eval_freq must be an integer >= 1 or None .* got 'a'"),
     ],
 )
 def test_cube_audit_bad_arguments(kwargs, message):

@@ -364,17 +364,38 @@ def test_save_under_a_file_and_learn_without_an_env_say_so(model, tmp_path):
 
 
 def test_an_audit_callback_that_cannot_audit_is_named():
-    from sb3_adverse import EventClassifierEvalCallback, FlightEvalCallback
+    from stable_baselines3 import PPO
+
+    from sb3_adverse import (
+        EventClassifierEvalCallback,
+        FlightEvalCallback,
+        StopTrainingOnCollisionEvents,
+        evaluate_event_classifier,
+    )
 
     model = AdverseEventLearner("LstmCollisionPolicy", make_env(), seed=0)
 
-    with pytest.raises(ValueError, match="eval_freq must be >= 1 or None, got 0"):
+    with pytest.raises(ValueError, match=r"eval_freq must be an integer >= 1 or None \(env steps\), got 0"):
         EventClassifierEvalCallback(eval_freq=0)
+    for bad in ("a", 2.5, 0):
+        with pytest.raises(ValueError, match=r"max_events must be an integer >= 1 \(collision events\), got"):
+            StopTrainingOnCollisionEvents(bad)
     with pytest.raises(ValueError, match="n_maps must be an integer >= 1, got 0"):
         FlightEvalCallback(n_maps=0)
     with pytest.raises(ValueError, match=r"env_kwargs must give the model's spaces .*\{'beams': 3\} gives Box"):
         model.learn(100, callback=FlightEvalCallback(env_kwargs={"beams": 3}))
     assert model.num_timesteps == 0  # refused before a step was learned
+    ppo = PPO("MlpPolicy", UavGridEnv(), n_steps=32, batch_size=32, seed=0)
+    for callback in (StopTrainingOnCollisionEvents(2), EventClassifierEvalCallback()):
+        name = type(callback).__name__
+        with pytest.raises(ValueError, match=f"model must be an AdverseEventLearner for {name}, got PPO"):
+            ppo.learn(64, callback=callback)
+    with pytest.raises(ValueError, match="model must be an AdverseEventLearner or a collision classifier .* got PPO"):
+        evaluate_event_classifier(ppo)
+    with pytest.raises(ValueError, match=r"window: the cube of max_range=20, max_speed=3, window=6 holds 192,000,000"):
+        AdverseEventLearner("LstmCollisionPolicy", UavGridEnv(window=6), seed=0).learn(
+            10, callback=EventClassifierEvalCallback()
+        )
 
 
 # -- the shield and GoalSeeker ------------------------------------------------------------------------------

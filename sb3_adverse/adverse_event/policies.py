@@ -238,9 +238,12 @@ class LstmCollisionPolicy(BasePolicy):
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
             raise ValueError(f"observation_space must be a 1D Box of readings and speed, got {observation_space}")
         bounds = np.concatenate([observation_space.low, observation_space.high])
-        if observation_space.shape[0] < 2 or not np.isfinite(bounds).all() or (bounds < 1).any() or (
-            bounds != np.round(bounds)
-        ).any():
+        if (
+            observation_space.shape[0] < 2
+            or not np.isfinite(bounds).all()
+            or (bounds < 1).any()
+            or (bounds != np.round(bounds)).any()
+        ):
             # The memory keys events by their cells: a rescaled, normalised or unbounded observation would be
             # misread, not refused, further on.
             raise ValueError(
