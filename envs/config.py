@@ -25,6 +25,13 @@ from envs.maps import (
 from envs.movers import MIN_START_DISTANCE, candidate_cells
 from envs.physics import BEAMS, N_HEADINGS
 
+
+def cell_value(value: Any) -> Any:
+    """A cell given as a NumPy array as a tuple, so that it compares with ``"random"`` as a tuple does; anything
+    else as it is (the cell checks name what is wrong with it)."""
+    return tuple(value.tolist()) if isinstance(value, np.ndarray) else value
+
+
 FORWARD, LEFT, RIGHT, FASTER, SLOWER = range(5)
 ACTION_NAMES = ("forward", "left", "right", "faster", "slower")
 OBSERVATIONS = ("window", "reading")
@@ -210,7 +217,8 @@ class UavGridConfig:
             if self.goal is None:
                 self.goal = parsed.goal
         elif self.start is not None:
-            check_start(np.zeros((self.height, self.width), dtype=bool), self.start)  # bounds and integers
+            self.start = check_start(np.zeros((self.height, self.width), dtype=bool), self.start)  # bounds, integers
+        self.goal = cell_value(self.goal)
         if not (self.goal is None or self.goal == RANDOM_GOAL):
             self.goal = self.check_goal_cell(self.goal)
         if self.forward_reward is None:
@@ -339,6 +347,7 @@ class UavGridConfig:
         if "heading" in checked:
             checked["heading"] = self.check_heading(checked["heading"])
         if "goal" in checked:
+            checked["goal"] = cell_value(checked["goal"])
             if not self.goal_mode:
                 raise ValueError("the reset option goal needs an env in goal mode: construct it with goal=")
             if checked["goal"] != RANDOM_GOAL:

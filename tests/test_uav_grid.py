@@ -5,7 +5,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import envs
-from envs import UavGridEnv, parse_grid
+from envs import UavGridEnv, UavGridVecEnv, parse_grid
 from envs.config import has_speed_actions
 from envs.maps import marked_goal
 
@@ -270,3 +270,16 @@ def test_a_reset_map_carries_its_goal_in_goal_mode_and_is_refused_where_it_does_
         env.reset(options={"grid": "S........\n........."})
     with pytest.raises(ValueError, match="reset option grid has a goal G, but the env is not in goal mode"):
         UavGridEnv(grid="S...").reset(options={"grid": "S.G"})
+
+
+def test_cells_given_as_numpy_arrays_are_cells():
+    for kwargs in ({"start": np.array([3, 3])}, {"goal": np.array([3, 3])}):
+        as_array, as_tuple = UavGridEnv(**kwargs), UavGridEnv(**{k: (3, 3) for k in kwargs})
+        assert as_array.reset(seed=0)[1] == as_tuple.reset(seed=0)[1]
+    vec = UavGridVecEnv(2, start=np.array([3, 3]))
+    vec.reset()
+    assert vec.get_attr("start") == [(3, 3), (3, 3)]
+    env = UavGridEnv(goal=(3, 3))
+    assert env.reset(seed=0, options={"goal": np.array([5, 5])})[1]["goal"] == (5, 5)
+    with pytest.raises(ValueError, match=r"goal must be a \(row, col\) pair of integers, got \(3.5, 3.0\)"):
+        UavGridEnv(goal=np.array([3.5, 3]))
