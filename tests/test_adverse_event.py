@@ -320,8 +320,11 @@ def test_memory_refuses_a_duplicate():
 def test_warns_when_the_speed_schedule_has_no_speed_actions(tmp_path):
     import warnings
 
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the defaults on the registered env's defaults: no warning
+        AdverseEventLearner("LstmCollisionPolicy", "UavGrid-v0")
     with pytest.warns(UserWarning, match="speed_schedule needs the speed actions") as caught:
-        model = AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv())
+        model = AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv(), speed_schedule=(1, 2))
     assert [w.filename for w in caught] == [__file__]  # the line that built it, not the library's
     model.save(tmp_path / "model.zip")
     with warnings.catch_warnings():

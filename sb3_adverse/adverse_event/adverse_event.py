@@ -140,7 +140,8 @@ class AdverseEventLearner(BaseAlgorithm):
     :param initial_rotation_steps: rotations at the start of each episode (8: one full turn).
     :param speed_schedule: the speed of each new episode, reached with the speed actions: ``True`` raises it by
         one per episode (1, 2, ..., max_speed, 1, ...), a sequence of speeds is flown in turn instead (``(1, 1,
-        2, 3)``: half the episodes at speed 1), ``False`` leaves the speed to the env and the movements. On
+        2, 3)``: half the episodes at speed 1), ``False`` leaves the speed to the env and the movements. An env
+        without the speed actions keeps its own speeds (a sequence of speeds there is a warning). On
         ``benchmarks/dynamic.py``'s 3-beam world ``(1, 1, 2, 3)`` crashed 13 % less than ``True`` on six tuning
         seeds and 14 % more on the reporting seeds 1-5 (README, Results).
     :param max_collision_events: stop learning after this many collision events (``s_max_iter``), the model's
@@ -329,7 +330,9 @@ class AdverseEventLearner(BaseAlgorithm):
                 f"speed_schedule must hold speeds 1..{self._max_speed()} (the env's max_speed), "
                 f"got {self.speed_schedule!r}"
             )
-        if self.speed_schedule and not self._speed_actions and not _LOADING.get():  # said when it was built
+        # The default (True) schedules the speeds where the env has speed actions; only speeds asked for by name
+        # are worth a warning where it has none. Said when the learner was built, not again at each load.
+        if isinstance(self.speed_schedule, tuple) and not self._speed_actions and not _LOADING.get():
             warnings.warn(
                 "speed_schedule needs the speed actions 3 faster and 4 slower (UavGridEnv(speed_control=True)); "
                 "without them the learner only meets the speeds the env starts at",
