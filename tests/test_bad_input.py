@@ -351,6 +351,12 @@ def test_load_names_the_path(model, tmp_path):
     # A bad device is named as such, not blamed on the good file.
     with pytest.raises(ValueError, match="device must be 'auto' or a torch device such as 'cpu', got 'gpu'"):
         AdverseEventLearner.load(tmp_path / "m.zip", device="gpu")
+    # So is a bad argument to set on the loaded model, as the constructor names it.
+    with pytest.raises(ValueError, match="^learning_rate must be a finite number, got 'x'$"):
+        AdverseEventLearner.load(tmp_path / "m.zip", learning_rate="x")
+    with pytest.raises(ValueError, match="^train_epochs must be an integer >= 1, got 'x'$"):
+        AdverseEventLearner.load(tmp_path / "m.zip", custom_objects={"train_epochs": "x"})
+    assert AdverseEventLearner.load(tmp_path / "m.zip", train_epochs=3).train_epochs == 3
 
 
 def test_save_under_a_file_and_learn_without_an_env_say_so(model, tmp_path):

@@ -957,6 +957,16 @@ class AdverseEventLearner(BaseAlgorithm):
             raise ValueError(f"env: its spaces differ from those the model was trained on: {error}") from error
 
     @classmethod
+    def _check_load_arguments(cls, values: dict[str, Any]) -> None:
+        """The constructor's checks of the arguments ``load`` is given (as ``kwargs`` or ``custom_objects``),
+        which SB3 sets on the model unchecked: a bad one is named here, before the zip is read, instead of failing
+        later or being blamed on the file."""
+        own = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env", "device", "_init_setup_model"}
+        checked = {name: value for name, value in values.items() if name in own}
+        if checked:
+            cls("LstmCollisionPolicy", None, _init_setup_model=False, **checked)
+
+    @classmethod
     def load(  # type: ignore[override]
         cls: type[SelfAdverseEventLearner],
         path: str | pathlib.Path | io.BufferedIOBase,
@@ -982,6 +992,7 @@ class AdverseEventLearner(BaseAlgorithm):
                 th.device(device)
             except (RuntimeError, TypeError) as error:  # else the failure below would blame the file
                 raise ValueError(f"device must be 'auto' or a torch device such as 'cpu', got {device!r}") from error
+        cls._check_load_arguments({**(custom_objects or {}), **kwargs})
         token = _LOADING.set(True)
         not_a_model = f"path: {path} is not a saved {cls.__name__} model"
         try:
