@@ -183,7 +183,7 @@ class GoalSeeker:
         detour[avoid] = self.detour_steps
         detour[go & ~danger & (actions == FORWARD) & (detour > 0)] -= 1
         actions = _veto(self, obs, actions)
-        return (actions if vectorized else actions[0]), (detour,)
+        return (actions if vectorized else actions.squeeze(axis=0)), (detour,)
 
 
 def check_state_size(state: tuple | None, n: int, row: str = "row") -> None:
@@ -383,7 +383,7 @@ class BugSeeker:
             readings = {offset: obs[i, last[j]] for offset, j in beam.items()}
             actions[i] = self._act(obs[i], beam, verdicts, readings, shaky[i], state, i)
         actions = _veto(self, obs, actions)
-        return (actions if vectorized else actions[0]), state
+        return (actions if vectorized else actions.squeeze(axis=0)), state
 
     def _act(
         self, o: np.ndarray, beam: dict, verdicts: np.ndarray, readings: dict, shaky: np.ndarray, state: tuple, i: int

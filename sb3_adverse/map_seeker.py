@@ -228,7 +228,7 @@ class MapSeeker:
         actions = _veto(self, obs, actions)
         for i in range(n):
             memories[i].last_action, memories[i].last_speed = int(actions[i]), int(obs[i, window])
-        return (actions if vectorized else actions[0]), (memories,)
+        return (actions if vectorized else actions.squeeze(axis=0)), (memories,)
 
     def _act(self, memory: OccupancyMemory, o: np.ndarray, danger: np.ndarray) -> int:
         max_speed = self.model.max_speed

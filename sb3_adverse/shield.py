@@ -244,7 +244,7 @@ class AdverseEventShield:
         vectorized = observation.ndim == 2
         chosen, self.intervened = self.model.veto(observation, np.asarray(actions), self.rotation, self.n_actions)
         self.interventions += int(self.intervened.sum())
-        return (chosen.reshape(np.shape(actions)) if vectorized else chosen[0]), state
+        return (chosen.reshape(np.shape(actions)) if vectorized else chosen.squeeze(axis=0)), state
 
 
 class AdverseEventShieldWrapper(gym.Wrapper):

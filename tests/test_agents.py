@@ -68,3 +68,28 @@ def test_bad_goal_seeker_inputs_are_named(trained_learner):
         GoalSeeker(trained_learner).predict(np.ones((1, 4), dtype=np.float32))
     with pytest.raises(ValueError, match="detour_steps must be an integer >= 0"):
         GoalSeeker(trained_learner, detour_steps=-1)
+
+
+def test_every_agent_answers_one_observation_with_a_0d_action_as_sb3_does(trained_learner):
+    from stable_baselines3 import PPO
+
+    from sb3_adverse import AdverseEventLearner, AdverseEventShield, BugSeeker, MapSeeker
+
+    reading = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, observation="reading")
+    windowed = AdverseEventLearner("LstmCollisionPolicy", reading, seed=0, policy_kwargs={"event_window": 3})
+    env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True)
+    obs, _ = env.reset(seed=0)
+    goal_obs, _ = envs.UavGridEnv(goal="random", speed_control=True).reset(seed=0)
+    ppo = PPO("MlpPolicy", env, n_steps=32, batch_size=32, seed=0)
+    agents = {
+        "ppo": (ppo, obs),  # the reference: SB3 squeezes the batch axis of one observation away
+        "learner": (trained_learner, obs),
+        "event_window": (windowed, reading.reset(seed=0)[0]),
+        "shield": (AdverseEventShield(ppo, trained_learner), obs),
+        **{cls.__name__: (cls(trained_learner), goal_obs) for cls in (GoalSeeker, BugSeeker, MapSeeker)},
+    }
+    for name, (agent, observation) in agents.items():
+        action, _ = agent.predict(observation, deterministic=True)
+        assert isinstance(action, np.ndarray) and action.shape == (), name
+        batched, _ = agent.predict(observation[None], deterministic=True)
+        assert batched.shape == (1,) and batched[0] == action, name

@@ -693,4 +693,4 @@ class LstmCollisionPolicy(BasePolicy):
         with th.no_grad():
             risks = th.as_tensor(self.predict_action_risks(events), device=self.device)
             actions = self.actions_for(risks, deterministic).cpu().numpy()
-        return (actions if vectorized else actions[0]), state
+        return (actions if vectorized else actions.squeeze(axis=0)), state
