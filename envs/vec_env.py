@@ -104,6 +104,20 @@ class StepInfos(Sequence):
     def __repr__(self) -> str:
         return repr(self._all())
 
+    # As a list compares and concatenates: equal to a list (or another step's infos) of the same dicts.
+    __hash__ = None  # type: ignore[assignment]
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, (StepInfos, list)):
+            return self._all() == list(other)
+        return NotImplemented
+
+    def __add__(self, other: list) -> list[dict[str, Any]]:
+        return self._all() + list(other)
+
+    def __radd__(self, other: list) -> list[dict[str, Any]]:
+        return list(other) + self._all()
+
 
 class UavGridVecEnv(VecEnv):
     """

@@ -107,6 +107,18 @@ def test_infos_read_by_index_then_whole_agree_with_the_single_envs():
     assert kinds_seen == {True, False}
 
 
+def test_infos_compare_and_concatenate_as_a_list():
+    vec = UavGridVecEnv(2, speed_control=True)
+    vec.reset()
+    infos = vec.step(np.array([0, 3]))[3]
+    as_list = [dict(info) for info in infos]
+    assert infos == as_list and as_list == infos and not infos != as_list
+    assert infos != as_list[:1] and infos != tuple(as_list)  # as a list: not equal to a tuple
+    assert infos + [] == as_list and [{}] + infos == [{}, *as_list]
+    with pytest.raises(TypeError):
+        hash(infos)  # mutable, as a list
+
+
 @pytest.mark.parametrize("copy_of", [copy.deepcopy, lambda vec: pickle.loads(pickle.dumps(vec))])
 def test_a_copy_continues_identically_and_apart(copy_of):
     # The state's views (position, movers, windows...) must be views of the copy's own state: a copy that shared
