@@ -202,14 +202,17 @@ def evaluate_on_states(
     :param map_seed: seed of the first map.
     :param action_probs: the behaviour policy's probability of each action (:func:`sample_states`); ``None``:
         every action equally likely.
-    :param env_kwargs: ``UavGridEnv`` arguments of the world (``movers``, ``sensor_noise``, ``beams``, ...); they
-        must give the observations the model was trained on.
+    :param env_kwargs: ``UavGridEnv`` arguments of the world (``movers``, ``sensor_noise``, ...); what gives the
+        model's spaces (``max_range``, ``max_speed``, ``window``, ``beams``, ``speed_control``, ``observation``)
+        is taken from the model unless given, and what is given must give the spaces the model was trained on.
     """
     from envs import UavGridVecEnv
     from sb3_adverse.adverse_event import AdverseEventLearner
+    from sb3_adverse.flights import env_kwargs_for
 
     if not isinstance(model, AdverseEventLearner):
         raise ValueError(f"model must be an AdverseEventLearner, got {type(model).__name__}")
+    env_kwargs = env_kwargs_for(model) | env_kwargs  # the model's spaces, as the flight audits take them
     probe = UavGridVecEnv(1, **env_kwargs)
     # The spaces whole, bounds included: a window of 9 readings and one of 3 with 3 beams are both 10 entries.
     if probe.observation_space != model.observation_space:

@@ -484,6 +484,13 @@ def test_evaluate_on_states_bad_input_names_the_argument(trained_learner, call, 
         call(trained_learner)
 
 
+def test_evaluate_on_states_takes_the_models_spaces_from_the_model(trained_learner):
+    inferred = evaluate_on_states(trained_learner, 60, seed=2, n_maps=3, movers=2)  # speed control: the model's
+    given = evaluate_on_states(trained_learner, 60, seed=2, n_maps=3, movers=2, speed_control=True, window=3)
+    assert inferred.outcomes.shape == (60, 5)
+    assert np.array_equal(inferred.events, given.events) and np.array_equal(inferred.outcomes, given.outcomes)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
