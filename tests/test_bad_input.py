@@ -223,7 +223,15 @@ LEARNER_ARGUMENTS = [
     ({"env": gym.wrappers.NormalizeObservation(UavGridEnv())}, "env: a wrapper changes the UavGridEnv's observations"),
     ({"env": VecFrameStack(UavGridVecEnv(2), 2)}, r"env: a wrapper changes .* \(8,\), float32\); the learner reads"),
     ({"env": OneReading()}, "observation_space must be a 1D Box of at least one reading and the speed in whole cells"),
+    ({"device": "gpu"}, "device must be 'auto' or a torch device such as 'cpu', got 'gpu'"),
 ]
+
+
+def test_set_env_names_an_env_that_is_none():
+    model = AdverseEventLearner("LstmCollisionPolicy", make_env())
+    for bad in (None, "UavGrid-v0"):
+        with pytest.raises(ValueError, match=f"env must be a Gymnasium env or an SB3 VecEnv, got {bad!r}"):
+            model.set_env(bad)
 
 
 @pytest.mark.parametrize(("kwargs", "message"), LEARNER_ARGUMENTS)

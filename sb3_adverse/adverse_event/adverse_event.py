@@ -16,6 +16,7 @@ from collections.abc import Iterable, Sequence
 from contextvars import ContextVar
 from typing import Any, ClassVar, TypeVar
 
+import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -70,6 +71,16 @@ def world_of(config: Any) -> dict[str, Any] | None:
         return None
     movers = int(config.movers) + len(config.fixed_movers)
     return {"movers": movers, "mover_speed": int(config.mover_speed), "sensor_noise": float(config.sensor_noise)}
+
+
+def check_device(device: Any) -> None:
+    """``"auto"`` or a torch device, else a ValueError naming ``device`` (torch's own error names no argument)."""
+    if isinstance(device, str) and device == "auto":
+        return
+    try:
+        th.device(device)
+    except (RuntimeError, TypeError) as error:
+        raise ValueError(f"device must be 'auto' or a torch device such as 'cpu', got {device!r}") from error
 
 
 class AdverseEventLearner(BaseAlgorithm):
@@ -217,6 +228,7 @@ class AdverseEventLearner(BaseAlgorithm):
         if tensorboard_log is not None and not isinstance(tensorboard_log, (str, os.PathLike)):
             raise ValueError(f"tensorboard_log must be a directory path or None, got {tensorboard_log!r}")
         probs = check_probabilities(random_action_probs, "random_action_probs", 3, "forward, left, right")
+        check_device(device)
         try:
             super().__init__(
                 policy,
@@ -948,6 +960,8 @@ class AdverseEventLearner(BaseAlgorithm):
         """SB3's ``set_env``, with errors that name the argument: an env of other spaces, or of another number of
         envs, is a ValueError; so is one whose observation the learner would misread (a goal-mode UavGridEnv,
         ``VecNormalize`` of the observations)."""
+        if not isinstance(env, (gym.Env, VecEnv)):
+            raise ValueError(f"env must be a Gymnasium env or an SB3 VecEnv, got {env!r}")
         self._check_env_observation(env)
         try:
             super().set_env(env, force_reset)
@@ -987,11 +1001,7 @@ class AdverseEventLearner(BaseAlgorithm):
                 raise FileNotFoundError(f"path: {path} does not exist")
         elif not isinstance(path, io.BufferedIOBase):
             raise ValueError(f"path must be a file path or a binary file object, got {path!r}")
-        if device != "auto":
-            try:
-                th.device(device)
-            except (RuntimeError, TypeError) as error:  # else the failure below would blame the file
-                raise ValueError(f"device must be 'auto' or a torch device such as 'cpu', got {device!r}") from error
+        check_device(device)  # else the failure below would blame the file
         cls._check_load_arguments({**(custom_objects or {}), **kwargs})
         token = _LOADING.set(True)
         not_a_model = f"path: {path} is not a saved {cls.__name__} model"
