@@ -263,3 +263,15 @@ def test_save_writes_through_a_symbolic_link_as_sb3s_does(tmp_path):
     model.save(link)
     assert link.is_symlink() and AdverseEventLearner.load(target).num_timesteps == 10
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["link.zip", "real.zip", "store"]
+
+
+def test_learn_flies_weights_loaded_into_the_policy_by_hand(trained_learner):
+    # SB3's way of moving weights: model.policy.load_state_dict. The learner decides while flying on NumPy copies
+    # of its classifier, which learn takes again when the weights changed outside training.
+    model = learner()
+    model.learn(1)
+    model.policy.load_state_dict(trained_learner.policy.state_dict())
+    model.learn(1, reset_num_timesteps=False)
+    cube, labels = envs.event_space()
+    assert np.array_equal(model._classify(cube) >= model.threshold, labels)  # the trained one is perfect
+    assert np.allclose(model._classify(cube), model.policy.predict_collision(cube), atol=1e-5)

@@ -441,6 +441,7 @@ class AdverseEventLearner(BaseAlgorithm):
             "_trainings_since_dump",
             "_cumulative_probs",
             "_speed_actions",
+            "_snapshot_of",
         ]
 
     def set_random_seed(self, seed: int | None = None) -> None:
@@ -505,6 +506,12 @@ class AdverseEventLearner(BaseAlgorithm):
         """NumPy copies of the classifier, for one event at a time while flying."""
         self._classify = self.policy.numpy_classifier()
         self._classify_actions = self.policy.numpy_classifier(all_actions=True) if self.risky_actions else None
+        self._snapshot_of = self._weight_versions()
+
+    def _weight_versions(self) -> list[int]:
+        """PyTorch's count of in-place changes of each weight: a ``policy.load_state_dict`` (or any other change
+        made outside training) moves it, so ``learn`` can tell that the snapshots no longer hold."""
+        return [tensor._version for tensor in self.policy.state_dict(keep_vars=True).values()]
 
     def _reset_prediction_cache(self) -> None:
         # The classifier only changes in training, so each event's verdict is computed once per phase.
@@ -881,6 +888,8 @@ class AdverseEventLearner(BaseAlgorithm):
         # them may have dropped their heads); a no-op otherwise.
         for action in self.memory.risky_actions():
             self.policy.add_risky_action(action)
+        if self._weight_versions() != self._snapshot_of:  # weights set outside (model.policy.load_state_dict)
+            self._reset_prediction_cache()
         n_envs = self.env.num_envs
         if self._episodes is None or env_reset or len(self._episodes) != n_envs:
             self._episodes = np.zeros(n_envs, dtype=np.int64)
