@@ -145,7 +145,7 @@ class UavGridVecEnv(VecEnv):
     """
 
     def __init__(self, num_envs: int, render_mode: str | None = None, **env_kwargs: Any) -> None:
-        check_integer(num_envs, "num_envs", 1)
+        num_envs = int(check_integer(num_envs, "num_envs", 1))  # an np.int64 count is a count, not a NumPy value
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
         self.config = UavGridConfig.of("UavGridVecEnv", env_kwargs, own=("num_envs", "render_mode"))

@@ -107,6 +107,11 @@ def test_infos_read_by_index_then_whole_agree_with_the_single_envs():
     assert kinds_seen == {True, False}
 
 
+def test_a_numpy_count_of_envs_is_an_int():
+    vec = UavGridVecEnv(np.int64(2))
+    assert type(vec.num_envs) is int and vec.reset().shape == (2, 4)
+
+
 def test_infos_compare_and_concatenate_as_a_list():
     vec = UavGridVecEnv(2, speed_control=True)
     vec.reset()
