@@ -310,6 +310,17 @@ def test_predict_names_a_state_of_other_envs_in_reading_mode(state, described):
         model.predict(observations, state=state)
 
 
+def test_predict_names_a_state_of_impossible_readings_and_episode_starts_of_other_envs():
+    env = envs.UavGridEnv(grid=envs.DEFAULT_MAP, speed_control=True, observation="reading")
+    model = AdverseEventLearner("LstmCollisionPolicy", env, seed=0, policy_kwargs={"event_window": 3})
+    observations = np.array([[5, 1], [6, 2]])
+    _, state = model.predict(observations)
+    with pytest.raises(ValueError, match=r"state must hold readings in 1..20, as the state predict returned does"):
+        model.predict(observations, state=(np.full((2, 3), 99.0),))
+    with pytest.raises(ValueError, match=r"episode_start must be None or one flag per env \(2\), got shape \(3,\)"):
+        model.predict(observations, state=state, episode_start=np.array([True, False, True]))
+
+
 def test_save_never_replaces_a_read_only_file(model, tmp_path):
     path = tmp_path / "model.zip"
     path.write_bytes(b"keep me")

@@ -688,6 +688,15 @@ class LstmCollisionPolicy(BasePolicy):
                 f"state must be None or the state predict returned for these {n_envs} envs, a one-element tuple of "
                 f"their last readings, shape ({n_envs}, {self.window}); got {_shape_of(state)}"
             )
+        top = int(self.observation_space.high[0])
+        if state is not None and not (np.isfinite(windows).all() and ((windows >= 1) & (windows <= top)).all()):
+            raise ValueError(
+                f"state must hold readings in 1..{top}, as the state predict returned does; got {np.asarray(windows)}"
+            )
+        if episode_start is not None and np.size(episode_start) != n_envs:
+            raise ValueError(
+                f"episode_start must be None or one flag per env ({n_envs}), got shape {np.shape(episode_start)}"
+            )
         events, state = self.events_from_observations(observation.reshape(-1, 2), state, episode_start)
         self.set_training_mode(False)
         with th.no_grad():
