@@ -268,10 +268,28 @@ def test_save_writes_through_a_symbolic_link_as_sb3s_does(tmp_path):
 def test_learn_flies_weights_loaded_into_the_policy_by_hand(trained_learner):
     # SB3's way of moving weights: model.policy.load_state_dict. The learner decides while flying on NumPy copies
     # of its classifier, which learn takes again when the weights changed outside training.
-    model = learner()
-    model.learn(1)
-    model.policy.load_state_dict(trained_learner.policy.state_dict())
-    model.learn(1, reset_num_timesteps=False)
+    from torch.nn.utils import parameters_to_vector, vector_to_parameters
+
     cube, labels = envs.event_space()
-    assert np.array_equal(model._classify(cube) >= model.threshold, labels)  # the trained one is perfect
-    assert np.allclose(model._classify(cube), model.policy.predict_collision(cube), atol=1e-5)
+    moves = {
+        "load_state_dict": lambda model: model.policy.load_state_dict(trained_learner.policy.state_dict()),
+        # Writes each parameter's .data, which leaves PyTorch's in-place version counts alone.
+        "vector_to_parameters": lambda model: vector_to_parameters(
+            parameters_to_vector(trained_learner.policy.parameters()).detach().clone(), model.policy.parameters()
+        ),
+    }
+    for name, move in moves.items():
+        model = learner()
+        model.learn(1)
+        move(model)
+        model.learn(1, reset_num_timesteps=False)
+        assert np.array_equal(model._classify(cube) >= model.threshold, labels), name  # the trained one is perfect
+        assert np.allclose(model._classify(cube), model.policy.predict_collision(cube), atol=1e-5), name
+
+
+def test_load_takes_numpy_numbers_for_the_seed_and_the_learning_rate(tmp_path):
+    learner().save(tmp_path / "m.zip")
+    loaded = AdverseEventLearner.load(tmp_path / "m.zip", seed=np.int64(3), learning_rate=np.float32(1e-3))
+    assert (loaded.seed, type(loaded.seed)) == (3, int) and type(loaded.learning_rate) is float
+    again = AdverseEventLearner.load(tmp_path / "m.zip", custom_objects={"learning_rate": np.float32(1e-3)})
+    assert again.learning_rate == loaded.learning_rate == float(np.float32(1e-3))

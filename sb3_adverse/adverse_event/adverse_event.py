@@ -209,6 +209,7 @@ class AdverseEventLearner(BaseAlgorithm):
             check_number(learning_rate, "learning_rate")
             if learning_rate <= 0:
                 raise ValueError(f"learning_rate must be a number > 0 or a schedule, got {learning_rate!r}")
+            learning_rate = float(learning_rate)  # SB3's schedules take Python numbers only (np.float32 is none)
         check_integer(train_epochs, "train_epochs", 1)
         check_number(forward_term_weight, "forward_term_weight", minimum=0)
         check_number(test_predicted_collisions, "test_predicted_collisions")
@@ -223,6 +224,7 @@ class AdverseEventLearner(BaseAlgorithm):
         check_integer(stats_window_size, "stats_window_size", 1)
         check_integer(verbose, "verbose", 0)
         check_seed(seed, "seed", below=2**32)  # SB3 seeds np.random with it
+        seed = None if seed is None else int(seed)  # SB3 takes Python ints only (np.int64 is none)
         if policy_kwargs is not None and not isinstance(policy_kwargs, dict):
             raise ValueError(f"policy_kwargs must be a dict or None, got {policy_kwargs!r}")
         if tensorboard_log is not None and not isinstance(tensorboard_log, (str, os.PathLike)):
@@ -506,12 +508,16 @@ class AdverseEventLearner(BaseAlgorithm):
         """NumPy copies of the classifier, for one event at a time while flying."""
         self._classify = self.policy.numpy_classifier()
         self._classify_actions = self.policy.numpy_classifier(all_actions=True) if self.risky_actions else None
-        self._snapshot_of = self._weight_versions()
+        self._snapshot_of = self._weights()
 
-    def _weight_versions(self) -> list[int]:
-        """PyTorch's count of in-place changes of each weight: a ``policy.load_state_dict`` (or any other change
-        made outside training) moves it, so ``learn`` can tell that the snapshots no longer hold."""
-        return [tensor._version for tensor in self.policy.state_dict(keep_vars=True).values()]
+    def _weights(self) -> dict[str, th.Tensor]:
+        """A copy of the policy's weights, so that ``learn`` can tell the snapshots no longer hold when they were
+        changed outside training (``policy.load_state_dict``, ``vector_to_parameters``, another policy set)."""
+        return {name: tensor.detach().clone() for name, tensor in self.policy.state_dict().items()}
+
+    def _snapshots_hold(self) -> bool:
+        now, then = self.policy.state_dict(), self._snapshot_of
+        return now.keys() == then.keys() and all(th.equal(now[name], then[name]) for name in now)
 
     def _reset_prediction_cache(self) -> None:
         # The classifier only changes in training, so each event's verdict is computed once per phase.
@@ -888,7 +894,7 @@ class AdverseEventLearner(BaseAlgorithm):
         # them may have dropped their heads); a no-op otherwise.
         for action in self.memory.risky_actions():
             self.policy.add_risky_action(action)
-        if self._weight_versions() != self._snapshot_of:  # weights set outside (model.policy.load_state_dict)
+        if not self._snapshots_hold():  # weights set outside training (model.policy.load_state_dict, ...)
             self._reset_prediction_cache()
         n_envs = self.env.num_envs
         if self._episodes is None or env_reset or len(self._episodes) != n_envs:
@@ -980,14 +986,19 @@ class AdverseEventLearner(BaseAlgorithm):
             raise ValueError(f"env: its spaces differ from those the model was trained on: {error}") from error
 
     @classmethod
-    def _check_load_arguments(cls, values: dict[str, Any]) -> None:
+    def _check_load_arguments(cls, values: dict[str, Any]) -> dict[str, Any]:
         """The constructor's checks of the arguments ``load`` is given (as ``kwargs`` or ``custom_objects``),
         which SB3 sets on the model unchecked: a bad one is named here, before the zip is read, instead of failing
-        later or being blamed on the file."""
+        later or being blamed on the file. Returns ``values`` with the seed and a constant learning rate as the
+        Python numbers the constructor makes of them (SB3 refuses NumPy's)."""
         own = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env", "device", "_init_setup_model"}
         checked = {name: value for name, value in values.items() if name in own}
-        if checked:
-            cls("LstmCollisionPolicy", None, _init_setup_model=False, **checked)
+        if not checked:
+            return values
+        # Quiet and on the CPU: this learner is never used, so it must not say which device it would take.
+        check_integer(checked.get("verbose", 0), "verbose", 0)
+        built = cls("LstmCollisionPolicy", None, _init_setup_model=False, **{**checked, "verbose": 0, "device": "cpu"})
+        return values | {name: getattr(built, name) for name in ("seed", "learning_rate") if name in checked}
 
     @classmethod
     def load(  # type: ignore[override]
@@ -1011,7 +1022,9 @@ class AdverseEventLearner(BaseAlgorithm):
         elif not isinstance(path, io.BufferedIOBase):
             raise ValueError(f"path must be a file path or a binary file object, got {path!r}")
         check_device(device)  # else the failure below would blame the file
-        cls._check_load_arguments({**(custom_objects or {}), **kwargs})
+        if custom_objects:
+            custom_objects = cls._check_load_arguments(custom_objects)
+        kwargs = cls._check_load_arguments(kwargs)
         token = _LOADING.set(True)
         not_a_model = f"path: {path} is not a saved {cls.__name__} model"
         try:
