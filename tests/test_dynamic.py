@@ -42,7 +42,8 @@ def test_quick_run_of_every_method_and_world(tmp_path, assert_claimed, tensorboa
         if run["method"] == "oracle":
             assert float(run["excess_collisions_per_1000_steps"]) == 0.0  # the ceiling is its own reference
         if run["method"].startswith("AdverseEventLearner"):
-            assert 0.0 <= float(run["all_balanced_error"]) <= 1.0 and run["all_best_balanced_error"] != ""
+            # The best classifier of the event, fitted on the very states scored, is no worse than the learner.
+            assert float(run["all_best_balanced_error"]) <= float(run["all_balanced_error"]) + 1e-12
             assert run["flight_band_states"] != "" and "flight_band_cross_fitted_best" in run
     for name in ("summary.md", "excess_collisions.png", "band_error.png"):
         assert (tmp_path / name).stat().st_size > 0

@@ -131,7 +131,14 @@ def test_quick_run_writes_its_tables(tmp_path, assert_claimed):
         ("oracle_veto", "1"),
         ("oracle_veto", "2"),
     ]
-    assert all(int(r["episodes"]) == 4 and 0 <= float(r["success_rate"]) <= 1 for r in flights)
+    for r in flights:  # whole episodes: a success or crash count over 4 episodes, and a crash ends its episode
+        successes = float(r["success_rate"]) * 4
+        assert (
+            int(r["episodes"]) == 4
+            and successes == round(successes)
+            and float(r["crashes_per_episode"]) * 4 == int(r["crashes"])
+        )
+        assert successes + int(r["crashes"]) <= 4
     with open(tmp_path / "classifier.csv") as file:
         assert len(list(csv.DictReader(file))) == 2  # two kinds of action, one threshold
     assert (tmp_path / "reference.pt").is_file() and (tmp_path / "tensorboard").is_dir()

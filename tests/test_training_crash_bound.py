@@ -85,7 +85,9 @@ def test_quick_run_writes_its_bounds(tmp_path, assert_claimed):
         rows = list(csv.DictReader(file))
     assert [float(r["threshold"]) for r in rows] == [0.5, 0.2, 0.1, 0.05, 0.02]
     assert all(r["policy"] == "table" and int(r["states"]) == 3_000 for r in rows)
-    assert all(0 <= float(r["forward_fraction"]) <= 1 and int(r["train_crashes"]) >= 0 for r in rows)
+    assert all(
+        0 <= float(r["forward_fraction"]) <= 1 and 0 <= int(r["mover_crashes"]) <= int(r["train_crashes"]) for r in rows
+    )
     assert "an evaluation tool" in (tmp_path / "summary.md").read_text()
     assert len(list((tmp_path / "tensorboard").iterdir())) == 1 and not (tmp_path / ".run-in-progress").exists()
     again = subprocess.run(command, capture_output=True, text=True)
