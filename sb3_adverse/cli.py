@@ -60,11 +60,17 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
 
 def load_map(value: str) -> str:
+    """The ASCII map ``--map`` names: ``default``, a file, or (no such file) a map of ``envs.GOAL_MAPS``."""
     if value == "default":
         return envs.DEFAULT_MAP
     path = Path(value)
     if not path.is_file():
-        raise CliError(f"--map: {value} is neither 'default' nor an ASCII map file")
+        if value in envs.GOAL_MAPS:
+            return envs.GOAL_MAPS[value]
+        raise CliError(
+            f"--map: {value} is neither 'default', an ASCII map file nor a map of envs.GOAL_MAPS "
+            f"({', '.join(envs.GOAL_MAPS)})"
+        )
     try:
         return path.read_text(encoding="utf-8-sig")  # an editor's byte-order mark is no part of the first row
     except UnicodeDecodeError:
@@ -573,7 +579,11 @@ def build_parser() -> argparse.ArgumentParser:
         "model.",
         formatter_class=HelpFormatter,
     )
-    p.add_argument("--map", default="default", help="'default' (the embedded 25 x 25 map) or an ASCII map file")
+    p.add_argument(
+        "--map",
+        default="default",
+        help="'default' (the embedded 25 x 25 map), an ASCII map file, or the name of a map of envs.GOAL_MAPS",
+    )
     p.add_argument(
         "--timesteps",
         type=integer(1),
@@ -658,7 +668,11 @@ def build_parser() -> argparse.ArgumentParser:
         default="adverse",
         help="what MODEL is; goal_seeker, bug_seeker, map_seeker: MODEL is a learner",
     )
-    p.add_argument("--map", default="default", help="'default' (the embedded map) or an ASCII map file")
+    p.add_argument(
+        "--map",
+        default="default",
+        help="'default' (the embedded map), an ASCII map file, or the name of a map of envs.GOAL_MAPS (u_shape, ...)",
+    )
     p.add_argument("--map-seed", type=integer(0), help="fly on a random map from this seed instead of --map")
     p.add_argument(
         "--goal",

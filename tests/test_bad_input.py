@@ -459,7 +459,10 @@ USAGE_ERRORS = [
     (["train", "--eval-freq", "0"], "argument --eval-freq: must be an integer >= 1, got '0'"),
     (["train", "--seed", "-1"], "argument --seed: must be an integer in 0..4294967295, got '-1'"),
     (["train", "--seed", "1.5"], "argument --seed: must be an integer in 0..4294967295, got '1.5'"),
-    (["train", "--map", "nomap.txt"], "--map: nomap.txt is neither 'default' nor an ASCII map file"),
+    (
+        ["train", "--map", "nomap.txt"],
+        "--map: nomap.txt is neither 'default', an ASCII map file nor a map of envs.GOAL_MAPS (pillars, ",
+    ),
     (["train", "--map", "bad.txt"], "--map: bad.txt: grid may only contain"),
     (["train", "--out", "folder"], "--out: folder.zip is a directory"),
     (["train", "--out", "taken.zip"], "--out: taken.zip exists; pass --overwrite"),

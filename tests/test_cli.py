@@ -1,5 +1,6 @@
 import pytest
 
+import envs
 from sb3_adverse.cli import main
 
 
@@ -314,6 +315,21 @@ def test_render_flies_a_seeker_to_the_goal_its_map_marks(saved_models, tmp_path,
     )
     goal_line = next(line for line in capsys.readouterr().out.splitlines() if line.strip().startswith("goal "))
     assert goal_line.split()[-2:] == ["(3,", "5)"]  # the map's G, not a random cell
+
+
+def test_render_takes_a_goal_map_by_its_name_and_a_file_of_that_name_first(saved_models, tmp_path, capsys, monkeypatch):
+    learner = str(saved_models / "learner.zip")
+    monkeypatch.chdir(tmp_path)
+    by_name = ["render", learner, "--algo", "bug_seeker", "--map", "u_shape", "--out", "u.png"]
+    assert main(by_name) == 0
+    printed = capsys.readouterr().out
+    goal = envs.maps.marked_goal(envs.GOAL_MAPS["u_shape"])
+    goal_line = next(line for line in printed.splitlines() if line.strip().startswith("goal "))
+    assert goal_line.split()[-2:] == [f"({goal[0]},", f"{goal[1]})"]  # the named map's G
+    (tmp_path / "u_shape").write_text("#######\n#S....#\n#....G#\n#######\n")  # a file of that name is the map
+    assert main([*by_name[:-1], "u2.png"]) == 0
+    goal_line = next(line for line in capsys.readouterr().out.splitlines() if line.strip().startswith("goal "))
+    assert goal_line.split()[-2:] == ["(2,", "5)"]
 
 
 def test_train_on_a_map_with_movers_prints_the_evaluate_command_of_its_own_flights(tmp_path, capsys):
