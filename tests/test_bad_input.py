@@ -288,6 +288,11 @@ def test_a_missing_collision_info_key_is_named():
             r"observation\[\.\.\., 3\] must lie in .* 1\.\.3, got \[3\.0, 9\.0\]",
         ),
         (np.array([1, 1, 100, 3]), {}, r"observation\[\.\.\., 2\] must lie in the observation space's 1\.\.20"),
+        (
+            np.array([5.5, 5, 5, 1]),
+            {},
+            r"observation\[\.\.\., 0\] must be whole cells \(readings and speed\), got \[5\.5\]",
+        ),
     ],
 )
 def test_predict_names_the_bad_argument(model, observation, kwargs, message):

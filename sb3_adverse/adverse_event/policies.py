@@ -662,6 +662,13 @@ class LstmCollisionPolicy(BasePolicy):
                 f"observation[..., {index}] must lie in the observation space's {space.low[index]:g}.."
                 f"{space.high[index]:g}, got {values.reshape(-1, space.shape[0])[:, index].tolist()}"
             )
+        fractional = values != np.round(values)
+        if fractional.any():  # no sensor reads part of a cell, and the memory keys events by whole cells
+            index = int(np.flatnonzero(fractional.reshape(-1, space.shape[0]).any(axis=0))[0])
+            raise ValueError(
+                f"observation[..., {index}] must be whole cells (readings and speed), got "
+                f"{values.reshape(-1, space.shape[0])[:, index].tolist()}"
+            )
 
     def predict(
         self,
