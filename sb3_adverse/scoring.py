@@ -70,15 +70,22 @@ def confusion(predicted: np.ndarray, labels: np.ndarray) -> ClassifierMetrics:
     )
 
 
-def cube_for(model) -> tuple[np.ndarray, np.ndarray]:
-    """The event cube matching a model's observation space (its sensor range, top speed and window); one beam
-    only: a learner of several beams is scored on sampled states (:func:`sb3_adverse.evaluate_on_states`)."""
+def classifier_of(model: Any) -> Any:
+    """The collision classifier of ``model``: its policy, or ``model`` itself when it is one; anything with no
+    ``predict_collision`` is a ValueError naming ``model``."""
     policy = model.policy if hasattr(model, "policy") else model
     if not hasattr(policy, "predict_collision"):
         raise ValueError(
             f"model must be an AdverseEventLearner or a collision classifier (predict_collision), got "
             f"{type(model).__name__}"
         )
+    return policy
+
+
+def cube_for(model) -> tuple[np.ndarray, np.ndarray]:
+    """The event cube matching a model's observation space (its sensor range, top speed and window); one beam
+    only: a learner of several beams is scored on sampled states (:func:`sb3_adverse.evaluate_on_states`)."""
+    policy = classifier_of(model)
     if getattr(policy, "beams", 1) > 1:
         raise ValueError(
             f"model: the event cube holds one beam's events; this learner reads {policy.beams} beams "
@@ -105,12 +112,7 @@ def evaluate_event_classifier(
         events, labels = cube_for(model)
     elif labels is None:
         raise ValueError("labels must be given with events")
-    policy = model.policy if hasattr(model, "policy") else model
-    if not hasattr(policy, "predict_collision"):
-        raise ValueError(
-            f"model must be an AdverseEventLearner or a collision classifier (predict_collision), got "
-            f"{type(model).__name__}"
-        )
+    policy = classifier_of(model)
     predicted = policy.predict_collision(events) >= policy.threshold
     return confusion(predicted, labels)
 

@@ -404,11 +404,12 @@ class AdverseEventLearner(BaseAlgorithm):
 
     def _check_env_observation(self, env: GymEnv | None) -> None:
         """Refuse an env whose observation is not the readings then the speed in raw cells, which the learner
-        would misread without an error: a goal-mode ``UavGridEnv``, or observations normalised by
-        ``VecNormalize``."""
+        would misread without an error: a goal-mode ``UavGridEnv``, observations normalised by ``VecNormalize``,
+        or a wrapper's change of a ``UavGridEnv``'s observations."""
         if env is None:
             return
-        if getattr(self._env_config(env), "goal_mode", False):
+        config = self._env_config(env)
+        if getattr(config, "goal_mode", False):
             raise ValueError(
                 "env: the learner learns the collision task, whose observation is the readings then the speed; "
                 "a goal-mode UavGridEnv (goal=...) appends the goal's bearing and distance, which it would read as "
@@ -421,7 +422,6 @@ class AdverseEventLearner(BaseAlgorithm):
                 "env: VecNormalize(norm_obs=True) rescales the observations, and the learner's memory keys "
                 "events by their raw cells; use VecNormalize(norm_obs=False) or no VecNormalize"
             )
-        config = self._env_config(env)
         own = getattr(config, "observation_space", None)
         if isinstance(own, spaces.Box) and env.observation_space != own:
             raise ValueError(
