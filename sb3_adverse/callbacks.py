@@ -12,7 +12,7 @@ from stable_baselines3.common.logger import DISABLED, KVWriter, Logger
 from tqdm import tqdm
 
 from envs.checks import check_integer
-from sb3_adverse.adverse_event import LstmCollisionPolicy
+from sb3_adverse.adverse_event import LstmCollisionPolicy, check_learner
 from sb3_adverse.flights import env_kwargs_for, evaluate_flights, held_out_maps
 from sb3_adverse.scoring import cube_for, evaluate_event_classifier
 
@@ -31,15 +31,6 @@ def write_now(logger: Logger, values: dict[str, float], step: int) -> None:
     for output in logger.output_formats:
         if isinstance(output, KVWriter):
             output.write(values, excluded, step)
-
-
-def check_learner(model: Any, callback: str) -> None:
-    """A callback that reads what only the adverse-event learner has (its collision events, its classifier)
-    refuses any other model when ``learn`` starts, naming it, instead of failing on a missing attribute."""
-    from sb3_adverse.adverse_event import AdverseEventLearner
-
-    if not isinstance(model, AdverseEventLearner):
-        raise ValueError(f"model must be an AdverseEventLearner for {callback}, got {type(model).__name__}")
 
 
 def step_audit_due(callback: EventClassifierEvalCallback | FlightEvalCallback) -> bool:
@@ -70,7 +61,7 @@ class StopTrainingOnCollisionEvents(BaseCallback):
         self.events_at_start: int | None = None
 
     def _init_callback(self) -> None:
-        check_learner(self.model, type(self).__name__)
+        check_learner(self.model, "model", type(self).__name__)  # when learn starts, not at a missing attribute
         # Set once: a callback given to several learn calls counts across them, as SB3's does.
         if self.events_at_start is None:
             self.events_at_start = self.model.num_collision_events
@@ -134,7 +125,7 @@ class EventClassifierEvalCallback(BaseCallback):
         self._cube = None
 
     def _init_callback(self) -> None:
-        check_learner(self.model, type(self).__name__)
+        check_learner(self.model, "model", type(self).__name__)  # when learn starts, not at a missing attribute
         self._cube = cube_for(self.model)
         if self.eval_freq is not None:
             self._last_mark = self.model.num_timesteps // self.eval_freq

@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from envs.checks import check_number
 from envs.config import ACTION_NAMES, FORWARD, LEFT, RIGHT
-from sb3_adverse.adverse_event import AdverseEventLearner
+from sb3_adverse.adverse_event import AdverseEventLearner, check_learner
 from sb3_adverse.adverse_event.policies import beam_windows, escape_actions
 
 
@@ -26,8 +26,7 @@ class CollisionModel:
     """
 
     def __init__(self, learner: AdverseEventLearner) -> None:
-        if not isinstance(learner, AdverseEventLearner):
-            raise ValueError(f"learner must be an AdverseEventLearner, got {type(learner).__name__}")
+        check_learner(learner, "learner")
         if learner.policy.event_window is not None:
             raise ValueError("learner must be trained on observation='window' (its events head the observation)")
         self.learner = learner

@@ -207,11 +207,10 @@ def evaluate_on_states(
         is taken from the model unless given, and what is given must give the spaces the model was trained on.
     """
     from envs import UavGridVecEnv
-    from sb3_adverse.adverse_event import AdverseEventLearner
+    from sb3_adverse.adverse_event import check_learner
     from sb3_adverse.flights import env_kwargs_for
 
-    if not isinstance(model, AdverseEventLearner):
-        raise ValueError(f"model must be an AdverseEventLearner, got {type(model).__name__}")
+    check_learner(model, "model")
     env_kwargs = env_kwargs_for(model) | env_kwargs  # the model's spaces, as the flight audits take them
     probe = UavGridVecEnv(1, **env_kwargs)
     # The spaces whole, bounds included: a window of 9 readings and one of 3 with 3 beams are both 10 entries.

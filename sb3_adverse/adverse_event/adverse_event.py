@@ -73,6 +73,14 @@ def world_of(config: Any) -> dict[str, Any] | None:
     return {"movers": movers, "mover_speed": int(config.mover_speed), "sensor_noise": float(config.sensor_noise)}
 
 
+def check_learner(value: Any, name: str, purpose: str = "") -> None:
+    """``value`` must be an :class:`AdverseEventLearner` (what reads its collision events or its classifier asks
+    for one), else a ValueError naming ``name`` and, when given, what it is for."""
+    if not isinstance(value, AdverseEventLearner):
+        use = f" for {purpose}" if purpose else ""
+        raise ValueError(f"{name} must be an AdverseEventLearner{use}, got {type(value).__name__}")
+
+
 def check_device(device: Any) -> None:
     """``"auto"`` or a torch device, else a ValueError naming ``device`` (torch's own error names no argument)."""
     if isinstance(device, str) and device == "auto":
