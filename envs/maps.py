@@ -276,9 +276,9 @@ class ParsedMap(NamedTuple):
     movers: list[Mover]
 
 
-def read_map(grid: GridLike | ParsedMap) -> ParsedMap:
+def read_map(grid: GridLike) -> ParsedMap:
     """Read an ASCII map or a 2D bool/int array (0 free, 1 obstacle) once: its bool grid, its ``S``, its ``G``
-    and its movers (arrays mark none of them). A map read already is returned as it is.
+    and its movers (arrays mark none of them).
 
     Each row of an ASCII map may be indented and followed by spaces, and the map by blank lines; a blank line
     between rows is an error.
@@ -287,8 +287,6 @@ def read_map(grid: GridLike | ParsedMap) -> ParsedMap:
         characters other than ``#``, ``.``, ``S``, ``G`` (a goal) and ``^ > v <`` (movers) (or values other
         than 0/1), more than one start or goal, or no free cell.
     """
-    if isinstance(grid, ParsedMap):
-        return grid
     start = goal = None
     movers: list[Mover] = []
     if isinstance(grid, str):
