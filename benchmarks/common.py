@@ -103,6 +103,18 @@ def add_learner_hyperparams(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_quarter_look(parser: argparse.ArgumentParser) -> None:
+    """The ``--no-quarter-look`` option of the scripts that fly ``BugSeeker``: its following rule before
+    ``quarter_look`` (a look of 45 degrees toward the followed obstacle, no further), which every run committed
+    before that rule flew; ``args.quarter_look`` is the keyword argument."""
+    parser.add_argument(
+        "--no-quarter-look",
+        dest="quarter_look",
+        action="store_false",
+        help="BugSeeker: look 45 degrees toward the followed obstacle, no further (the rule before quarter_look)",
+    )
+
+
 class _StoreHyperparams(argparse.Action):
     """Stores the checked ``(key, value)`` pairs of ``--learner-hyperparams`` as a dict (the last of a repeated key)."""
 

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 from common import (
     PATH_TARGET,
+    add_quarter_look,
     claim_results_dir,
     learn_goal_learner,
     parse_args,
@@ -71,6 +72,7 @@ parser.add_argument(
     "--reverse-after", type=integer(1), default=120, help="BugSeeker: forward moves before turning back"
 )
 parser.add_argument("--leave-margin", type=number(0), default=1.0, help="BugSeeker: progress needed to leave")
+add_quarter_look(parser)
 parser.add_argument(
     "--jobs", type=integer(1), default=os.cpu_count() or 1, help="parallel worker processes (one per seed)"
 )
@@ -118,7 +120,7 @@ def run_seed(seed: int, settings: dict[str, Any]) -> list[dict[str, Any]]:
 
     th.set_num_threads(1)
     learner = learn_goal_learner(seed, settings["learner_steps"], quick=settings["quick"])
-    bug = {"reverse_after": settings["reverse_after"], "leave_margin": settings["leave_margin"]}
+    bug = {k: settings[k] for k in ("reverse_after", "leave_margin", "quarter_look")}
     rotations = {"seeker": None, "first_left": envs.LEFT, "first_right": envs.RIGHT}
     rows = []
     for beams in settings["beams"]:
@@ -172,7 +174,8 @@ def summarise(by_part: dict[tuple, dict[str, np.ndarray]], args: argparse.Namesp
         "",
         f"goal_seeker.py's learner (seeds {args.seeds}, {args.learner_steps:,} env steps on the default map) and "
         f"starts ({args.map_starts} per map and seed from default_rng({args.episode_seed} + seed), at most "
-        f"{args.max_steps} steps). BugSeeker: reverse_after={args.reverse_after}, leave_margin={args.leave_margin}. "
+        f"{args.max_steps} steps). BugSeeker: reverse_after={args.reverse_after}, leave_margin={args.leave_margin}, "
+        f"quarter_look={args.quarter_look}. "
         "first_left / first_right: its first collision moment turns that way (one beam: without the look both "
         "ways). best_of_two: per start the shorter of the two (evaluation only: it flew both over the true map). "
         "Path ratio: flown / shortest (true map); a failure counts as infinitely long in the median, pooled over "
@@ -208,6 +211,7 @@ def main() -> None:
             "learner_steps": args.learner_steps,
             "reverse_after": args.reverse_after,
             "leave_margin": args.leave_margin,
+            "quarter_look": args.quarter_look,
             "quick": args.quick,
         }
         jobs = max(1, min(args.jobs, len(args.seeds)))

@@ -73,6 +73,7 @@ from common import (
     MAP_SEEKER_AMONG_MOVERS,
     SIGHTINGS,
     add_learner_hyperparams,
+    add_quarter_look,
     claim_results_dir,
     describe_goal_learner,
     hitter,
@@ -104,6 +105,7 @@ parser.add_argument(
     "--reverse-after", type=integer(1), default=120, help="BugSeeker: forward moves before turning back"
 )
 parser.add_argument("--leave-margin", type=number(0), default=1.0, help="BugSeeker: progress needed to leave")
+add_quarter_look(parser)
 parser.add_argument("--presume-gap", type=integer(0), default=0, help="MapSeeker: cells of a wall gap presumed closed")
 parser.add_argument(
     "--forget-after",
@@ -250,7 +252,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], d
     world = {"movers": config["movers"], "sensor_noise": config["sensor_noise"]}
     learn = {"quick": config["quick"], "hyperparams": config["learner_hyperparams"], **world}
     learner = learn_goal_learner(seed, config["learner_steps"], **learn)
-    bug = {"reverse_after": config["reverse_after"], "leave_margin": config["leave_margin"]}
+    bug = {k: config[k] for k in ("reverse_after", "leave_margin", "quarter_look")}
     beam_learner = None
     if config["per_beam_learner"]:  # a learner of the 3 beams it flies with
         beam_learner = learn_goal_learner(seed, config["learner_steps"], beams=3, **learn)
@@ -315,7 +317,8 @@ def summarize(records: list[dict[str, Any]], args: argparse.Namespace, config: d
             if args.seeds == [2, 3, 4] and config["episode_seed"] == 200_000
             else "this run is NOT the reporting set."
         )
-        + f" BugSeeker: reverse_after={config['reverse_after']}, leave_margin={config['leave_margin']}. "
+        + f" BugSeeker: reverse_after={config['reverse_after']}, leave_margin={config['leave_margin']}, "
+        f"quarter_look={config['quarter_look']}. "
         + f"MapSeeker: presume_gap={config['presume_gap']}"
         + ("".join(f", {k}={v}" for k, v in map_seeker_memory(config, GUESS_MIN_BEAMS).items() if k != "presume_gap"))
         + (
@@ -370,6 +373,7 @@ def main() -> None:
         "episode_seed": args.episode_seed,
         "reverse_after": args.reverse_after,
         "leave_margin": args.leave_margin,
+        "quarter_look": args.quarter_look,
         "presume_gap": args.presume_gap,
         "forget_after": args.forget_after,
         "mover_cost": args.mover_cost,

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 from common import (
+    add_quarter_look,
     claim_results_dir,
     learn_goal_learner,
     parse_args,
@@ -52,6 +53,7 @@ parser.add_argument("--max-steps", type=integer(1), default=20_000, help="steps 
 parser.add_argument("--quick", action="store_true", help="smoke run: one maze of 15 cells; options given keep theirs")
 #: --quick's smoke-run values (options given on the command line keep theirs).
 QUICK = {"sizes": [15], "learner_steps": 2_000, "max_steps": 1_000}
+add_quarter_look(parser)
 parser.add_argument("--out", type=Path, default=Path("results/map_seeker_speed"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -117,7 +119,7 @@ def fly_maze(agent_name: str, learner: Any, size: int, args: argparse.Namespace)
     grid = maze(size, np.random.default_rng(args.maze_seed + size))
     start, goal = (1, 1), (size - 2, size - 2)
     env = envs.UavGridEnv(grid=grid, start=start, goal=goal, speed_control=True, max_episode_steps=args.max_steps)
-    agent = MapSeeker(learner) if agent_name == "map_seeker" else BugSeeker(learner)
+    agent = MapSeeker(learner) if agent_name == "map_seeker" else BugSeeker(learner, quarter_look=args.quarter_look)
     with PlanningTimer() as planning:
         began = time.perf_counter()
         flight = fly(agent, env, seed=0)
@@ -147,7 +149,7 @@ def summarise(rows: list[dict[str, Any]], args: argparse.Namespace, wall: float)
         f"opposite corner; one flight per maze and agent, at most {args.max_steps:,} steps. Learner: seed "
         f"{args.learner_seed}, {args.learner_steps:,} env steps on the default map. planning: the share of the "
         "flight's wall time in Frame.distances, and its calls. Path ratio: flown / shortest (true maze, "
-        "benchmark only).",
+        f"benchmark only). BugSeeker: quarter_look={args.quarter_look}.",
         "",
         "| side | free cells | agent | reached | crashes | steps | path ratio | ms per step | planning share | "
         "planning calls |",

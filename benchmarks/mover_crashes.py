@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from common import (
     SIGHTINGS,
+    add_quarter_look,
     claim_results_dir,
     hitter,
     learn_goal_learner,
@@ -81,6 +82,7 @@ parser.add_argument(
 )
 #: --quick's smoke-run values (options given on the command line keep theirs).
 QUICK = {"seeds": lambda seeds: seeds[:1], "learner_steps": 2_000, "episodes": 3}
+add_quarter_look(parser)
 parser.add_argument("--out", type=Path, default=Path("results/mover_crashes"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -89,11 +91,11 @@ ACTION_NAMES = ("forward", "left", "right", "faster", "slower")
 AGENT_NAMES = {"bug_seeker": "BugSeeker", "map_seeker": "MapSeeker"}
 
 
-def make_agent(name: str, learner: Any, movers: int, beams: int) -> Any:
+def make_agent(name: str, learner: Any, movers: int, beams: int, quarter_look: bool = True) -> Any:
     from sb3_adverse import BugSeeker, MapSeeker
 
     if name == "bug_seeker":
-        return BugSeeker(learner)
+        return BugSeeker(learner, quarter_look=quarter_look)
     return MapSeeker(learner, **map_seeker_settings(movers, 0.0, beams))
 
 
@@ -109,7 +111,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> tuple[list[dict[str, Any]], C
     learner = learn_goal_learner(
         seed, config["learner_steps"], beams=config["learner_beams"], movers=config["movers"], quick=config["quick"]
     )
-    agent = make_agent(config["agent"], learner, config["movers"], config["beams"])
+    agent = make_agent(config["agent"], learner, config["movers"], config["beams"], config["quarter_look"])
     model = agent.model
     env = envs.UavGridEnv(
         goal="random",
@@ -230,6 +232,7 @@ def main() -> None:
         "max_steps": args.max_steps,
         "episode_seed": args.episode_seed,
         "movers": args.movers,
+        "quarter_look": args.quarter_look,
         "quick": args.quick,
     }
     start = time.perf_counter()

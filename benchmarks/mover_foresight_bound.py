@@ -50,7 +50,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import claim_results_dir, parse_args, release_results_dir, run_grid, write_csv, write_summary
+from common import (
+    add_quarter_look,
+    claim_results_dir,
+    parse_args,
+    release_results_dir,
+    run_grid,
+    write_csv,
+    write_summary,
+)
 
 from envs.checks import integer, number
 
@@ -91,6 +99,7 @@ parser.add_argument(
 )
 #: --quick's smoke-run values (options given on the command line keep theirs).
 QUICK = {"states": 2_000, "test_states": 1_000, "epochs": 1, "episodes": 4, "thresholds": [0.5]}
+add_quarter_look(parser)
 parser.add_argument("--out", type=Path, default=Path("results/mover_foresight_bound"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -275,7 +284,7 @@ def fly_with(threshold: float, mode: str, lookahead: int, settings: dict[str, An
     # A learner only for the shapes (event size, speeds, beams): every verdict is the reference's.
     shapes = AdverseEventLearner("LstmCollisionPolicy", envs.UavGridEnv(**world(settings)), seed=0)
     shapes.policy.risky_actions = (1, 2, 3, 4)  # the shield asks about every action, as the reference judges all
-    agent = BugSeeker(shapes, shield=mode == "shield")
+    agent = BugSeeker(shapes, shield=mode == "shield", quarter_look=settings["quarter_look"])
     agent.model = reference_model(shapes, nets, threshold)
     env = envs.UavGridEnv(goal="random", randomize_map=True, max_episode_steps=settings["max_steps"], **world(settings))
     flown = OracleVeto(agent, env, lookahead) if mode == "oracle_veto" else agent
@@ -443,6 +452,7 @@ def main() -> None:
             episodes=args.episodes,
             episode_seed=args.episode_seed,
             max_steps=args.max_steps,
+            quarter_look=args.quarter_look,
             reference=str(args.out / "reference.pt"),
         )
         kinds = ("fit", "test") if fitted is None else ("test",)

@@ -65,6 +65,7 @@ from common import (
     FEW_BEAMS,
     GUESS_MIN_BEAMS,
     add_learner_hyperparams,
+    add_quarter_look,
     claim_results_dir,
     describe_goal_learner,
     learn_goal_learner,
@@ -126,6 +127,7 @@ QUICK = {
     "eval_episodes": 5,
     "simple_starts": 2,
 }
+add_quarter_look(parser)
 parser.add_argument("--out", type=Path, default=Path("results/shielded_navigation"))
 parser.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
 
@@ -237,6 +239,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
 
     ppo, ppo_crashes, ppo_wall = train_ppo(shielded=False)
     shielded, shielded_crashes, shielded_wall = train_ppo(shielded=True)
+    bug = {"quarter_look": config["quarter_look"]}
     # (agent, its own training crashes, the learner's crashes where it uses the learner, wall time of both)
     agents = {
         "ppo": (ppo, ppo_crashes, 0, ppo_wall),
@@ -248,8 +251,8 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
         ),
         "ppo_shield_at_test": (AdverseEventShield(ppo, learner), ppo_crashes, learner_crashes, ppo_wall + learner_wall),
         "goal_seeker": (GoalSeeker(learner), 0, learner_crashes, learner_wall),
-        "bug_seeker": (BugSeeker(learner), 0, learner_crashes, learner_wall),
-        "bug_seeker_3beams": (BugSeeker(learner), 0, learner_crashes, learner_wall),
+        "bug_seeker": (BugSeeker(learner, **bug), 0, learner_crashes, learner_wall),
+        "bug_seeker_3beams": (BugSeeker(learner, **bug), 0, learner_crashes, learner_wall),
     }
     beams = {"bug_seeker_3beams": 3, "map_seeker_3beams": 3, "map_seeker_7beams": 7, "bug_seeker_per_beam": 3}
     for method in ("map_seeker", "map_seeker_3beams", "map_seeker_7beams"):
@@ -268,7 +271,7 @@ def run_seed(seed: int, config: dict[str, Any]) -> list[dict[str, Any]]:
         beams |= {f"ppo{beam_suffix(wide)}": wide, f"shielded_ppo{beam_suffix(wide)}": wide}
     if config["per_beam_learner"]:
         beam_learner, beam_crashes, beam_wall = learn(3, "adverse_per_beam")
-        agents["bug_seeker_per_beam"] = (BugSeeker(beam_learner), 0, beam_crashes, beam_wall)
+        agents["bug_seeker_per_beam"] = (BugSeeker(beam_learner, **bug), 0, beam_crashes, beam_wall)
     seekers = [m for m in agents if m in SEEKERS]
 
     def record(method: str, stats, crashes: int, learner_crashes: int, wall: float) -> dict[str, Any]:
@@ -363,7 +366,7 @@ def write_results(records: list[dict[str, Any]], args: argparse.Namespace, confi
             if config["per_beam_learner"]
             else ""
         )
-        + ". MapSeeker: "
+        + f". BugSeeker: quarter_look={config['quarter_look']}. MapSeeker: "
         + (str(settings) if (settings := map_seeker_settings(**world(config), beams=GUESS_MIN_BEAMS)) else "defaults")
         + (
             f", but {' and '.join(f'{k} {v}' for k, v in FEW_BEAMS.items())} with fewer than {GUESS_MIN_BEAMS} beams"
@@ -437,6 +440,7 @@ def main() -> None:
         "per_beam_learner": args.per_beam_learner,
         "wide_ppo": args.wide_ppo,
         "learner_hyperparams": args.learner_hyperparams,
+        "quarter_look": args.quarter_look,
     }
     start = time.perf_counter()
     try:

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from common import (
     PATH_TARGET,
+    add_quarter_look,
     claim_results_dir,
     learn_goal_learner,
     parse_args,
@@ -62,6 +63,7 @@ parser.add_argument("--held-out-seed", type=integer(0), default=300_000, help="s
 parser.add_argument("--beams", type=int, choices=(1, 3, 5, 7), nargs="+", default=[7], help="beams of the flying env")
 parser.add_argument("--max-steps", type=integer(1), default=300, help="steps per episode")
 parser.add_argument("--learner-steps", type=integer(1), default=50_000, help="env steps the learner learns for")
+add_quarter_look(parser)
 parser.add_argument(
     "--jobs", type=integer(1), default=os.cpu_count() or 1, help="parallel worker processes (one per seed)"
 )
@@ -133,7 +135,7 @@ def run_seed(seed: int, settings: dict[str, Any]) -> list[dict[str, Any]]:
     for beams in settings["beams"]:
         flying = {"speed_control": True, "max_episode_steps": settings["max_steps"], "beams": beams}
         for side_tie in SIDE_TIES:
-            agent = BugSeeker(learner, side_tie=side_tie)
+            agent = BugSeeker(learner, side_tie=side_tie, quarter_look=settings["quarter_look"])
             common = {"seed": seed, "beams": beams, "side_tie": side_tie}
             env = envs.UavGridEnv(goal="random", randomize_map=True, **flying)
             for flight in fly_set(agent, env, settings["episodes"], settings["episode_seed"], None):
@@ -157,7 +159,8 @@ def summarise(rows: list[dict[str, Any]], args: argparse.Namespace, wall: float)
         f"concave map from default_rng({args.episode_seed} + seed) (goal_seeker.py's), {args.held_out_starts} per "
         f"held-out map from default_rng({args.held_out_seed} + seed); at most {args.max_steps} steps. Path ratio: "
         "flown / shortest (true map), pooled over seeds; a failure counts as infinitely long in the median. "
-        "Held-out maps were drawn after side_tie='shorter' was chosen and were never tuned on.",
+        "Held-out maps were drawn after side_tie='shorter' was chosen and were never tuned on. "
+        f"BugSeeker: quarter_look={args.quarter_look}.",
         "",
         f"| beams | set | kind | episodes | side_tie | success | crashes | median path ratio | mean (arrivals) | "
         f"within {PATH_TARGET}x |",
@@ -206,6 +209,7 @@ def main() -> None:
                 "beams",
                 "max_steps",
                 "learner_steps",
+                "quarter_look",
                 "quick",
             )
         }

@@ -201,6 +201,11 @@ GO, FOLLOW = 0, 1
 SCAN = 2
 
 
+#: BugSeeker's ``looked`` while following, since the last forward move: nothing yet, looked (or turned away),
+#: turned toward the obstacle (beams in view); with one beam, turned toward it from a blocked forward, from a free
+#: one, and on through a quarter turn from a free diagonal.
+NOT_LOOKED, LOOKED, TURNED_TOWARD, FROM_BLOCKED, FROM_FREE, ON_QUARTER = range(6)
+
 #: BugSeeker's ways of breaking a tie between two sides at a collision moment (``side_tie``).
 SIDE_TIES = ("longer", "shorter")
 
@@ -223,11 +228,12 @@ class BugSeeker:
       slow down where a lower speed is predicted safe. When forward is predicted to collide at every speed
       tried (the collision moment) it chooses the way out and starts **follow**, noting the goal's distance
       there (the hit distance).
-    - **follow**: slow to speed 1, then keep the obstacle on one side (the side it turned away from): move
-      toward that side by 45 degrees where the learner predicts it safe, else forward where that is safe,
-      else rotate away. It leaves for **go** when the goal is closer than ``leave_margin`` cells less than the
-      hit distance, or is a neighbouring cell, and the goal's bearing is open: straight ahead and safe, a side
-      beam judged safe, or on the side away from the obstacle. Each leave needs this progress, so it cannot
+    - **follow**: slow to speed 1, then keep the obstacle on one side (the side it turned away from): after each
+      forward move turn toward that side by 45 degrees where the learner predicts it safe, and by 45 more
+      where that is safe too (``quarter_look``), else fly forward where that is safe, else rotate away. It
+      leaves for **go** when the goal is closer than ``leave_margin`` cells less than the hit distance, or is a
+      neighbouring cell, and the goal's bearing is open: straight ahead and safe, a side beam judged safe, or
+      on the side away from the obstacle. Each leave needs this progress, so it cannot
       circle one obstacle forever as :class:`GoalSeeker` does behind a concave one. A collision moment within
       ``keep_side`` forward moves after leaving keeps the side it followed (the goal's way was not open after
       all). After ``reverse_after`` forward moves one way (along the map's edge, perhaps, away from the goal)
@@ -242,15 +248,19 @@ class BugSeeker:
       the way ahead on every beam (a mover a diagonal shows counts). This is at the current speed at a
       collision moment and at speed 1 while following. At a collision moment it rotates toward the safe
       diagonal nearest the goal's bearing (a tie: the longer reading, then ``rotation``); if neither is safe,
-      ``rotation``. While following it sees the cell toward the obstacle without turning.
+      ``rotation``. While following it sees the cell toward the obstacle without turning, and with 5 or 7 beams
+      the one a quarter turn toward it.
     - with one beam it looks by rotating at a collision moment (``look_both_ways``): right, then left, and
       follows from the diagonal with the longer free reading (a tie, or neither free: ``rotation``), turning
       back to the right one if need be: 3 to 5 rotations. While following it looks toward the obstacle by
-      rotating after every forward move, then rotates back away from it until forward is safe.
+      rotating after every forward move, on through a quarter turn where the diagonal is free or where the
+      diagonal and the forward before it are both blocked, then rotates back away from it until forward is
+      safe.
 
     ``predict`` has SB3's signature; the state is ``(mode, side, hit distance, looked, moves since leaving,
     moves this way, moves before turning back, rotations of the about-face left, waited to look again, stage
-    of the look both ways, the right diagonal's free reading)`` per env (pass it back; ``evaluate_policy``
+    of the look both ways, the right diagonal's free reading, turns toward the obstacle since the last forward
+    move)`` per env (pass it back; ``evaluate_policy``
     does), reset where ``episode_start`` is True. Every forward move is one the learner predicts safe, with movers
     too (they are readings like any other); the rules know nothing about movers, and with ``shield=True`` also turn
     the other way or wait where the learner predicts a rotation or a speed change to be hit.
@@ -297,6 +307,10 @@ class BugSeeker:
         (``UavGridEnv(sensor_noise=p)``) reads a wall 1 cell away as 2 cells, and the boundary following looks
         at walls that close after every move. It then flies on at the speed it slowed to. Needs speed control
         (the wait).
+    :param quarter_look: while following, turn toward the obstacle through up to 90 degrees (above), as a
+        wall follower must where a one-cell corridor turns toward the wall it follows: there the diagonal is
+        blocked, and a look of 45 degrees alone turns back (in ``benchmarks/map_seeker_speed.py``'s mazes it
+        reached no goal). ``False`` is the rule before it, which every committed run before it flew.
     """
 
     def __init__(
@@ -312,6 +326,7 @@ class BugSeeker:
         confirm: bool = False,
         look_both_ways: bool = True,
         side_tie: str = "longer",
+        quarter_look: bool = True,
     ) -> None:
         if side_tie not in SIDE_TIES:
             raise ValueError(f"side_tie must be one of {list(SIDE_TIES)}, got {side_tie!r}")
@@ -331,6 +346,7 @@ class BugSeeker:
         _setup_confirm(self, confirm)
         self.look_both_ways = check_bool(look_both_ways, "look_both_ways")
         self.side_tie = side_tie
+        self.quarter_look = check_bool(quarter_look, "quarter_look")
 
     @staticmethod
     def initial_state(n: int) -> tuple[np.ndarray, ...]:
@@ -348,6 +364,7 @@ class BugSeeker:
             np.zeros(n, dtype=np.int64),
             np.zeros(n, dtype=np.int64),
             np.zeros(n),
+            np.zeros(n, dtype=np.int64),
         )
 
     def predict(
@@ -388,7 +405,8 @@ class BugSeeker:
     def _act(
         self, o: np.ndarray, beam: dict, verdicts: np.ndarray, readings: dict, shaky: np.ndarray, state: tuple, i: int
     ) -> int:
-        mode, side, hit, looked, since, moves, budget, turning, waited, scan, right_free = state
+        mode, side, hit, looked, since, moves, budget, turning, waited, scan, right_free = state[:11]
+        turns = state[11]
         bearing, distance = int(o[-2]), float(o[-1])
         speed = int(o[self.model.window])
         max_speed = self.model.max_speed
@@ -423,6 +441,7 @@ class BugSeeker:
                 # About-face first, toward the new side: the obstacle, on the old side, ends up on the new one.
                 # Without it the looks toward the new side, all free, would circle in open space for good.
                 turning[i] = N_HEADINGS // 2
+                turns[i] = 0
         if mode[i] == GO:
             turning[i] = 0
             if bearing != 0:
@@ -449,7 +468,7 @@ class BugSeeker:
                     mode[i], hit[i], scan[i] = SCAN, distance, 1
                     return RIGHT
                 away = self._way_out(bearing, beam, safe, readings, speed)
-            mode[i], side[i], hit[i], looked[i] = FOLLOW, (LEFT if away == RIGHT else RIGHT), distance, 1
+            mode[i], side[i], hit[i], looked[i], turns[i] = FOLLOW, (LEFT if away == RIGHT else RIGHT), distance, 1, 0
             return away
         if mode[i] == SCAN:
             # One beam, at a collision moment with the goal ahead: both diagonals are as near its bearing, so
@@ -466,6 +485,7 @@ class BugSeeker:
                 seen = {-1: free, 1: float(right_free[i])}  # 0: not free
                 if self._way_out(0, seen, lambda offset, _: seen[offset] > 0, seen, speed) == LEFT:
                     mode[i], side[i], looked[i], scan[i] = FOLLOW, RIGHT, 1, 0  # on from here
+                    turns[i] = 0
                 else:
                     scan[i] = 4
                     return RIGHT
@@ -474,6 +494,7 @@ class BugSeeker:
                 return RIGHT
             else:  # facing the right diagonal again
                 mode[i], side[i], looked[i], scan[i] = FOLLOW, LEFT, 1, 0
+                turns[i] = 0
         # Following, with the obstacle on side[i].
         toward_rotation = int(side[i])
         away = RIGHT if toward_rotation == LEFT else LEFT
@@ -483,6 +504,50 @@ class BugSeeker:
             return toward_rotation
         if self.speed_control and speed > self.follow_speed:
             return SLOWER
+        if not self.quarter_look:
+            return self._follow_diagonal(beam, safe, wait, slow, toward, toward_rotation, away, looked, moves, i)
+
+        def turn_toward(then: int) -> int:
+            looked[i] = then
+            turns[i] += 1
+            return toward_rotation
+
+        def forward() -> int:
+            if wait(slow):
+                return SLOWER
+            looked[i], turns[i] = NOT_LOOKED, 0
+            moves[i] += 1
+            return FORWARD
+
+        if toward in beam:  # the diagonal toward the obstacle is in view
+            # Turn toward it while it is free, through 90 degrees at most: a one-cell corridor that turns toward
+            # the obstacle turns through two diagonals.
+            if looked[i] != LOOKED and turns[i] < 2 and safe(toward, slow):
+                return turn_toward(TURNED_TOWARD)
+            if safe(0, slow):
+                return forward()
+            # Blocked ahead and at the diagonal, with the quarter turn toward the obstacle free and in view.
+            quarter = 2 * toward
+            if looked[i] != LOOKED and turns[i] < 2 and quarter in beam and safe(quarter, slow):
+                return turn_toward(TURNED_TOWARD)
+            looked[i] = LOOKED
+            return away
+        # One beam: look toward the obstacle by turning, and on through a quarter turn where the diagonal is free
+        # (the way may turn further) or where it and the forward before it are both blocked (a corner).
+        if looked[i] == NOT_LOOKED:
+            return turn_toward(FROM_FREE if safe(0, slow) else FROM_BLOCKED)
+        if looked[i] in (FROM_BLOCKED, FROM_FREE) and (safe(0, slow) or looked[i] == FROM_BLOCKED):
+            return turn_toward(ON_QUARTER if safe(0, slow) else LOOKED)
+        if safe(0, slow):
+            return forward()
+        looked[i] = LOOKED
+        return away
+
+    @staticmethod
+    def _follow_diagonal(
+        beam: dict, safe, wait, slow: int, toward: int, toward_rotation: int, away: int, looked, moves, i: int
+    ) -> int:
+        """Following with ``quarter_look=False``: the look toward the obstacle goes 45 degrees, no further."""
         if toward in beam:  # the diagonal toward the obstacle is in view
             if not looked[i] and safe(toward, slow):
                 looked[i] = 1

@@ -1,6 +1,9 @@
 """BugSeeker: the way out at the collision moment, boundary following out of local minima, its state, and
 that it flies from the observation alone."""
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -10,7 +13,7 @@ import envs
 from envs import FASTER, FORWARD, LEFT, RIGHT, SLOWER
 from envs.goals import shortest_path_length
 from sb3_adverse import BugSeeker, GoalSeeker, fly_to_goals
-from sb3_adverse.agents import FOLLOW, GO
+from sb3_adverse.agents import FOLLOW, FROM_FREE, GO
 from sb3_adverse.flights import fly
 
 
@@ -235,9 +238,9 @@ def test_turning_back_is_an_about_face_that_puts_the_obstacle_on_the_new_side(tr
         actions.append(int(action[0]))
         assert state[1].tolist() == [RIGHT] and state[6].tolist() == [80] and state[5].tolist() == [0]
     assert actions == [RIGHT] * 4 and state[7].tolist() == [0]
-    # Then it follows again: the look toward the obstacle (now on the right), and on.
+    # Then it follows again: the look toward the obstacle (now on the right), from a free forward.
     action, state = seeker.predict(one_beam((9, 9, 9), 4, 12.0), state)
-    assert action.tolist() == [RIGHT] and state[3].tolist() == [1]
+    assert action.tolist() == [RIGHT] and state[3].tolist() == [FROM_FREE]
 
 
 def test_a_goal_next_to_the_boundary_is_left_for(trained_learner):
@@ -320,3 +323,30 @@ def test_a_state_made_for_another_number_of_envs_is_refused(trained_learner):
         _, three = seeker.predict(np.stack([obs] * 3))
         with pytest.raises(ValueError, match=r"state must hold one row per observation \(2\), got 3$"):
             seeker.predict(np.stack([obs] * 2), three)
+
+
+def maze_env(size, beams):
+    """A perfect maze (one-cell corridors, every turn 90 degrees) from its start corner to the opposite one."""
+    sys.path.insert(0, str(Path(__file__).parent.parent / "benchmarks"))
+    from map_seeker_speed import maze
+
+    grid = maze(size, np.random.default_rng(size))
+    return envs.UavGridEnv(grid=grid, start=(1, 1), goal=(size - 2, size - 2), max_episode_steps=3_000, beams=beams)
+
+
+@pytest.mark.parametrize("beams", [1, 3, 7])
+def test_boundary_following_alone_threads_a_maze_turning_a_quarter_toward_the_wall(trained_learner, beams):
+    # Never leaving the boundary nor turning back: following one wall of a perfect maze reaches every cell. At a
+    # corridor's turn toward the wall the diagonal is blocked, so the look toward it must go on a quarter turn.
+    env = maze_env(15, beams)
+    follow_only = {"leave_margin": 1e9, "reverse_after": 10**9, "speed_control": False}
+    flight = fly(BugSeeker(trained_learner, **follow_only), env, seed=0)
+    assert flight.success and not flight.collisions
+    # The same cells in the same order with every sensor: the rule is the same, only the looks differ.
+    cells = [p for k, p in enumerate(flight.positions) if k == 0 or p != flight.positions[k - 1]]
+    reference = fly(BugSeeker(trained_learner, **follow_only), maze_env(15, 1), seed=0)
+    assert cells == [p for k, p in enumerate(reference.positions) if k == 0 or p != reference.positions[k - 1]]
+    # The 45-degree look alone turns back at such turns, and flies to and fro among fewer cells for good.
+    stuck = fly(BugSeeker(trained_learner, **follow_only, quarter_look=False), env, seed=0)
+    assert stuck.truncated and not stuck.success and not stuck.collisions
+    assert len(set(stuck.positions)) < len(set(flight.positions))
