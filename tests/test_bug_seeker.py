@@ -13,7 +13,7 @@ import envs
 from envs import FASTER, FORWARD, LEFT, RIGHT, SLOWER
 from envs.goals import shortest_path_length
 from sb3_adverse import BugSeeker, GoalSeeker, fly_to_goals
-from sb3_adverse.agents import FOLLOW, FROM_FREE, GO
+from sb3_adverse.agents import FOLLOW, FROM_FREE, GO, NOT_LOOKED
 from sb3_adverse.flights import fly
 
 
@@ -350,3 +350,54 @@ def test_boundary_following_alone_threads_a_maze_turning_a_quarter_toward_the_wa
     stuck = fly(BugSeeker(trained_learner, **follow_only, quarter_look=False), env, seed=0)
     assert stuck.truncated and not stuck.success and not stuck.collisions
     assert len(set(stuck.positions)) < len(set(flight.positions))
+
+
+def following_now(side, looked=NOT_LOOKED):
+    """Following with the obstacle on ``side``, just after a forward move (nothing looked at yet)."""
+    state = following(side, hit=10.0, moves=3, budget=120)
+    state[3][:] = looked
+    return state
+
+
+def test_with_beams_in_view_it_turns_toward_the_obstacle_through_two_free_diagonals_at_most(trained_learner):
+    open_all_round = obs3((9, 9, 9), (9, 9, 9), (9, 9, 9), 1, 2, 10.5)  # not nearer than at the hit: no leave
+    seeker, state, actions = BugSeeker(trained_learner, speed_control=False), following_now(RIGHT), []
+    for _ in range(3):
+        action, state = seeker.predict(open_all_round, state)
+        actions.append(int(action[0]))
+    assert actions == [RIGHT, RIGHT, FORWARD]  # 90 degrees, then on
+    old, state, actions = BugSeeker(trained_learner, speed_control=False, quarter_look=False), following_now(RIGHT), []
+    for _ in range(2):
+        action, state = old.predict(open_all_round, state)
+        actions.append(int(action[0]))
+    assert actions == [RIGHT, FORWARD]  # the 45-degree look alone
+
+
+def test_with_five_beams_a_free_quarter_turn_is_taken_where_ahead_and_the_diagonal_are_blocked(trained_learner):
+    # A corridor turning right: ahead and the right diagonal blocked, the quarter turn right free.
+    corner = obs5((1, 1, 1), (1, 1, 1), (1, 1, 1), (1, 1, 1), (9, 9, 9), 1, 2, 10.5)
+    seeker = BugSeeker(trained_learner, speed_control=False)
+    assert seeker.predict(corner, following_now(RIGHT))[0].tolist() == [RIGHT]
+    old = BugSeeker(trained_learner, speed_control=False, quarter_look=False)
+    assert old.predict(corner, following_now(RIGHT))[0].tolist() == [LEFT]  # turned away, back the way it came
+
+
+@pytest.mark.parametrize(
+    ("seen", "actions"),
+    [
+        # ahead free, the diagonal free, the quarter turn blocked: back to the diagonal and on
+        ([(9, 9, 9), (9, 9, 9), (9, 9, 1), (9, 9, 9)], [RIGHT, RIGHT, LEFT, FORWARD]),
+        # a corner: ahead blocked, the diagonal blocked, the quarter turn free
+        ([(9, 9, 1), (9, 9, 1), (9, 9, 9)], [RIGHT, RIGHT, FORWARD]),
+        # a straight wall: ahead free, the diagonal blocked: back and on, no quarter look
+        ([(9, 9, 9), (9, 9, 1), (9, 9, 9)], [RIGHT, LEFT, FORWARD]),
+    ],
+)
+def test_with_one_beam_the_look_toward_the_obstacle_goes_on_a_quarter_turn_where_it_may_lead(
+    trained_learner, seen, actions
+):
+    seeker, state, flown = BugSeeker(trained_learner, speed_control=False), following_now(RIGHT), []
+    for readings in seen:
+        action, state = seeker.predict(one_beam(readings, 2, 10.5), state)
+        flown.append(int(action[0]))
+    assert flown == actions
