@@ -201,10 +201,10 @@ GO, FOLLOW = 0, 1
 SCAN = 2
 
 
-#: BugSeeker's ``looked`` while following, since the last forward move: nothing yet, looked (or turned away),
-#: turned toward the obstacle (beams in view); with one beam, turned toward it from a blocked forward, from a free
-#: one, and on through a quarter turn from a free diagonal.
-NOT_LOOKED, LOOKED, TURNED_TOWARD, FROM_BLOCKED, FROM_FREE, ON_QUARTER = range(6)
+#: BugSeeker's ``looked`` while following, since the last forward move: nothing yet, looked, turned toward the
+#: obstacle (beams in view); with one beam, turned toward it from a blocked forward, from a free one, and on
+#: through a quarter turn; turned away from it.
+NOT_LOOKED, LOOKED, TURNED_TOWARD, FROM_BLOCKED, FROM_FREE, ON_QUARTER, TURNED_AWAY = range(7)
 
 #: BugSeeker's ways of breaking a tie between two sides at a collision moment (``side_tie``).
 SIDE_TIES = ("longer", "shorter")
@@ -260,7 +260,7 @@ class BugSeeker:
     ``predict`` has SB3's signature; the state is ``(mode, side, hit distance, looked, moves since leaving,
     moves this way, moves before turning back, rotations of the about-face left, waited to look again, stage
     of the look both ways, the right diagonal's free reading, turns toward the obstacle since the last forward
-    move)`` per env (pass it back; ``evaluate_policy``
+    move, a wall beside)`` per env (pass it back; ``evaluate_policy``
     does), reset where ``episode_start`` is True. Every forward move is one the learner predicts safe, with movers
     too (they are readings like any other); the rules know nothing about movers, and with ``shield=True`` also turn
     the other way or wait where the learner predicts a rotation or a speed change to be hit.
@@ -365,6 +365,7 @@ class BugSeeker:
             np.zeros(n, dtype=np.int64),
             np.zeros(n),
             np.zeros(n, dtype=np.int64),
+            np.zeros(n, dtype=np.int64),
         )
 
     def predict(
@@ -406,7 +407,7 @@ class BugSeeker:
         self, o: np.ndarray, beam: dict, verdicts: np.ndarray, readings: dict, shaky: np.ndarray, state: tuple, i: int
     ) -> int:
         mode, side, hit, looked, since, moves, budget, turning, waited, scan, right_free = state[:11]
-        turns = state[11]
+        turns, flank = state[11], state[12]
         bearing, distance = int(o[-2]), float(o[-1])
         speed = int(o[self.model.window])
         max_speed = self.model.max_speed
@@ -441,7 +442,7 @@ class BugSeeker:
                 # About-face first, toward the new side: the obstacle, on the old side, ends up on the new one.
                 # Without it the looks toward the new side, all free, would circle in open space for good.
                 turning[i] = N_HEADINGS // 2
-                turns[i] = 0
+                turns[i] = flank[i] = 0
         if mode[i] == GO:
             turning[i] = 0
             if bearing != 0:
@@ -485,7 +486,7 @@ class BugSeeker:
                 seen = {-1: free, 1: float(right_free[i])}  # 0: not free
                 if self._way_out(0, seen, lambda offset, _: seen[offset] > 0, seen, speed) == LEFT:
                     mode[i], side[i], looked[i], scan[i] = FOLLOW, RIGHT, 1, 0  # on from here
-                    turns[i] = 0
+                    turns[i] = flank[i] = 0
                 else:
                     scan[i] = 4
                     return RIGHT
@@ -494,7 +495,7 @@ class BugSeeker:
                 return RIGHT
             else:  # facing the right diagonal again
                 mode[i], side[i], looked[i], scan[i] = FOLLOW, LEFT, 1, 0
-                turns[i] = 0
+                turns[i] = flank[i] = 0
         # Following, with the obstacle on side[i].
         toward_rotation = int(side[i])
         away = RIGHT if toward_rotation == LEFT else LEFT
@@ -512,36 +513,43 @@ class BugSeeker:
             turns[i] += 1
             return toward_rotation
 
-        def forward() -> int:
+        def turn_away() -> int:
+            looked[i] = TURNED_AWAY
+            return away
+
+        def forward(flanked: bool) -> int:
             if wait(slow):
                 return SLOWER
-            looked[i], turns[i] = NOT_LOOKED, 0
+            # Flanked: the diagonal toward the obstacle was blocked, so the wall is beside the cell it flies to.
+            looked[i], turns[i], flank[i] = NOT_LOOKED, 0, flanked
             moves[i] += 1
             return FORWARD
 
+        # A second turn toward the obstacle (90 degrees in all) only beside a wall: in the open it would circle
+        # on four cells, never reaching the obstacle it follows.
+        may_turn_on = turns[i] < 2 and (looked[i] == NOT_LOOKED or (looked[i] == TURNED_TOWARD and flank[i]))
         if toward in beam:  # the diagonal toward the obstacle is in view
-            # Turn toward it while it is free, through 90 degrees at most: a one-cell corridor that turns toward
-            # the obstacle turns through two diagonals.
-            if looked[i] != LOOKED and turns[i] < 2 and safe(toward, slow):
+            diagonal_free = safe(toward, slow)
+            if may_turn_on and diagonal_free:
                 return turn_toward(TURNED_TOWARD)
             if safe(0, slow):
-                return forward()
-            # Blocked ahead and at the diagonal, with the quarter turn toward the obstacle free and in view.
+                return forward(not diagonal_free)
+            # A corner: blocked ahead and at the diagonal, with the quarter turn toward the obstacle free in view.
             quarter = 2 * toward
-            if looked[i] != LOOKED and turns[i] < 2 and quarter in beam and safe(quarter, slow):
+            if looked[i] in (NOT_LOOKED, TURNED_TOWARD) and turns[i] < 2 and quarter in beam and safe(quarter, slow):
+                flank[i] = 1
                 return turn_toward(TURNED_TOWARD)
-            looked[i] = LOOKED
-            return away
-        # One beam: look toward the obstacle by turning, and on through a quarter turn where the diagonal is free
-        # (the way may turn further) or where it and the forward before it are both blocked (a corner).
+            return turn_away()
+        # One beam: look toward the obstacle by turning; on through a quarter turn past a free diagonal where the
+        # forward before it was blocked or a wall was beside, and past a blocked one where the forward was blocked
+        # too (a corner).
         if looked[i] == NOT_LOOKED:
             return turn_toward(FROM_FREE if safe(0, slow) else FROM_BLOCKED)
-        if looked[i] in (FROM_BLOCKED, FROM_FREE) and (safe(0, slow) or looked[i] == FROM_BLOCKED):
+        if looked[i] == FROM_BLOCKED or (looked[i] == FROM_FREE and flank[i] and safe(0, slow)):
             return turn_toward(ON_QUARTER if safe(0, slow) else LOOKED)
         if safe(0, slow):
-            return forward()
-        looked[i] = LOOKED
-        return away
+            return forward(looked[i] == TURNED_AWAY)
+        return turn_away()
 
     @staticmethod
     def _follow_diagonal(

@@ -352,25 +352,33 @@ def test_boundary_following_alone_threads_a_maze_turning_a_quarter_toward_the_wa
     assert len(set(stuck.positions)) < len(set(flight.positions))
 
 
-def following_now(side, looked=NOT_LOOKED):
-    """Following with the obstacle on ``side``, just after a forward move (nothing looked at yet)."""
+def following_now(side, flank=False):
+    """Following with the obstacle on ``side``, just after a forward move (nothing looked at yet), ``flank``
+    where the diagonal toward the obstacle was blocked before that move (a wall beside)."""
     state = following(side, hit=10.0, moves=3, budget=120)
-    state[3][:] = looked
+    state[3][:], state[12][:] = NOT_LOOKED, flank
     return state
 
 
-def test_with_beams_in_view_it_turns_toward_the_obstacle_through_two_free_diagonals_at_most(trained_learner):
-    open_all_round = obs3((9, 9, 9), (9, 9, 9), (9, 9, 9), 1, 2, 10.5)  # not nearer than at the hit: no leave
-    seeker, state, actions = BugSeeker(trained_learner, speed_control=False), following_now(RIGHT), []
-    for _ in range(3):
-        action, state = seeker.predict(open_all_round, state)
+def fly_steps(seeker, observations, state):
+    actions = []
+    for observation in observations:
+        action, state = seeker.predict(observation, state)
         actions.append(int(action[0]))
-    assert actions == [RIGHT, RIGHT, FORWARD]  # 90 degrees, then on
-    old, state, actions = BugSeeker(trained_learner, speed_control=False, quarter_look=False), following_now(RIGHT), []
-    for _ in range(2):
-        action, state = old.predict(open_all_round, state)
-        actions.append(int(action[0]))
-    assert actions == [RIGHT, FORWARD]  # the 45-degree look alone
+    return actions
+
+
+@pytest.mark.parametrize(("flank", "actions"), [(True, [RIGHT, RIGHT, FORWARD]), (False, [RIGHT, FORWARD])])
+def test_with_beams_in_view_it_turns_on_toward_the_obstacle_beside_a_wall_through_90_degrees_at_most(
+    trained_learner, flank, actions
+):
+    # Beside a wall the way may turn through two free diagonals (a corridor's turn); in the open a second turn
+    # would circle on four cells.
+    free_all_round = obs3((9, 9, 9), (9, 9, 9), (9, 9, 9), 1, 2, 10.5)  # not nearer than at the hit: no leave
+    seeker = BugSeeker(trained_learner, speed_control=False)
+    assert fly_steps(seeker, [free_all_round] * 3, following_now(RIGHT, flank))[: len(actions)] == actions
+    old = BugSeeker(trained_learner, speed_control=False, quarter_look=False)
+    assert fly_steps(old, [free_all_round] * 2, following_now(RIGHT, flank)) == [RIGHT, FORWARD]  # 45 degrees
 
 
 def test_with_five_beams_a_free_quarter_turn_is_taken_where_ahead_and_the_diagonal_are_blocked(trained_learner):
@@ -383,21 +391,23 @@ def test_with_five_beams_a_free_quarter_turn_is_taken_where_ahead_and_the_diagon
 
 
 @pytest.mark.parametrize(
-    ("seen", "actions"),
+    ("flank", "seen", "actions"),
     [
-        # ahead free, the diagonal free, the quarter turn blocked: back to the diagonal and on
-        ([(9, 9, 9), (9, 9, 9), (9, 9, 1), (9, 9, 9)], [RIGHT, RIGHT, LEFT, FORWARD]),
+        # beside a wall, ahead free, the diagonal free, the quarter turn blocked: back to the diagonal and on
+        (True, [(9, 9, 9), (9, 9, 9), (9, 9, 1), (9, 9, 9)], [RIGHT, RIGHT, LEFT, FORWARD]),
+        # the same in the open: no look on
+        (False, [(9, 9, 9), (9, 9, 9)], [RIGHT, FORWARD]),
         # a corner: ahead blocked, the diagonal blocked, the quarter turn free
-        ([(9, 9, 1), (9, 9, 1), (9, 9, 9)], [RIGHT, RIGHT, FORWARD]),
+        (False, [(9, 9, 1), (9, 9, 1), (9, 9, 9)], [RIGHT, RIGHT, FORWARD]),
+        # ahead blocked, the diagonal free: look on past it
+        (False, [(9, 9, 1), (9, 9, 9), (9, 9, 9)], [RIGHT, RIGHT, FORWARD]),
         # a straight wall: ahead free, the diagonal blocked: back and on, no quarter look
-        ([(9, 9, 9), (9, 9, 1), (9, 9, 9)], [RIGHT, LEFT, FORWARD]),
+        (True, [(9, 9, 9), (9, 9, 1), (9, 9, 9)], [RIGHT, LEFT, FORWARD]),
     ],
 )
 def test_with_one_beam_the_look_toward_the_obstacle_goes_on_a_quarter_turn_where_it_may_lead(
-    trained_learner, seen, actions
+    trained_learner, flank, seen, actions
 ):
-    seeker, state, flown = BugSeeker(trained_learner, speed_control=False), following_now(RIGHT), []
-    for readings in seen:
-        action, state = seeker.predict(one_beam(readings, 2, 10.5), state)
-        flown.append(int(action[0]))
-    assert flown == actions
+    seeker = BugSeeker(trained_learner, speed_control=False)
+    state = following_now(RIGHT, flank)
+    assert fly_steps(seeker, [one_beam(readings, 2, 10.5) for readings in seen], state) == actions
