@@ -520,32 +520,33 @@ class BugSeeker:
         def forward(flanked: bool) -> int:
             if wait(slow):
                 return SLOWER
-            # Flanked: the diagonal toward the obstacle was blocked, so the wall is beside the cell it flies to.
+            # Flanked: blocked toward the obstacle, at the diagonal or a quarter turn, where it flew from: a wall
+            # beside the way.
             looked[i], turns[i], flank[i] = NOT_LOOKED, 0, flanked
             moves[i] += 1
             return FORWARD
 
-        # A second turn toward the obstacle (90 degrees in all) only beside a wall: in the open it would circle
-        # on four cells, never reaching the obstacle it follows.
-        may_turn_on = turns[i] < 2 and (looked[i] == NOT_LOOKED or (looked[i] == TURNED_TOWARD and flank[i]))
+        # A second turn toward the obstacle (90 degrees in all) only where a wall was beside: in the open it would
+        # circle on four cells, and before a wall met head-on a free quarter turn runs along the wall with the
+        # wall on the wrong side.
+        turn_on = bool(flank[i]) and turns[i] < 2
         if toward in beam:  # the diagonal toward the obstacle is in view
+            quarter = 2 * toward
             diagonal_free = safe(toward, slow)
-            if may_turn_on and diagonal_free:
+            quarter_free = quarter in beam and safe(quarter, slow)
+            if diagonal_free and (looked[i] == NOT_LOOKED or (looked[i] == TURNED_TOWARD and turn_on)):
                 return turn_toward(TURNED_TOWARD)
             if safe(0, slow):
-                return forward(not diagonal_free)
+                return forward(not diagonal_free or (quarter in beam and not quarter_free))
             # A corner: blocked ahead and at the diagonal, with the quarter turn toward the obstacle free in view.
-            quarter = 2 * toward
-            if looked[i] in (NOT_LOOKED, TURNED_TOWARD) and turns[i] < 2 and quarter in beam and safe(quarter, slow):
-                flank[i] = 1
+            if looked[i] in (NOT_LOOKED, TURNED_TOWARD) and turn_on and quarter_free:
                 return turn_toward(TURNED_TOWARD)
             return turn_away()
-        # One beam: look toward the obstacle by turning; on through a quarter turn past a free diagonal where the
-        # forward before it was blocked or a wall was beside, and past a blocked one where the forward was blocked
-        # too (a corner).
+        # One beam: look toward the obstacle by turning, and where a wall was beside on through a quarter turn,
+        # past a free diagonal or past a blocked one where the forward before it was blocked too (a corner).
         if looked[i] == NOT_LOOKED:
             return turn_toward(FROM_FREE if safe(0, slow) else FROM_BLOCKED)
-        if looked[i] == FROM_BLOCKED or (looked[i] == FROM_FREE and flank[i] and safe(0, slow)):
+        if looked[i] in (FROM_BLOCKED, FROM_FREE) and turn_on and (safe(0, slow) or looked[i] == FROM_BLOCKED):
             return turn_toward(ON_QUARTER if safe(0, slow) else LOOKED)
         if safe(0, slow):
             return forward(looked[i] == TURNED_AWAY)

@@ -382,12 +382,14 @@ def test_with_beams_in_view_it_turns_on_toward_the_obstacle_beside_a_wall_throug
 
 
 def test_with_five_beams_a_free_quarter_turn_is_taken_where_ahead_and_the_diagonal_are_blocked(trained_learner):
-    # A corridor turning right: ahead and the right diagonal blocked, the quarter turn right free.
+    # Ahead and the right diagonal blocked, the quarter turn right free: beside a wall a corridor turning right,
+    # else a wall met head-on, to be followed with the wall on the right, the other way.
     corner = obs5((1, 1, 1), (1, 1, 1), (1, 1, 1), (1, 1, 1), (9, 9, 9), 1, 2, 10.5)
     seeker = BugSeeker(trained_learner, speed_control=False)
-    assert seeker.predict(corner, following_now(RIGHT))[0].tolist() == [RIGHT]
+    assert seeker.predict(corner, following_now(RIGHT, flank=True))[0].tolist() == [RIGHT]
+    assert seeker.predict(corner, following_now(RIGHT, flank=False))[0].tolist() == [LEFT]
     old = BugSeeker(trained_learner, speed_control=False, quarter_look=False)
-    assert old.predict(corner, following_now(RIGHT))[0].tolist() == [LEFT]  # turned away, back the way it came
+    assert old.predict(corner, following_now(RIGHT, flank=True))[0].tolist() == [LEFT]  # back the way it came
 
 
 @pytest.mark.parametrize(
@@ -397,10 +399,12 @@ def test_with_five_beams_a_free_quarter_turn_is_taken_where_ahead_and_the_diagon
         (True, [(9, 9, 9), (9, 9, 9), (9, 9, 1), (9, 9, 9)], [RIGHT, RIGHT, LEFT, FORWARD]),
         # the same in the open: no look on
         (False, [(9, 9, 9), (9, 9, 9)], [RIGHT, FORWARD]),
-        # a corner: ahead blocked, the diagonal blocked, the quarter turn free
-        (False, [(9, 9, 1), (9, 9, 1), (9, 9, 9)], [RIGHT, RIGHT, FORWARD]),
-        # ahead blocked, the diagonal free: look on past it
-        (False, [(9, 9, 1), (9, 9, 9), (9, 9, 9)], [RIGHT, RIGHT, FORWARD]),
+        # a corner beside a wall: ahead blocked, the diagonal blocked, the quarter turn free
+        (True, [(9, 9, 1), (9, 9, 1), (9, 9, 9)], [RIGHT, RIGHT, FORWARD]),
+        # the same with no wall beside (a wall met head-on): back and away
+        (False, [(9, 9, 1), (9, 9, 1), (9, 9, 1), (9, 9, 9)], [RIGHT, LEFT, LEFT, FORWARD]),
+        # ahead blocked, the diagonal free, beside a wall: look on past it
+        (True, [(9, 9, 1), (9, 9, 9), (9, 9, 9)], [RIGHT, RIGHT, FORWARD]),
         # a straight wall: ahead free, the diagonal blocked: back and on, no quarter look
         (True, [(9, 9, 9), (9, 9, 1), (9, 9, 9)], [RIGHT, LEFT, FORWARD]),
     ],
