@@ -307,10 +307,13 @@ class BugSeeker:
         (``UavGridEnv(sensor_noise=p)``) reads a wall 1 cell away as 2 cells, and the boundary following looks
         at walls that close after every move. It then flies on at the speed it slowed to. Needs speed control
         (the wait).
-    :param quarter_look: while following, turn toward the obstacle through up to 90 degrees (above), as a
-        wall follower must where a one-cell corridor turns toward the wall it follows: there the diagonal is
-        blocked, and a look of 45 degrees alone turns back (in ``benchmarks/map_seeker_speed.py``'s mazes it
-        reached no goal). ``False`` is the rule before it, which every committed run before it flew.
+    :param quarter_look: while following, turn toward the obstacle through up to 90 degrees where a wall was
+        beside the last cell (above), as a wall follower must where a one-cell corridor turns toward the wall
+        it follows: there the diagonal is blocked, and a look of 45 degrees alone turns back (boundary
+        following alone then threaded none of ``benchmarks/map_seeker_speed.py``'s mazes; with it, all). On
+        ``goal_seeker.py``'s tuning set it changed no success and took the room's median path from 1.56x to
+        1.53x (1 and 3 beams; README, "The quarter look"). ``False`` is the rule before it, which the runs
+        committed before it flew.
     """
 
     def __init__(
