@@ -230,7 +230,8 @@ class BugSeeker:
       there (the hit distance).
     - **follow**: slow to speed 1, then keep the obstacle on one side (the side it turned away from): after each
       forward move turn toward that side by 45 degrees where the learner predicts it safe, and by 45 more
-      where that is safe too (``quarter_look``), else fly forward where that is safe, else rotate away. It
+      where that is safe too and a wall was beside the last cell (``quarter_look``), else fly forward where
+      that is safe, else rotate away. It
       leaves for **go** when the goal is closer than ``leave_margin`` cells less than the hit distance, or is a
       neighbouring cell, and the goal's bearing is open: straight ahead and safe, a side beam judged safe, or
       on the side away from the obstacle. Each leave needs this progress, so it cannot
@@ -253,9 +254,9 @@ class BugSeeker:
     - with one beam it looks by rotating at a collision moment (``look_both_ways``): right, then left, and
       follows from the diagonal with the longer free reading (a tie, or neither free: ``rotation``), turning
       back to the right one if need be: 3 to 5 rotations. While following it looks toward the obstacle by
-      rotating after every forward move, on through a quarter turn where the diagonal is free or where the
-      diagonal and the forward before it are both blocked, then rotates back away from it until forward is
-      safe.
+      rotating after every forward move, on through a quarter turn beside a wall where the diagonal is free or
+      where the diagonal and the forward before it are both blocked, then rotates back away from it until
+      forward is safe.
 
     ``predict`` has SB3's signature; the state is ``(mode, side, hit distance, looked, moves since leaving,
     moves this way, moves before turning back, rotations of the about-face left, waited to look again, stage
