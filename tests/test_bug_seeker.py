@@ -1,7 +1,6 @@
 """BugSeeker: the way out at the collision moment, boundary following out of local minima, its state, and
 that it flies from the observation alone."""
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -325,27 +324,33 @@ def test_a_state_made_for_another_number_of_envs_is_refused(trained_learner):
             seeker.predict(np.stack([obs] * 2), three)
 
 
-def maze_env(size, beams):
-    """A perfect maze (one-cell corridors, every turn 90 degrees) from its start corner to the opposite one."""
-    sys.path.insert(0, str(Path(__file__).parent.parent / "benchmarks"))
-    from map_seeker_speed import maze
+MAP_SEEKER_SPEED = Path(__file__).parent.parent / "benchmarks" / "map_seeker_speed.py"
 
-    grid = maze(size, np.random.default_rng(size))
+
+def maze_env(benchmark_module, size, beams):
+    """A perfect maze (one-cell corridors, every turn 90 degrees) from its start corner to the opposite one."""
+    grid = benchmark_module(MAP_SEEKER_SPEED).maze(size, np.random.default_rng(size))
     return envs.UavGridEnv(grid=grid, start=(1, 1), goal=(size - 2, size - 2), max_episode_steps=3_000, beams=beams)
 
 
+def cells_in_order(flight):
+    """The cells a flight entered, in order (a turn in place repeats none)."""
+    return [p for k, p in enumerate(flight.positions) if k == 0 or p != flight.positions[k - 1]]
+
+
 @pytest.mark.parametrize("beams", [1, 3, 7])
-def test_boundary_following_alone_threads_a_maze_turning_a_quarter_toward_the_wall(trained_learner, beams):
+def test_boundary_following_alone_threads_a_maze_turning_a_quarter_toward_the_wall(
+    trained_learner, benchmark_module, beams
+):
     # Never leaving the boundary nor turning back: following one wall of a perfect maze reaches every cell. At a
     # corridor's turn toward the wall the diagonal is blocked, so the look toward it must go on a quarter turn.
-    env = maze_env(15, beams)
+    env = maze_env(benchmark_module, 15, beams)
     follow_only = {"leave_margin": 1e9, "reverse_after": 10**9, "speed_control": False}
     flight = fly(BugSeeker(trained_learner, **follow_only), env, seed=0)
     assert flight.success and not flight.collisions
     # The same cells in the same order with every sensor: the rule is the same, only the looks differ.
-    cells = [p for k, p in enumerate(flight.positions) if k == 0 or p != flight.positions[k - 1]]
-    reference = fly(BugSeeker(trained_learner, **follow_only), maze_env(15, 1), seed=0)
-    assert cells == [p for k, p in enumerate(reference.positions) if k == 0 or p != reference.positions[k - 1]]
+    reference = fly(BugSeeker(trained_learner, **follow_only), maze_env(benchmark_module, 15, 1), seed=0)
+    assert cells_in_order(flight) == cells_in_order(reference)
     # The 45-degree look alone turns back at such turns, and flies to and fro among fewer cells for good.
     stuck = fly(BugSeeker(trained_learner, **follow_only, quarter_look=False), env, seed=0)
     assert stuck.truncated and not stuck.success and not stuck.collisions
