@@ -201,9 +201,9 @@ GO, FOLLOW = 0, 1
 SCAN = 2
 
 
-#: BugSeeker's ``looked`` while following, since the last forward move: nothing yet, looked, turned toward the
-#: obstacle (beams in view); with one beam, turned toward it from a blocked forward, from a free one, and on
-#: through a quarter turn; turned away from it.
+#: BugSeeker's ``looked`` while following, since the last forward move: nothing yet, looked (no more turns
+#: toward the obstacle here), turned toward it once (beams in view); with one beam, turned toward it from a
+#: blocked forward, from a free one, and on through a quarter turn; turned away from it.
 NOT_LOOKED, LOOKED, TURNED_TOWARD, FROM_BLOCKED, FROM_FREE, ON_QUARTER, TURNED_AWAY = range(7)
 
 #: BugSeeker's ways of breaking a tie between two sides at a collision moment (``side_tie``).
@@ -260,11 +260,11 @@ class BugSeeker:
 
     ``predict`` has SB3's signature; the state is ``(mode, side, hit distance, looked, moves since leaving,
     moves this way, moves before turning back, rotations of the about-face left, waited to look again, stage
-    of the look both ways, the right diagonal's free reading, turns toward the obstacle since the last forward
-    move, a wall beside)`` per env (pass it back; ``evaluate_policy``
-    does), reset where ``episode_start`` is True. Every forward move is one the learner predicts safe, with movers
-    too (they are readings like any other); the rules know nothing about movers, and with ``shield=True`` also turn
-    the other way or wait where the learner predicts a rotation or a speed change to be hit.
+    of the look both ways, the right diagonal's free reading, a wall beside)`` per env (pass it back;
+    ``evaluate_policy`` does), reset where ``episode_start`` is True. Every forward move is one the learner
+    predicts safe, with movers too (they are readings like any other); the rules know nothing about movers, and
+    with ``shield=True`` also turn the other way or wait where the learner predicts a rotation or a speed change
+    to be hit.
 
     :param learner: the trained :class:`AdverseEventLearner` (``observation="window"``): of one beam, or of
         the env's beams with ``beam_model="per_beam"``.
@@ -369,7 +369,6 @@ class BugSeeker:
             np.zeros(n, dtype=np.int64),
             np.zeros(n),
             np.zeros(n, dtype=np.int64),
-            np.zeros(n, dtype=np.int64),
         )
 
     def predict(
@@ -411,7 +410,7 @@ class BugSeeker:
         self, o: np.ndarray, beam: dict, verdicts: np.ndarray, readings: dict, shaky: np.ndarray, state: tuple, i: int
     ) -> int:
         mode, side, hit, looked, since, moves, budget, turning, waited, scan, right_free = state[:11]
-        turns, flank = state[11], state[12]
+        flank = state[11]
         bearing, distance = int(o[-2]), float(o[-1])
         speed = int(o[self.model.window])
         max_speed = self.model.max_speed
@@ -446,7 +445,7 @@ class BugSeeker:
                 # About-face first, toward the new side: the obstacle, on the old side, ends up on the new one.
                 # Without it the looks toward the new side, all free, would circle in open space for good.
                 turning[i] = N_HEADINGS // 2
-                turns[i] = flank[i] = 0
+                flank[i] = 0
         if mode[i] == GO:
             turning[i] = 0
             if bearing != 0:
@@ -473,7 +472,7 @@ class BugSeeker:
                     mode[i], hit[i], scan[i] = SCAN, distance, 1
                     return RIGHT
                 away = self._way_out(bearing, beam, safe, readings, speed)
-            mode[i], side[i], hit[i], looked[i], turns[i] = FOLLOW, (LEFT if away == RIGHT else RIGHT), distance, 1, 0
+            mode[i], side[i], hit[i], looked[i] = FOLLOW, (LEFT if away == RIGHT else RIGHT), distance, 1
             return away
         if mode[i] == SCAN:
             # One beam, at a collision moment with the goal ahead: both diagonals are as near its bearing, so
@@ -490,7 +489,7 @@ class BugSeeker:
                 seen = {-1: free, 1: float(right_free[i])}  # 0: not free
                 if self._way_out(0, seen, lambda offset, _: seen[offset] > 0, seen, speed) == LEFT:
                     mode[i], side[i], looked[i], scan[i] = FOLLOW, RIGHT, 1, 0  # on from here
-                    turns[i] = flank[i] = 0
+                    flank[i] = 0
                 else:
                     scan[i] = 4
                     return RIGHT
@@ -499,7 +498,7 @@ class BugSeeker:
                 return RIGHT
             else:  # facing the right diagonal again
                 mode[i], side[i], looked[i], scan[i] = FOLLOW, LEFT, 1, 0
-                turns[i] = flank[i] = 0
+                flank[i] = 0
         # Following, with the obstacle on side[i].
         toward_rotation = int(side[i])
         away = RIGHT if toward_rotation == LEFT else LEFT
@@ -514,7 +513,6 @@ class BugSeeker:
 
         def turn_toward(then: int) -> int:
             looked[i] = then
-            turns[i] += 1
             return toward_rotation
 
         def turn_away() -> int:
@@ -526,31 +524,33 @@ class BugSeeker:
                 return SLOWER
             # Flanked: blocked toward the obstacle, at the diagonal or a quarter turn, where it flew from: a wall
             # beside the way.
-            looked[i], turns[i], flank[i] = NOT_LOOKED, 0, flanked
+            looked[i], flank[i] = NOT_LOOKED, flanked
             moves[i] += 1
             return FORWARD
 
         # A second turn toward the obstacle (90 degrees in all) only where a wall was beside: in the open it would
         # circle on four cells, and before a wall met head-on a free quarter turn runs along the wall with the
         # wall on the wrong side.
-        turn_on = bool(flank[i]) and turns[i] < 2
         if toward in beam:  # the diagonal toward the obstacle is in view
             quarter = 2 * toward
             diagonal_free = safe(toward, slow)
             quarter_free = quarter in beam and safe(quarter, slow)
-            if diagonal_free and (looked[i] == NOT_LOOKED or (looked[i] == TURNED_TOWARD and turn_on)):
-                return turn_toward(TURNED_TOWARD)
+            # After one turn toward the obstacle a second (90 degrees in all) is the last.
+            then = LOOKED if looked[i] == TURNED_TOWARD else TURNED_TOWARD
+            turn_on = looked[i] == NOT_LOOKED or (looked[i] == TURNED_TOWARD and flank[i])
+            if diagonal_free and turn_on:
+                return turn_toward(then)
             if safe(0, slow):
                 return forward(not diagonal_free or (quarter in beam and not quarter_free))
             # A corner: blocked ahead and at the diagonal, with the quarter turn toward the obstacle free in view.
-            if looked[i] in (NOT_LOOKED, TURNED_TOWARD) and turn_on and quarter_free:
-                return turn_toward(TURNED_TOWARD)
+            if looked[i] in (NOT_LOOKED, TURNED_TOWARD) and flank[i] and quarter_free:
+                return turn_toward(then)
             return turn_away()
         # One beam: look toward the obstacle by turning, and where a wall was beside on through a quarter turn,
         # past a free diagonal or past a blocked one where the forward before it was blocked too (a corner).
         if looked[i] == NOT_LOOKED:
             return turn_toward(FROM_FREE if safe(0, slow) else FROM_BLOCKED)
-        if looked[i] in (FROM_BLOCKED, FROM_FREE) and turn_on and (safe(0, slow) or looked[i] == FROM_BLOCKED):
+        if looked[i] in (FROM_BLOCKED, FROM_FREE) and flank[i] and (safe(0, slow) or looked[i] == FROM_BLOCKED):
             return turn_toward(ON_QUARTER if safe(0, slow) else LOOKED)
         if safe(0, slow):
             return forward(looked[i] == TURNED_AWAY)

@@ -361,7 +361,7 @@ def following_now(side, flank=False):
     """Following with the obstacle on ``side``, just after a forward move (nothing looked at yet), ``flank``
     where the diagonal toward the obstacle was blocked before that move (a wall beside)."""
     state = following(side, hit=10.0, moves=3, budget=120)
-    state[3][:], state[12][:] = NOT_LOOKED, flank
+    state[3][:], state[11][:] = NOT_LOOKED, flank
     return state
 
 
